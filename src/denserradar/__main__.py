@@ -1,0 +1,3 @@
+from denserradar.cli import main
+
+main()

@@ -1,0 +1,109 @@
+"""Rigid transforms (SE(3)) as 4 × 4 homogeneous matrices, and the radar ↔ LiDAR calibration.
+
+Poses map points of a child frame into a parent frame: ``p_parent = T @ p_child``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def make_pose(rotation: np.ndarray | None = None, translation=None) -> np.ndarray:
+    """4 × 4 pose from a 3 × 3 rotation and a 3-vector translation (defaults: identity, zero)."""
+    T = np.eye(4)
+    if rotation is not None:
+        T[:3, :3] = rotation
+    if translation is not None:
+        T[:3, 3] = np.asarray(translation, dtype=np.float64).reshape(3)
+    return T
+
+
+def rot_z(yaw_rad: float) -> np.ndarray:
+    """Rotation by ``yaw_rad`` counter-clockwise about +z."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_y(pitch_rad: float) -> np.ndarray:
+    c, s = np.cos(pitch_rad), np.sin(pitch_rad)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_x(roll_rad: float) -> np.ndarray:
+    c, s = np.cos(roll_rad), np.sin(roll_rad)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def invert(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid transform (``(..., 4, 4)``)."""
+    T = np.asarray(T, dtype=np.float64)
+    R = T[..., :3, :3]
+    t = T[..., :3, 3]
+    out = np.zeros_like(T)
+    Rt = np.swapaxes(R, -1, -2)
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, t)
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Apply a 4 × 4 transform to ``(N, 3)`` points (extra columns, if any, are kept unchanged)."""
+    points = np.asarray(points)
+    xyz = points[:, :3].astype(np.float64, copy=False)
+    out_xyz = xyz @ T[:3, :3].T + T[:3, 3]
+    if points.shape[1] == 3:
+        return out_xyz.astype(points.dtype if points.dtype.kind == "f" else np.float64, copy=False)
+    out = points.copy()
+    out[:, :3] = out_xyz
+    return out
+
+
+def box_pose(center, heading_rad: float) -> np.ndarray:
+    """Pose of an object box (box frame → sensor frame): yaw about +z, then the centre."""
+    return make_pose(rot_z(heading_rad), center)
+
+
+def yaw_of(T: np.ndarray) -> float:
+    """Yaw (rad) of the rotation part of a pose."""
+    return float(np.arctan2(T[1, 0], T[0, 0]))
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Radar ↔ LiDAR extrinsics of a K-Radar sequence (``info_calib/calib_radar_lidar.txt``).
+
+    ``p_radar = p_lidar + [dx, dy, z_offset]`` (no rotation). ``frame_diff`` maps indices:
+    ``radar_index = lidar_index + frame_diff``.
+
+    Attributes:
+        frame_diff: radar index minus LiDAR index (frames).
+        dx, dy: translation from the calibration file (m).
+        z_offset: vertical translation (m); not in the file, the devkit's default is 0.7 m.
+    """
+
+    frame_diff: int = 0
+    dx: float = 0.0
+    dy: float = 0.0
+    z_offset: float = 0.7
+
+    @property
+    def translation(self) -> np.ndarray:
+        return np.array([self.dx, self.dy, self.z_offset])
+
+    @property
+    def lidar_to_radar(self) -> np.ndarray:
+        """4 × 4 transform taking LiDAR-frame points into the radar frame."""
+        return make_pose(None, self.translation)
+
+    @property
+    def radar_to_lidar(self) -> np.ndarray:
+        return invert(self.lidar_to_radar)
+
+    def radar_index(self, lidar_index: int) -> int:
+        return int(lidar_index) + self.frame_diff
+
+    def lidar_index(self, radar_index: int) -> int:
+        return int(radar_index) - self.frame_diff

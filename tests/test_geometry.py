@@ -1,0 +1,102 @@
+"""Radar grid conventions: hand cases, inverses, the 2× grid, axis files."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from denserradar.geometry import RadarGrid, cartesian_to_polar, polar_to_cartesian
+from denserradar.geometry.se3 import Calibration, box_pose, invert, make_pose, rot_z, transform_points
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "kradar"
+
+
+def test_kradar_defaults_hand_values():
+    g = RadarGrid.kradar()
+    assert g.shape == (64, 256, 37, 107)
+    assert g.range_step_m == pytest.approx(0.462890625)
+    assert g.range_m[-1] == pytest.approx(118.037109375)
+    # stored index 0 is +18 deg elevation and +53 deg azimuth (signs reversed in storage)
+    assert g.elevation_deg[0] == 18 and g.azimuth_deg[0] == 53
+    assert g.elevation_step_deg == -1 and g.azimuth_step_deg == -1
+    assert g.doppler_mps[32] == pytest.approx(0.0, abs=1e-6)
+    assert g.upsampled(2).spatial_shape == (512, 74, 214)
+
+
+@pytest.mark.skipif(not (SHARED / "info_arr.mat").is_file(), reason="shared axis files not present")
+def test_axis_files_match_builtin_grid():
+    g = RadarGrid.from_mat(SHARED / "info_arr.mat", SHARED / "arr_doppler.mat")
+    assert g == RadarGrid.kradar()
+
+
+def test_axis_file_round_trip(tmp_path):
+    g = RadarGrid.mini()
+    g.save_mat(tmp_path)
+    assert RadarGrid.find(tmp_path / "seq" / "radar_tesseract") == g
+
+
+def test_bright_cell_to_cartesian_hand_case():
+    g = RadarGrid.kradar()
+    # stored (r=100, e=18, a=53) is boresight (0 deg, 0 deg) -> straight ahead on +x
+    xyz = g.index_to_cartesian(np.array([[100, 18, 53]]))
+    np.testing.assert_allclose(xyz, [[100 * 0.462890625, 0, 0]], atol=1e-9)
+    # stored azimuth index 0 (+53 deg) is to the LEFT (+y); elevation index 0 (+18) is UP (+z)
+    xyz = g.index_to_cartesian(np.array([[100, 0, 0]]))
+    r = 100 * 0.462890625
+    np.testing.assert_allclose(xyz[0], [r * np.cos(np.deg2rad(18)) * np.cos(np.deg2rad(53)),
+                                        r * np.cos(np.deg2rad(18)) * np.sin(np.deg2rad(53)),
+                                        r * np.sin(np.deg2rad(18))], atol=1e-9)
+    assert xyz[0, 1] > 0 and xyz[0, 2] > 0
+
+
+@pytest.mark.parametrize("grid", [RadarGrid.kradar(), RadarGrid.mini(), RadarGrid.kradar().upsampled(2)])
+def test_index_cartesian_inverse(grid):
+    rng = np.random.default_rng(0)
+    R, E, A = grid.spatial_shape
+    idx = np.stack([rng.uniform(1, R - 1, 500), rng.uniform(0, E - 1, 500), rng.uniform(0, A - 1, 500)], 1)
+    back = grid.cartesian_to_index(grid.index_to_cartesian(idx))
+    np.testing.assert_allclose(back, idx, atol=1e-9)
+    cells, inside = grid.cartesian_to_cell(grid.index_to_cartesian(np.rint(idx)))
+    assert inside.all()
+    np.testing.assert_array_equal(cells, np.rint(idx).astype(int))
+
+
+def test_polar_round_trip_and_fov():
+    pts = np.random.default_rng(1).normal(size=(200, 3)) * 20
+    r, el, az = cartesian_to_polar(pts)
+    np.testing.assert_allclose(polar_to_cartesian(r, el, az), pts, atol=1e-9)
+    g = RadarGrid.kradar()
+    assert g.fov_mask(np.array([[10.0, 0, 0], [-10.0, 0, 0], [10, 0, 10]])).tolist() == [True, False, False]
+
+
+def test_upsampled_cells_nest_in_native_cells():
+    g = RadarGrid.kradar()
+    f = g.upsampled(2)
+    # fine cells 2i and 2i+1 both fall into native cell i
+    fine_idx = np.array([[2 * 37 + 1, 2 * 5, 2 * 60 + 1], [2 * 37, 2 * 5 + 1, 2 * 60]])
+    native = np.rint(g.cartesian_to_index(f.index_to_cartesian(fine_idx))).astype(int)
+    np.testing.assert_array_equal(native, [[37, 5, 60], [37, 5, 60]])
+
+
+def test_crop_elevation_and_wrap_doppler():
+    g = RadarGrid.kradar()
+    c = g.crop_elevation(8, 28)
+    assert c.spatial_shape == (256, 20, 107) and c.elevation_deg[0] == 10
+    v = g.doppler_max_mps
+    np.testing.assert_allclose(g.wrap_doppler([0.0, v + 0.1, -v - 0.1, 10.0]),
+                               [0.0, -v + 0.1, v - 0.1, 10.0 - 2 * v * np.round(10.0 / (2 * v))], atol=1e-9)
+
+
+def test_se3_inverse_and_calibration():
+    T = make_pose(rot_z(0.3), [1.0, 2.0, 3.0])
+    np.testing.assert_allclose(invert(T) @ T, np.eye(4), atol=1e-12)
+    pts = np.array([[1.0, 0.0, 0.0]])
+    np.testing.assert_allclose(transform_points(box_pose([0, 0, 0], np.pi / 2), pts), [[0, 1, 0]], atol=1e-12)
+    cal = Calibration(frame_diff=6, dx=-2.64, dy=0.5, z_offset=0.7)
+    np.testing.assert_allclose(transform_points(cal.lidar_to_radar, np.zeros((1, 3))), [[-2.64, 0.5, 0.7]])
+    assert cal.radar_index(10) == 16 and cal.lidar_index(16) == 10
+
+
+def test_non_uniform_axis_rejected():
+    with pytest.raises(ValueError, match="uniformly"):
+        RadarGrid([0, 1, 3], [0], [0], [0])
