@@ -1,0 +1,417 @@
+"""RPD-Net baseline, adapted to 4D radar tensors.
+
+RPD-Net (Cheng et al., "A novel radar point cloud generation method for robot environment perception",
+IEEE T-RO 2022) detects real targets in a radar map with a U-Net generator that predicts a per-cell
+target probability, trained with a focal loss and, optionally, adversarially against a WGAN critic that
+compares "radar map × binarised predicted mask" with "radar map × ground-truth mask".
+
+What is kept from the original (its public description and code):
+
+* input: the radar map min–max normalised per frame, plus CoordConv channels (normalised index
+  coordinates in [-1, 1] concatenated to the input);
+* generator: U-Net of batch-norm double convolutions (conv → BN → ReLU, twice), max-pool down,
+  interpolation up + skip concatenation, a 1×1 output convolution giving logits;
+* loss: focal loss ``α (1 - p_t)^γ · BCE`` with α = 1, γ = 2, averaged over cells;
+* adversarial mode: critic of strided convolutions + batch-norm + LeakyReLU(0.2); the predicted
+  probability is binarised with a straight-through estimator (hard threshold forward, identity
+  gradient backward); WGAN training with weight clipping at ±0.01, RMSprop with lr 5e-4 for both
+  networks, 5 critic steps per generator step; the generator minimises focal + adversarial term.
+  Without the GAN the original uses Adam (lr 5e-4, betas (0.9, 0.99)); so do we.
+
+Adaptations (each also noted where it is implemented):
+
+1. **Input** — RPD-Net sees a 2D range–Doppler map; we feed the Doppler-max log power over
+   range × elevation × azimuth (batch key ``log_power_max``, ``(B, R, E, A)``), the same
+   preprocessing as DenserRadar up to the Doppler reduction. Min–max is per frame, as in the original.
+2. **3D networks** — every 2D layer becomes its 3D counterpart; CoordConv gets three channels
+   (range, elevation, azimuth index) instead of two.
+3. **Native resolution** — RPD-Net has no super-resolution, so the output is on the radar's native
+   grid (``output_factor = 1``), one probability per radar cell.
+4. **Any grid size** — K-Radar's native grid (256 × 37 × 107) has odd sizes: pooling uses
+   ``ceil_mode`` and skips never pool an axis of length 1; the up path interpolates to the skip's
+   exact size (the original pads instead). The critic uses kernel 3 / stride 2 / padding 1 (original:
+   kernel 4), which maps any length n ≥ 1 to ceil(n / 2) ≥ 1.
+5. **Critic score** — the original critic ends on a feature map and compares real and fake with a
+   per-element absolute difference. We use the standard WGAN objective on a per-sample score (a 1×1×1
+   convolution to one channel, averaged over space): critic loss ``mean C(fake) - mean C(real)``,
+   generator adversarial term ``-mean C(fake)``.
+6. **Binarisation threshold** — the original thresholds the *logits* at 0.5; we threshold the
+   *probability* at ``binarise_threshold`` (default 0.5 = logit 0), the meaning the description gives.
+7. **Clipping after each critic step** — the original clamps before each critic step (so weights are
+   unclipped after the last one); we clamp after every critic optimiser step so the Lipschitz
+   constraint holds whenever the critic is used.
+8. **Critic steps on one batch** — the original draws a fresh batch for every critic step; the
+   model-agnostic trainer hands one batch per step, so the critic takes ``critic_steps`` steps on that
+   batch (the generator's prediction is computed once; it does not change during critic steps).
+9. **Prior bias** — the output bias starts at ``logit(prior_probability)`` (default 0.01), the
+   initialisation the focal-loss paper recommends for sparse targets (RPD-Net starts at 0, i.e. p = 0.5).
+   With ~1 % occupied cells this avoids a long first phase spent only pushing the background down,
+   which matters for the short CPU trainings of the demo.
+10. **Supervision** — single-frame LiDAR GT (``denserradar gt ... --window 0 --factor 1``) on the
+   native grid; voxels the GT marks as unobserved may be left out of the focal loss (``valid`` mask).
+
+Shapes: ``B`` batch, ``R, E, A`` range, elevation, azimuth cells of the native grid.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+__all__ = [
+    "minmax_normalise",
+    "coord_channels",
+    "prepare_input",
+    "focal_loss",
+    "binarise_straight_through",
+    "clip_weights_",
+    "DoubleConv3d",
+    "RPDNetGenerator",
+    "RPDNetCritic",
+    "GANStepResult",
+    "focal_step",
+    "gan_step",
+]
+
+
+# ---------------------------------------------------------------------------------------------- input
+
+
+def minmax_normalise(log_power: torch.Tensor, *, eps: float = 1e-12) -> torch.Tensor:
+    """Min–max normalise each frame to [0, 1] (RPD-Net's per-frame normalisation).
+
+    Args:
+        log_power: ``(B, R, E, A)`` radar map (any unit; here Doppler-max log power, dB).
+        eps: guard for constant frames (they map to all zeros).
+
+    Returns:
+        ``(B, R, E, A)`` tensor, ``(x - min_b) / (max_b - min_b)`` per frame ``b``.
+    """
+    if log_power.ndim != 4:
+        raise ValueError(f"log_power must be (B, R, E, A), got shape {tuple(log_power.shape)}")
+    flat = log_power.flatten(1)
+    lo = flat.min(dim=1).values.view(-1, 1, 1, 1)
+    hi = flat.max(dim=1).values.view(-1, 1, 1, 1)
+    return (log_power - lo) / (hi - lo).clamp_min(eps)
+
+
+def coord_channels(shape: tuple[int, int, int], *, device=None, dtype=torch.float32) -> torch.Tensor:
+    """CoordConv channels: normalised cell-index coordinates.
+
+    These are index positions, not physical angles (the network only needs to know where a cell
+    sits in the tensor; physical conversions stay in :class:`RadarGrid`).
+
+    Args:
+        shape: ``(R, E, A)``.
+
+    Returns:
+        ``(3, R, E, A)``: channel 0 = range index, 1 = elevation index, 2 = azimuth index, each mapped
+        linearly from ``0 .. n-1`` to ``[-1, 1]`` (an axis of length 1 gives 0).
+    """
+    if len(shape) != 3 or any(int(n) < 1 for n in shape):
+        raise ValueError(f"shape must be three positive sizes (R, E, A), got {shape}")
+    axes = [torch.linspace(-1.0, 1.0, n, device=device, dtype=dtype) if n > 1
+            else torch.zeros(1, device=device, dtype=dtype) for n in shape]
+    grids = torch.meshgrid(*axes, indexing="ij")
+    return torch.stack(grids, dim=0)
+
+
+def prepare_input(log_power_max: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Build the generator input from the Doppler-max log power.
+
+    Args:
+        log_power_max: ``(B, R, E, A)`` Doppler-max log power (batch key ``log_power_max``).
+
+    Returns:
+        ``(net_input, radar_map)``: ``net_input`` ``(B, 4, R, E, A)`` = [normalised map, 3 CoordConv
+        channels]; ``radar_map`` ``(B, 1, R, E, A)`` the normalised map (what the critic sees).
+    """
+    if log_power_max.ndim != 4:
+        raise ValueError(f"log_power_max must be (B, R, E, A), got shape {tuple(log_power_max.shape)}")
+    if not torch.is_floating_point(log_power_max):
+        log_power_max = log_power_max.float()
+    radar_map = minmax_normalise(log_power_max).unsqueeze(1)  # (B, 1, R, E, A)
+    b = radar_map.shape[0]
+    coords = coord_channels(tuple(radar_map.shape[2:]), device=radar_map.device, dtype=radar_map.dtype)
+    coords = coords.unsqueeze(0).expand(b, -1, -1, -1, -1)  # (B, 3, R, E, A)
+    return torch.cat([radar_map, coords], dim=1), radar_map
+
+
+# ---------------------------------------------------------------------------------------------- losses
+
+
+def focal_loss(logits: torch.Tensor, target: torch.Tensor, *, alpha: float = 1.0, gamma: float = 2.0,
+               valid: torch.Tensor | None = None) -> torch.Tensor:
+    """Binary focal loss (Lin et al. 2017) as RPD-Net uses it, averaged over (valid) cells.
+
+    ``FL = α (1 - p_t)^γ · BCE(logit, y)``, with ``p_t = exp(-BCE)`` (the probability given to the
+    true class). α = 1 weighs both classes equally (no class balancing), as in RPD-Net.
+
+    Args:
+        logits: ``(B, R, E, A)`` pre-sigmoid scores.
+        target: ``(B, R, E, A)`` 0/1 occupancy (float or bool).
+        alpha: weight (> 0). gamma: focusing exponent (>= 0; 0 gives α·BCE).
+        valid: optional ``(B, R, E, A)`` bool mask; cells outside it are left out of the mean.
+
+    Returns:
+        Scalar tensor: the mean over cells (over valid cells when ``valid`` is given; 0 if none).
+    """
+    if logits.shape != target.shape:
+        raise ValueError(f"logits {tuple(logits.shape)} and target {tuple(target.shape)} differ in shape")
+    if alpha <= 0 or gamma < 0:
+        raise ValueError(f"need alpha > 0 and gamma >= 0, got alpha={alpha}, gamma={gamma}")
+    target = target.to(logits.dtype)
+    bce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
+    p_t = torch.exp(-bce)
+    loss = alpha * (1.0 - p_t).pow(gamma) * bce
+    if valid is None:
+        return loss.mean()
+    if valid.shape != logits.shape:
+        raise ValueError(f"valid {tuple(valid.shape)} must have the shape of logits {tuple(logits.shape)}")
+    valid = valid.to(logits.dtype)
+    return (loss * valid).sum() / valid.sum().clamp_min(1.0)
+
+
+def binarise_straight_through(probability: torch.Tensor, *, threshold: float = 0.5) -> torch.Tensor:
+    """Hard mask forward, identity gradient backward (straight-through estimator).
+
+    Forward: ``1.0`` where ``probability > threshold`` else ``0.0``. Backward: ``d out / d p = 1``,
+    so the critic's gradient reaches the generator although thresholding has zero derivative.
+
+    Args:
+        probability: any shape, values in [0, 1].
+        threshold: in (0, 1).
+    """
+    if not 0.0 < threshold < 1.0:
+        raise ValueError(f"threshold must be in (0, 1), got {threshold}")
+    hard = (probability > threshold).to(probability.dtype)
+    # value = hard; gradient flows through the ``probability`` term only.
+    return probability + (hard - probability).detach()
+
+
+@torch.no_grad()
+def clip_weights_(module: nn.Module, *, limit: float = 0.01) -> None:
+    """Clamp every parameter of ``module`` to ``[-limit, limit]`` in place (WGAN weight clipping).
+
+    All parameters are clipped, batch-norm affine ones included, as in WGAN and RPD-Net.
+    """
+    if not limit > 0:
+        raise ValueError(f"limit must be > 0, got {limit}")
+    for p in module.parameters():
+        p.clamp_(-limit, limit)
+
+
+# ---------------------------------------------------------------------------------------------- networks
+
+
+class DoubleConv3d(nn.Sequential):
+    """(3×3×3 conv → BatchNorm → ReLU) × 2; ``(B, C_in, R, E, A) → (B, C_out, R, E, A)``."""
+
+    def __init__(self, in_channels: int, out_channels: int):
+        super().__init__(
+            nn.Conv3d(in_channels, out_channels, kernel_size=3, padding=1, bias=False),
+            nn.BatchNorm3d(out_channels),
+            nn.ReLU(inplace=True),
+            nn.Conv3d(out_channels, out_channels, kernel_size=3, padding=1, bias=False),
+            nn.BatchNorm3d(out_channels),
+            nn.ReLU(inplace=True),
+        )
+
+
+def _pool_kernel(size: tuple[int, ...]) -> tuple[int, ...]:
+    # Adaptation 4: never pool an axis of length 1 (elevation can be tiny on coarse grids).
+    return tuple(2 if n > 1 else 1 for n in size)
+
+
+class RPDNetGenerator(nn.Module):
+    """3D U-Net generator of RPD-Net: per-cell target logits at the input resolution.
+
+    Args:
+        in_channels: input channels (1 normalised map + 3 CoordConv = 4).
+        base_width: channels at full resolution; level ``i`` has ``base_width · 2**i``.
+        levels: resolution levels (``levels - 1`` max-poolings), >= 1.
+        prior_probability: initial output probability everywhere (adaptation 9), in (0, 1).
+
+    ``forward``: ``(B, in_channels, R, E, A) → (B, R, E, A)`` logits, any ``R, E, A >= 1``.
+    """
+
+    def __init__(self, *, in_channels: int = 4, base_width: int = 8, levels: int = 3,
+                 prior_probability: float = 0.01):
+        super().__init__()
+        if in_channels < 1 or base_width < 1 or levels < 1:
+            raise ValueError(f"need in_channels, base_width, levels >= 1, got {in_channels}, {base_width}, {levels}")
+        if not 0.0 < prior_probability < 1.0:
+            raise ValueError(f"prior_probability must be in (0, 1), got {prior_probability}")
+        widths = [base_width * 2**i for i in range(levels)]
+        self.widths = widths
+        self.down = nn.ModuleList([DoubleConv3d(in_channels, widths[0])])
+        for i in range(1, levels):
+            self.down.append(DoubleConv3d(widths[i - 1], widths[i]))
+        # Up block i merges level i+1 (upsampled) with the skip of level i.
+        self.up = nn.ModuleList([DoubleConv3d(widths[i + 1] + widths[i], widths[i]) for i in range(levels - 1)])
+        self.head = nn.Conv3d(widths[0], 1, kernel_size=1)
+        nn.init.constant_(self.head.bias, math.log(prior_probability / (1.0 - prior_probability)))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.ndim != 5:
+            raise ValueError(f"generator input must be (B, C, R, E, A), got shape {tuple(x.shape)}")
+        skips = []
+        for i, block in enumerate(self.down):
+            if i > 0:
+                # ceil_mode keeps the last cell of odd axes (adaptation 4)
+                k = _pool_kernel(tuple(x.shape[2:]))
+                x = F.max_pool3d(x, kernel_size=k, stride=k, ceil_mode=True)
+            x = block(x)
+            skips.append(x)
+        x = skips.pop()
+        for i in reversed(range(len(self.up))):
+            skip = skips.pop()
+            # trilinear up to the skip's exact size (handles odd sizes; the original pads)
+            x = F.interpolate(x, size=skip.shape[2:], mode="trilinear", align_corners=False)
+            x = self.up[i](torch.cat([skip, x], dim=1))
+        return self.head(x).squeeze(1)  # (B, R, E, A)
+
+
+class RPDNetCritic(nn.Module):
+    """WGAN critic of RPD-Net: strided convolutions + batch-norm + LeakyReLU(0.2), one score per sample.
+
+    Args:
+        in_channels: channels of the masked radar map (1).
+        widths: channels of the strided stages (each halves every axis longer than 1).
+
+    ``forward``: ``(B, in_channels, R, E, A) → (B,)`` scores (unbounded; larger = "more real").
+    """
+
+    def __init__(self, *, in_channels: int = 1, widths: tuple[int, ...] = (8, 16, 32)):
+        super().__init__()
+        widths = tuple(int(w) for w in widths)
+        if in_channels < 1 or not widths or min(widths) < 1:
+            raise ValueError(f"need in_channels >= 1 and positive widths, got {in_channels}, {widths}")
+        layers: list[nn.Module] = []
+        c = in_channels
+        for w in widths:
+            # kernel 3 / stride 2 / pad 1: n -> ceil(n/2) >= 1 for any n >= 1 (adaptation 4)
+            layers += [nn.Conv3d(c, w, kernel_size=3, stride=2, padding=1),
+                       nn.BatchNorm3d(w), nn.LeakyReLU(0.2, inplace=True)]
+            c = w
+        self.features = nn.Sequential(*layers)
+        self.score = nn.Conv3d(c, 1, kernel_size=1)  # adaptation 5: a scalar score per sample
+        self._init_weights()
+
+    def _init_weights(self) -> None:
+        # He-normal convolutions, BN gamma ~ N(1, 0.02) as in RPD-Net's critic (clipping then bounds them).
+        for m in self.modules():
+            if isinstance(m, nn.Conv3d):
+                fan_out = math.prod(m.kernel_size) * m.out_channels
+                nn.init.normal_(m.weight, 0.0, math.sqrt(2.0 / fan_out))
+                if m.bias is not None:
+                    nn.init.zeros_(m.bias)
+            elif isinstance(m, nn.BatchNorm3d):
+                nn.init.normal_(m.weight, 1.0, 0.02)
+                nn.init.zeros_(m.bias)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.ndim != 5:
+            raise ValueError(f"critic input must be (B, C, R, E, A), got shape {tuple(x.shape)}")
+        return self.score(self.features(x)).mean(dim=(1, 2, 3, 4))  # (B,)
+
+
+# ---------------------------------------------------------------------------------------------- steps
+
+
+@dataclass
+class GANStepResult:
+    """Scalars of one training step (python floats, for logging)."""
+
+    loss: float  # generator total loss (focal + adversarial_weight · adversarial)
+    focal: float
+    adversarial: float = 0.0  # generator term -mean C(fake)
+    critic: float = 0.0  # last critic loss mean C(fake) - mean C(real)
+    wasserstein: float = 0.0  # -critic: the critic's estimate of the Wasserstein distance
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(self.__dict__)
+
+
+def focal_step(generator: nn.Module, optimizer: torch.optim.Optimizer, net_input: torch.Tensor,
+               target: torch.Tensor, *, valid: torch.Tensor | None = None, alpha: float = 1.0,
+               gamma: float = 2.0) -> GANStepResult:
+    """One generator step on the focal loss only (RPD-Net without the GAN).
+
+    Args:
+        net_input: ``(B, 4, R, E, A)`` from :func:`prepare_input`. target/valid: ``(B, R, E, A)``.
+    """
+    generator.train()
+    logits = generator(net_input)
+    loss = focal_loss(logits, target, alpha=alpha, gamma=gamma, valid=valid)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    value = float(loss.detach())
+    return GANStepResult(loss=value, focal=value)
+
+
+def gan_step(generator: nn.Module, critic: nn.Module, generator_optimizer: torch.optim.Optimizer,
+             critic_optimizer: torch.optim.Optimizer, net_input: torch.Tensor, radar_map: torch.Tensor,
+             target: torch.Tensor, *, valid: torch.Tensor | None = None, critic_steps: int = 5,
+             weight_clip: float = 0.01, adversarial_weight: float = 1.0, binarise_threshold: float = 0.5,
+             alpha: float = 1.0, gamma: float = 2.0) -> GANStepResult:
+    """One RPD-Net adversarial step: ``critic_steps`` critic updates, then one generator update.
+
+    Critic (WGAN): minimise ``mean C(map · mask_fake) - mean C(map · mask_gt)``, weights clipped to
+    ``±weight_clip`` after each update. Generator: minimise
+    ``focal(logits, gt) + adversarial_weight · (-mean C(map · binarise(sigmoid(logits))))``; the
+    straight-through binariser carries the critic's gradient to the generator.
+
+    Args:
+        net_input: ``(B, 4, R, E, A)``; radar_map: ``(B, 1, R, E, A)`` (both from :func:`prepare_input`).
+        target: ``(B, R, E, A)`` 0/1 GT. valid: optional ``(B, R, E, A)`` bool; where given, both
+            the focal loss and the critic's inputs ignore cells outside it (so the critic cannot tell
+            real from fake by the unobserved cells the GT leaves empty).
+    """
+    if critic_steps < 1:
+        raise ValueError(f"critic_steps must be >= 1, got {critic_steps}")
+    generator.train()
+    critic.train()
+    keep = None if valid is None else valid.to(radar_map.dtype).unsqueeze(1)  # (B, 1, R, E, A)
+    real = radar_map * target.to(radar_map.dtype).unsqueeze(1)
+    if keep is not None:
+        real = real * keep
+
+    logits = generator(net_input)  # (B, R, E, A); one forward serves critic and generator steps
+    probability = torch.sigmoid(logits)
+    fake_mask = binarise_straight_through(probability, threshold=binarise_threshold).unsqueeze(1)
+    fake = radar_map * fake_mask
+    if keep is not None:
+        fake = fake * keep
+
+    # ---- critic: the generator is fixed during these steps, so its detached output is reused
+    critic.requires_grad_(True)
+    fake_detached = fake.detach()
+    critic_loss = torch.zeros(())
+    for _ in range(critic_steps):
+        critic_loss = critic(fake_detached).mean() - critic(real).mean()
+        critic_optimizer.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        critic_optimizer.step()
+        clip_weights_(critic, limit=weight_clip)  # adaptation 7: after every step
+
+    # ---- generator: focal + adversarial; the critic's parameters get no gradient here
+    critic.requires_grad_(False)
+    try:
+        adversarial = -critic(fake).mean()
+        focal = focal_loss(logits, target, alpha=alpha, gamma=gamma, valid=valid)
+        loss = focal + adversarial_weight * adversarial
+        generator_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        generator_optimizer.step()
+    finally:
+        critic.requires_grad_(True)
+    critic_value = float(critic_loss.detach())
+    return GANStepResult(loss=float(loss.detach()), focal=float(focal.detach()),
+                         adversarial=float(adversarial.detach()), critic=critic_value,
+                         wasserstein=-critic_value)

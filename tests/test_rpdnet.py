@@ -1,0 +1,296 @@
+"""Tests of the RPD-Net baseline (models/rpdnet.py): kernels, networks, training steps."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from denserradar.models.rpdnet import (
+    RPDNetCritic,
+    RPDNetGenerator,
+    binarise_straight_through,
+    clip_weights_,
+    coord_channels,
+    focal_loss,
+    focal_step,
+    gan_step,
+    minmax_normalise,
+    prepare_input,
+)
+
+torch.set_num_threads(1)
+
+
+# ------------------------------------------------------------------ naive references
+
+
+def naive_focal(logits: np.ndarray, target: np.ndarray, alpha: float, gamma: float, valid=None) -> float:
+    """Element-by-element focal loss with plain math (reference)."""
+    total, count = 0.0, 0
+    for i, (z, y) in enumerate(zip(logits.ravel(), target.ravel())):
+        if valid is not None and not valid.ravel()[i]:
+            continue
+        p = 1.0 / (1.0 + math.exp(-z))
+        p_t = p if y == 1 else 1.0 - p
+        total += -alpha * (1.0 - p_t) ** gamma * math.log(p_t)
+        count += 1
+    return total / max(count, 1)
+
+
+def naive_minmax(x: np.ndarray) -> np.ndarray:
+    out = np.empty_like(x)
+    for b in range(x.shape[0]):
+        lo, hi = x[b].min(), x[b].max()
+        out[b] = (x[b] - lo) / (hi - lo) if hi > lo else 0.0
+    return out
+
+
+def tiny_scene(shape=(12, 6, 10), batch=2, seed=0):
+    """Radar maps with bright blobs where the GT is occupied, on noise (a learnable toy problem)."""
+    g = torch.Generator().manual_seed(seed)
+    target = (torch.rand((batch, *shape), generator=g) < 0.05).float()
+    log_power = torch.randn((batch, *shape), generator=g) + 6.0 * target
+    return log_power, target
+
+
+# ------------------------------------------------------------------ input preparation
+
+
+def test_minmax_hand_case_and_constant_frame():
+    x = torch.tensor([[2.0, 4.0, 6.0], [5.0, 5.0, 5.0]]).view(2, 3, 1, 1)
+    out = minmax_normalise(x).view(2, 3)
+    assert torch.allclose(out[0], torch.tensor([0.0, 0.5, 1.0]))
+    assert torch.equal(out[1], torch.zeros(3))
+
+
+def test_minmax_matches_naive_and_is_affine_invariant():
+    x = torch.randn(3, 4, 5, 6, dtype=torch.float64) * 10
+    out = minmax_normalise(x)
+    np.testing.assert_allclose(out.numpy(), naive_minmax(x.numpy()), rtol=0, atol=1e-12)
+    # analytic property: per-frame min-max is invariant to a positive affine change of units
+    np.testing.assert_allclose(minmax_normalise(3.0 * x - 7.0).numpy(), out.numpy(), atol=1e-12)
+    flat = out.flatten(1)
+    assert torch.allclose(flat.min(1).values, torch.zeros(3, dtype=flat.dtype))
+    assert torch.allclose(flat.max(1).values, torch.ones(3, dtype=flat.dtype))
+
+
+def test_coord_channels_hand_case():
+    c = coord_channels((3, 1, 2))
+    assert c.shape == (3, 3, 1, 2)
+    assert torch.allclose(c[0, :, 0, 0], torch.tensor([-1.0, 0.0, 1.0]))  # range index
+    assert torch.equal(c[1], torch.zeros(3, 1, 2))  # length-1 axis -> 0
+    assert torch.allclose(c[2, 0, 0], torch.tensor([-1.0, 1.0]))  # azimuth index
+    with pytest.raises(ValueError):
+        coord_channels((3, 0, 2))
+
+
+def test_prepare_input_layout():
+    x = torch.randn(2, 5, 3, 4)
+    net_input, radar_map = prepare_input(x)
+    assert net_input.shape == (2, 4, 5, 3, 4) and radar_map.shape == (2, 1, 5, 3, 4)
+    assert torch.equal(net_input[:, :1], radar_map)
+    assert torch.equal(net_input[0, 1:], net_input[1, 1:])  # same coordinates for every frame
+    with pytest.raises(ValueError, match="B, R, E, A"):
+        prepare_input(torch.randn(5, 3, 4))
+
+
+# ------------------------------------------------------------------ focal loss
+
+
+def test_focal_hand_case():
+    # logit 0 -> p = 0.5 -> p_t = 0.5 -> FL = 1 * 0.25 * ln 2 for either label
+    logits = torch.zeros(1, 1, 1, 2)
+    target = torch.tensor([1.0, 0.0]).view(1, 1, 1, 2)
+    assert focal_loss(logits, target).item() == pytest.approx(0.25 * math.log(2.0), rel=1e-6)
+    # confident correct cell: logit 4, y=1: p_t = sigmoid(4); FL = (1-p_t)^2 * -ln p_t
+    p_t = 1.0 / (1.0 + math.exp(-4.0))
+    expected = (1 - p_t) ** 2 * -math.log(p_t)
+    assert focal_loss(torch.full((1, 1, 1, 1), 4.0), torch.ones(1, 1, 1, 1)).item() == pytest.approx(expected, rel=1e-5)
+
+
+@pytest.mark.parametrize("alpha,gamma", [(1.0, 2.0), (0.25, 0.0), (2.0, 1.5)])
+def test_focal_matches_naive(alpha, gamma):
+    g = torch.Generator().manual_seed(1)
+    logits = torch.randn(2, 3, 4, 5, generator=g, dtype=torch.float64) * 3
+    target = (torch.rand(2, 3, 4, 5, generator=g) < 0.3).double()
+    valid = torch.rand(2, 3, 4, 5, generator=g) < 0.7
+    got = focal_loss(logits, target, alpha=alpha, gamma=gamma).item()
+    assert got == pytest.approx(naive_focal(logits.numpy(), target.numpy(), alpha, gamma), rel=1e-9)
+    got_valid = focal_loss(logits, target, alpha=alpha, gamma=gamma, valid=valid).item()
+    ref_valid = naive_focal(logits.numpy(), target.numpy(), alpha, gamma, valid.numpy())
+    assert got_valid == pytest.approx(ref_valid, rel=1e-9)
+
+
+def test_focal_properties():
+    g = torch.Generator().manual_seed(2)
+    logits = torch.randn(4, 8, 8, 8, generator=g) * 4
+    target = (torch.rand(4, 8, 8, 8, generator=g) < 0.1).float()
+    bce = torch.nn.functional.binary_cross_entropy_with_logits(logits, target)
+    # gamma = 0, alpha = 1 is plain BCE; gamma > 0 only down-weights, so FL < BCE
+    assert focal_loss(logits, target, gamma=0.0).item() == pytest.approx(bce.item(), rel=1e-6)
+    assert focal_loss(logits, target).item() < bce.item()
+    # the focusing: easy cells (p_t ~ 1) contribute ~(1-p_t)^2 less than hard ones
+    easy = focal_loss(torch.full((1, 1, 1, 1), 6.0), torch.ones(1, 1, 1, 1)).item()
+    hard = focal_loss(torch.full((1, 1, 1, 1), -6.0), torch.ones(1, 1, 1, 1)).item()
+    assert hard / easy > 1e5
+    # no valid cell -> 0, not NaN
+    assert focal_loss(logits, target, valid=torch.zeros_like(target, dtype=torch.bool)).item() == 0.0
+    with pytest.raises(ValueError):
+        focal_loss(logits, target[:1])
+    with pytest.raises(ValueError):
+        focal_loss(logits, target, alpha=0.0)
+
+
+# ------------------------------------------------------------------ binariser and clipping
+
+
+def test_binariser_forward_and_straight_through_gradient():
+    p = torch.tensor([0.1, 0.5, 0.51, 0.9], requires_grad=True)
+    out = binarise_straight_through(p)
+    assert torch.equal(out.detach(), torch.tensor([0.0, 0.0, 1.0, 1.0]))
+    weights = torch.tensor([1.0, -2.0, 3.0, 0.5])
+    (out * weights).sum().backward()
+    assert torch.equal(p.grad, weights)  # identity gradient
+    # the plain threshold it replaces has no gradient at all
+    q = torch.tensor([0.1, 0.9], requires_grad=True)
+    assert not (q > 0.5).float().requires_grad
+    with pytest.raises(ValueError):
+        binarise_straight_through(p, threshold=1.0)
+
+
+def test_clip_weights_bounds_every_parameter():
+    critic = RPDNetCritic()
+    assert max(p.abs().max().item() for p in critic.parameters()) > 0.01  # init is larger
+    clip_weights_(critic, limit=0.01)
+    assert all(p.abs().max().item() <= 0.01 for p in critic.parameters())
+    with pytest.raises(ValueError):
+        clip_weights_(critic, limit=0.0)
+
+
+# ------------------------------------------------------------------ networks
+
+
+@pytest.mark.parametrize("shape", [(16, 8, 12), (13, 5, 7), (9, 1, 3), (2, 2, 2)])
+def test_generator_and_critic_shapes(shape):
+    torch.manual_seed(0)
+    gen = RPDNetGenerator(base_width=4, levels=3)
+    critic = RPDNetCritic(widths=(4, 8, 8))
+    net_input, radar_map = prepare_input(torch.randn(2, *shape))
+    assert gen(net_input).shape == (2, *shape)
+    assert critic(radar_map).shape == (2,)
+
+
+def test_generator_prior_probability_initialisation():
+    gen = RPDNetGenerator(base_width=4, levels=2, prior_probability=0.02)
+    # a zero feature map gives exactly the prior through the head
+    assert torch.sigmoid(gen.head(torch.zeros(1, 4, 1, 1, 1))).item() == pytest.approx(0.02, rel=1e-5)
+    with pytest.raises(ValueError, match="prior_probability"):
+        RPDNetGenerator(prior_probability=1.0)
+
+
+def test_generator_eval_single_cell_and_levels():
+    gen = RPDNetGenerator(base_width=4, levels=4).eval()
+    net_input, _ = prepare_input(torch.randn(1, 1, 1, 1))
+    assert gen(net_input).shape == (1, 1, 1, 1)
+    assert gen.widths == [4, 8, 16, 32]
+    with pytest.raises(ValueError):
+        RPDNetGenerator(levels=0)
+    with pytest.raises(ValueError, match="B, C, R, E, A"):
+        gen(torch.randn(1, 4, 3, 3))
+
+
+# ------------------------------------------------------------------ training steps
+
+
+def _setup(seed=0, width=4):
+    torch.manual_seed(seed)
+    gen = RPDNetGenerator(base_width=width, levels=3)
+    critic = RPDNetCritic(widths=(4, 8, 8))
+    clip_weights_(critic, limit=0.01)
+    g_opt = torch.optim.RMSprop(gen.parameters(), lr=5e-4)
+    c_opt = torch.optim.RMSprop(critic.parameters(), lr=5e-4)
+    return gen, critic, g_opt, c_opt
+
+
+def test_critic_weights_stay_clipped_after_gan_step():
+    gen, critic, g_opt, c_opt = _setup()
+    log_power, target = tiny_scene()
+    net_input, radar_map = prepare_input(log_power)
+    before = [p.detach().clone() for p in critic.parameters()]
+    for _ in range(2):
+        gan_step(gen, critic, g_opt, c_opt, net_input, radar_map, target, critic_steps=3, weight_clip=0.01)
+    assert all(p.abs().max().item() <= 0.01 + 1e-9 for p in critic.parameters())
+    assert any(not torch.equal(b, p) for b, p in zip(before, critic.parameters()))  # it did train
+    assert all(p.requires_grad for p in critic.parameters())  # restored after the generator step
+
+
+def test_adversarial_term_reaches_generator_through_binariser():
+    gen, critic, _, _ = _setup()
+    log_power, _ = tiny_scene()
+    net_input, radar_map = prepare_input(log_power)
+    gen.train()
+    prob = torch.sigmoid(gen(net_input))
+    # threshold at the median so about half the cells are kept and the masked map is not all 0
+    threshold = prob.median().item()
+    assert (prob > threshold).any() and (prob <= threshold).any()
+    adversarial = -critic(radar_map * binarise_straight_through(prob, threshold=threshold).unsqueeze(1)).mean()
+    adversarial.backward()
+    grads = [p.grad for p in gen.parameters()]
+    assert all(g is not None for g in grads)
+    assert sum(g.abs().sum().item() for g in grads) > 0.0
+    # contrast: a hard threshold cuts the graph, so no gradient could reach the generator
+    hard = radar_map * (prob > threshold).float().unsqueeze(1)
+    assert not critic(hard).requires_grad or all(
+        g is None for g in torch.autograd.grad(-critic(hard).mean(), list(gen.parameters()), allow_unused=True))
+
+
+def test_tiny_overfit_focal_loss_falls():
+    torch.manual_seed(0)
+    gen = RPDNetGenerator(base_width=4, levels=3)
+    opt = torch.optim.Adam(gen.parameters(), lr=1e-2)
+    log_power, target = tiny_scene(shape=(12, 6, 10), batch=2)
+    net_input, _ = prepare_input(log_power)
+    losses = [focal_step(gen, opt, net_input, target).focal for _ in range(60)]
+    assert losses[-1] < 0.1 * losses[0], losses[::6]
+    gen.eval()
+    with torch.no_grad():
+        pred = torch.sigmoid(gen(net_input)) > 0.5
+    recall = (pred & target.bool()).sum() / target.sum()
+    assert recall > 0.8
+
+
+@pytest.mark.parametrize("use_gan", [False, True])
+def test_gan_on_and_off_both_train(use_gan):
+    gen, critic, g_opt, c_opt = _setup(seed=1)
+    if not use_gan:
+        g_opt = torch.optim.Adam(gen.parameters(), lr=5e-3, betas=(0.9, 0.99))
+    else:
+        g_opt = torch.optim.RMSprop(gen.parameters(), lr=5e-3)
+    log_power, target = tiny_scene(batch=2, seed=3)
+    valid = torch.ones_like(target, dtype=torch.bool)
+    valid[:, -2:] = False  # far cells unobserved
+    net_input, radar_map = prepare_input(log_power)
+    results = []
+    critic_before = [p.detach().clone() for p in critic.parameters()]
+    for _ in range(10):
+        if use_gan:
+            r = gan_step(gen, critic, g_opt, c_opt, net_input, radar_map, target, valid=valid, critic_steps=2)
+            assert r.loss == pytest.approx(r.focal + r.adversarial, rel=1e-5, abs=1e-9)
+        else:
+            r = focal_step(gen, g_opt, net_input, target, valid=valid)
+        assert all(math.isfinite(v) for v in r.as_dict().values())
+        results.append(r)
+    assert results[-1].focal < 0.85 * results[0].focal
+    critic_moved = any(not torch.equal(b, p) for b, p in zip(critic_before, critic.parameters()))
+    assert critic_moved == use_gan  # the critic trains only in adversarial mode
+
+
+def test_gan_step_rejects_bad_critic_steps():
+    gen, critic, g_opt, c_opt = _setup()
+    log_power, target = tiny_scene()
+    net_input, radar_map = prepare_input(log_power)
+    with pytest.raises(ValueError, match="critic_steps"):
+        gan_step(gen, critic, g_opt, c_opt, net_input, radar_map, target, critic_steps=0)
