@@ -1,11 +1,67 @@
-"""Training configuration (owned by the train package)."""
+"""Training, data-pipeline and detection configuration (owned by the train package)."""
 
 from __future__ import annotations
 
+from typing import Literal
+
+from pydantic import field_validator
+
 from denserradar.config import StrictModel
+
+
+class DataConfig(StrictModel):
+    """Which frames, how they are cropped, cached and split."""
+
+    elevation_rows: tuple[int, int] | None = None  # stored rows e0:e1 kept (K-Radar official code: 20 of 37)
+    split: Literal["blocks", "sequence", "paper"] = "blocks"  # blocks/sequence = honest, paper = random 80/20
+    val_fraction: float = 0.2
+    block_frames: int = 20  # "blocks": contiguous blocks of this many frames go wholly to train or val
+    gap_frames: int = 2  # "blocks": frames dropped on each side of a train/val boundary
+    paper_sequences: int = 5  # "paper": frames of the first N sequences only
+    split_seed: int = 0
+    sequences: list[str] | None = None  # restrict to these sequence names
+    stats_frames: int = 64  # train frames (evenly spaced) used for the normalisation statistics
+    num_workers: int = 0  # DataLoader workers
+
+    @field_validator("val_fraction")
+    @classmethod
+    def _frac(cls, v: float) -> float:
+        if not 0.0 < v < 1.0:
+            raise ValueError("val_fraction must be in (0, 1)")
+        return v
+
+
+class DetectConfig(StrictModel):
+    min_score: float = 0.01  # candidates: probability above this (evaluate picks budgets later)
+    max_points: int | None = None  # per frame; None = 2 x the largest scaled K-Radar budget
+    batch_size: int = 2
 
 
 class TrainConfig(StrictModel):
     steps: int = 200
     batch_size: int = 4
     lr: float = 1e-3
+    weight_decay: float = 0.01
+    betas: tuple[float, float] = (0.9, 0.999)
+    schedule: Literal["cosine", "constant"] = "cosine"
+    warmup_steps: int = 10
+    min_lr_ratio: float = 0.05  # cosine floor as a fraction of lr
+    grad_clip_norm: float | None = 1.0
+    amp: Literal["auto", "bf16", "off"] = "auto"  # auto = bf16 on GPU and on CPUs with native bf16
+    channels_last: bool = True  # channels_last_3d memory format
+    seed: int = 0
+    log_every: int = 10
+    val_every: int = 100  # steps between validations (0 = only at the end)
+    val_max_frames: int | None = 32
+    val_budget: int = 10000  # K-Radar points/frame, scaled to the grid, for validation RPCD/RPCA
+    checkpoint_every: int = 100
+    tensorboard: bool = True
+    data: DataConfig = DataConfig()
+    detect: DetectConfig = DetectConfig()
+
+    @field_validator("steps", "batch_size")
+    @classmethod
+    def _positive(cls, v: int) -> int:
+        if v < 1:
+            raise ValueError("must be >= 1")
+        return v

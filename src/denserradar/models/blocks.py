@@ -1,0 +1,161 @@
+"""Building blocks of the DenserRadar 3D U-Net.
+
+All tensors are ``(B, C, R, E, A)`` (batch, channels, range, elevation, azimuth). Down-sampling uses
+``ceil_mode`` max-pooling so no edge cell is dropped on odd sizes; up-sampling doubles and then crops to
+the skip's size (:func:`crop_to`), so any spatial size >= 1 works.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+def crop_to(x: torch.Tensor, size: tuple[int, ...] | torch.Size) -> torch.Tensor:
+    """Crop the trailing 3 spatial axes of ``x`` (B, C, R, E, A) to ``size`` (R', E', A'), keeping the
+    origin (cell ``i`` of the result is cell ``i`` of ``x``). Raises if ``x`` is smaller than ``size``."""
+    r, e, a = (int(s) for s in size)
+    if x.shape[-3] < r or x.shape[-2] < e or x.shape[-1] < a:
+        raise ValueError(f"cannot crop {tuple(x.shape[-3:])} to the larger {(r, e, a)}")
+    return x[..., :r, :e, :a]
+
+
+def pool2(x: torch.Tensor) -> torch.Tensor:
+    """Max-pool by 2 on R, E, A with ceil_mode: (B, C, R, E, A) -> (B, C, ⌈R/2⌉, ⌈E/2⌉, ⌈A/2⌉).
+
+    Axes of size 1 are padded (with -inf, which ceil-mode pooling ignores) so a kernel of 2 fits."""
+    pad = [0 if n > 1 else 1 for n in x.shape[-3:]]
+    if any(pad):
+        x = F.pad(x, (0, pad[2], 0, pad[1], 0, pad[0]), value=float("-inf"))
+    return F.max_pool3d(x, kernel_size=2, stride=2, ceil_mode=True)
+
+
+def _norm(kind: str, channels: int) -> nn.Module:
+    if kind == "none":
+        return nn.Identity()
+    if kind == "batch":
+        return nn.BatchNorm3d(channels)
+    if kind == "group":
+        return nn.GroupNorm(min(8, channels), channels)
+    raise ValueError(f"unknown norm {kind!r}; choose none, batch or group")
+
+
+class ConvBlock(nn.Module):
+    """Two ``kernel_size`` convolutions (same padding), each + norm + dropout + ReLU. Keeps R, E, A."""
+
+    def __init__(self, in_channels: int, out_channels: int, *, kernel_size=(5, 3, 3), norm: str = "none",
+                 dropout: float = 0.0):
+        super().__init__()
+        pad = tuple(k // 2 for k in kernel_size)
+        layers: list[nn.Module] = []
+        for cin in (in_channels, out_channels):
+            layers += [nn.Conv3d(cin, out_channels, kernel_size, padding=pad, bias=norm == "none"),
+                       _norm(norm, out_channels)]
+            if dropout > 0:
+                layers.append(nn.Dropout3d(dropout))
+            layers.append(nn.ReLU(inplace=True))
+        self.body = nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x)
+
+
+class AttentionGate(nn.Module):
+    """Additive attention gate (Attention-U-Net style, as in the official DenserRadar code).
+
+    Gates the decoder feature ``g`` (B, Cg, R, E, A) by a 1-channel sigmoid computed from 1×1×1
+    projections of ``g`` and of the encoder skip ``x`` (B, Cx, R', E', A') max-pooled to ``g``'s size:
+    ``g · σ(ψ(ReLU(W_g g + W_x pool(x))))``. Memory is linear in the number of voxels.
+    """
+
+    def __init__(self, gate_channels: int, skip_channels: int, inner_channels: int):
+        super().__init__()
+        self.w_g = nn.Conv3d(gate_channels, inner_channels, 1)
+        self.w_x = nn.Conv3d(skip_channels, inner_channels, 1)
+        self.psi = nn.Conv3d(inner_channels, 1, 1)
+
+    def coefficients(self, g: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """(B, 1, R, E, A) gate values in (0, 1)."""
+        x = crop_to(pool2(x), g.shape[-3:])
+        return torch.sigmoid(self.psi(F.relu(self.w_g(g) + self.w_x(x))))
+
+    def forward(self, g: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        return g * self.coefficients(g, x)
+
+
+class RingCrossAttention(nn.Module):
+    """True multi-head cross-attention within range rings, via ``scaled_dot_product_attention``.
+
+    Queries are the decoder feature ``g`` (B, Cg, R, E, A); keys and values are the encoder skip ``x``
+    max-pooled to ``g``'s size. Each range bin is one attention set of E·A tokens (an angular "ring"
+    at one distance), so cost is R·(E·A)² per head instead of (R·E·A)². The result is added to ``g``
+    through a zero-initialised output projection (the block starts as the identity).
+    """
+
+    def __init__(self, gate_channels: int, skip_channels: int, *, heads: int = 4):
+        super().__init__()
+        if gate_channels % heads:
+            raise ValueError(f"gate_channels {gate_channels} not divisible by heads {heads}")
+        self.heads = heads
+        self.q = nn.Conv3d(gate_channels, gate_channels, 1)
+        self.kv = nn.Conv3d(skip_channels, 2 * gate_channels, 1)
+        self.out = nn.Conv3d(gate_channels, gate_channels, 1)
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
+
+    def forward(self, g: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        b, c, r, e, a = g.shape
+        h, dh = self.heads, c // self.heads
+        x = crop_to(pool2(x), (r, e, a))
+
+        def tokens(t: torch.Tensor) -> torch.Tensor:  # (B, C, R, E, A) -> (B·R, heads, E·A, dh)
+            return t.reshape(b, h, dh, r, e * a).permute(0, 3, 1, 4, 2).reshape(b * r, h, e * a, dh)
+
+        q = tokens(self.q(g))
+        k, v = (tokens(t) for t in self.kv(x).chunk(2, dim=1))
+        o = F.scaled_dot_product_attention(q, k, v)  # (B·R, heads, E·A, dh)
+        o = o.reshape(b, r, h, e * a, dh).permute(0, 2, 4, 1, 3).reshape(b, c, r, e, a)
+        return g + self.out(o.contiguous(memory_format=torch.channels_last_3d)
+                            if g.is_contiguous(memory_format=torch.channels_last_3d) else o)
+
+
+class UpBlock(nn.Module):
+    """Decoder stage: (optional) attention on ``g``, ×2 transposed conv, crop to the skip, concatenate,
+    :class:`ConvBlock`. (B, Cin, R, E, A) + skip (B, Cout, R', E', A') -> (B, Cout, R', E', A')."""
+
+    def __init__(self, in_channels: int, out_channels: int, *, attention: str = "gate", heads: int = 4,
+                 kernel_size=(5, 3, 3), norm: str = "none", dropout: float = 0.0):
+        super().__init__()
+        if attention == "gate":
+            self.attention: nn.Module | None = AttentionGate(in_channels, out_channels,
+                                                             max(1, out_channels // 2))
+        elif attention == "sdpa":
+            self.attention = RingCrossAttention(in_channels, out_channels, heads=heads)
+        elif attention == "none":
+            self.attention = None
+        else:
+            raise ValueError(f"unknown attention {attention!r}; choose gate, sdpa or none")
+        self.up = nn.ConvTranspose3d(in_channels, out_channels, kernel_size=2, stride=2)
+        self.conv = ConvBlock(2 * out_channels, out_channels, kernel_size=kernel_size, norm=norm, dropout=dropout)
+
+    def forward(self, g: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
+        if self.attention is not None:
+            g = self.attention(g, skip)
+        up = crop_to(self.up(g), skip.shape[-3:])
+        return self.conv(torch.cat([skip, up], dim=1))
+
+
+class OutputHead(nn.Module):
+    """×``factor`` transposed conv, ReLU, 1×1×1 conv to one logit channel: (B, C, R, E, A) ->
+    (B, 1, f·R, f·E, f·A) occupancy logits (sigmoid gives the probability)."""
+
+    def __init__(self, in_channels: int, *, factor: int = 2):
+        super().__init__()
+        mid = max(1, in_channels // 2)
+        self.up = (nn.ConvTranspose3d(in_channels, mid, kernel_size=factor, stride=factor) if factor > 1
+                   else nn.Conv3d(in_channels, mid, 1))
+        self.out = nn.Conv3d(mid, 1, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.out(F.relu(self.up(x)))

@@ -1,0 +1,174 @@
+"""The DenserRadar network (paper Section III-C) and its training task.
+
+Architecture (widths ``w0..w3``; paper scale 64-128-256-512)::
+
+    input (B, D, R, E, A)  [+ 3 CoordConv channels]
+    stem   1×1×1 conv -> w0                                  level 0: R, E, A
+    down1  maxpool 2, 2 × conv(5,3,3) -> w1                  level 1: ⌈R/2⌉ ...
+    down2  maxpool 2, 2 × conv(5,3,3) -> w2                  level 2
+    down3  maxpool 2, 2 × conv(5,3,3) -> w3                  level 3
+    up3    attention(dec3, enc2), deconv ×2, cat enc2, 2 × conv -> w2   head2 -> (⌈2R/4⌉ ...)
+    up2    attention(dec2, enc1), deconv ×2, cat enc1, 2 × conv -> w1   head1 -> (R, E, A)
+    up1    attention(dec1, enc0), deconv ×2, cat enc0, 2 × conv -> w0   head0 -> (2R, 2E, 2A)
+
+Each head is a ×2 transposed convolution + 1×1×1 channel compression to one logit (sigmoid -> occupancy
+probability); head0 is the output on the GT grid, heads 1–2 are deep supervision. Down-sampling uses
+ceil-mode pooling and up-sampling crops, so odd sizes (K-Radar's 107 azimuth bins) need no padding.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.utils.checkpoint import checkpoint
+
+from denserradar.models.blocks import ConvBlock, OutputHead, UpBlock, crop_to, pool2
+from denserradar.models.losses import focal_last_loss, hybrid_loss
+from denserradar.train.task import Task
+
+
+def coord_channels(x: torch.Tensor) -> torch.Tensor:
+    """(B, C, R, E, A) -> (B, 3, R, E, A): range, elevation, azimuth index coordinates in [-1, 1]."""
+    b, _, r, e, a = x.shape
+
+    def axis(n: int, shape: tuple[int, ...]) -> torch.Tensor:
+        return torch.linspace(-1.0, 1.0, n, device=x.device, dtype=x.dtype).view(shape)
+
+    grids = torch.broadcast_tensors(axis(r, (1, 1, r, 1, 1)), axis(e, (1, 1, 1, e, 1)), axis(a, (1, 1, 1, 1, a)))
+    return torch.cat(grids, dim=1).expand(b, 3, r, e, a)
+
+
+class DenserRadarNet(nn.Module):
+    """DenserRadar 3D U-Net.
+
+    Args:
+        in_channels: D, Doppler bins of the input.
+        widths: channels (stem, down1, down2, down3).
+        kernel_size: (R, E, A) kernel of the backbone convolutions.
+        attention: ``"gate"`` (additive attention gate), ``"sdpa"`` (range-ring cross-attention) or
+            ``"none"`` (ablation B).
+        coord_conv: append 3 coordinate channels to the input.
+        deep_supervision: also return the two coarser heads' logits.
+        output_factor: up-sampling of the output heads (2 = the GT grid).
+
+    ``forward(x)`` with ``x`` (B, D, R, E, A) returns a list of logits, finest first:
+    ``[(B, 1, fR, fE, fA), (B, 1, ⌈fR/2⌉, ⌈fE/2⌉, ⌈fA/2⌉), (B, 1, ⌈fR/4⌉, ...)]`` (one entry without
+    deep supervision).
+    """
+
+    def __init__(self, in_channels: int, *, widths=(16, 32, 64, 128), kernel_size=(5, 3, 3),
+                 attention: str = "gate", attention_heads: int = 4, coord_conv: bool = True,
+                 deep_supervision: bool = True, norm: str = "none", dropout: float = 0.0,
+                 output_factor: int = 2, grad_checkpointing: bool = False):
+        super().__init__()
+        if len(widths) != 4:
+            raise ValueError(f"widths must have 4 entries, got {list(widths)}")
+        if output_factor < 1:
+            raise ValueError(f"output_factor must be >= 1, got {output_factor}")
+        w0, w1, w2, w3 = widths
+        self.in_channels = in_channels
+        self.coord_conv = coord_conv
+        self.deep_supervision = deep_supervision
+        self.output_factor = output_factor
+        self.grad_checkpointing = grad_checkpointing
+        conv = dict(kernel_size=tuple(kernel_size), norm=norm, dropout=dropout)
+        self.stem = nn.Sequential(nn.Conv3d(in_channels + 3 * coord_conv, w0, 1), nn.ReLU(inplace=True))
+        self.down1 = ConvBlock(w0, w1, **conv)
+        self.down2 = ConvBlock(w1, w2, **conv)
+        self.down3 = ConvBlock(w2, w3, **conv)
+        up = dict(attention=attention, heads=attention_heads, **conv)
+        self.up3 = UpBlock(w3, w2, **up)
+        self.up2 = UpBlock(w2, w1, **up)
+        self.up1 = UpBlock(w1, w0, **up)
+        self.head0 = OutputHead(w0, factor=output_factor)
+        if deep_supervision:
+            self.head1 = OutputHead(w1, factor=output_factor)
+            self.head2 = OutputHead(w2, factor=output_factor)
+
+    def _run(self, block: nn.Module, *args: torch.Tensor) -> torch.Tensor:
+        if self.grad_checkpointing and self.training and torch.is_grad_enabled():
+            return checkpoint(block, *args, use_reentrant=False)
+        return block(*args)
+
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        if x.dim() != 5 or x.shape[1] != self.in_channels:
+            raise ValueError(f"expected input (B, {self.in_channels}, R, E, A), got {tuple(x.shape)}")
+        f = self.output_factor
+        size = x.shape[-3:]
+        if self.coord_conv:
+            x = torch.cat([x, coord_channels(x)], dim=1)
+        e0 = self.stem(x)                                   # (B, w0, R, E, A)
+        e1 = self._run(self.down1, pool2(e0))               # (B, w1, ⌈R/2⌉, ...)
+        e2 = self._run(self.down2, pool2(e1))               # (B, w2, ⌈R/4⌉, ...)
+        e3 = self._run(self.down3, pool2(e2))               # (B, w3, ⌈R/8⌉, ...)
+        d2 = self._run(self.up3, e3, e2)                    # (B, w2, ⌈R/4⌉, ...)
+        d1 = self._run(self.up2, d2, e1)                    # (B, w1, ⌈R/2⌉, ...)
+        d0 = self._run(self.up1, d1, e0)                    # (B, w0, R, E, A)
+        out = [self.head0(d0)]                              # (B, 1, fR, fE, fA)
+        if self.deep_supervision:
+            for i, (head, d) in enumerate(((self.head1, d1), (self.head2, d2)), start=1):
+                s = 2 ** i
+                out.append(crop_to(head(d), tuple(-(-f * n // s) for n in size)))
+        return out
+
+
+def build_model(model_config, *, doppler_bins: int) -> DenserRadarNet:
+    """Factory: config section -> keyword arguments. Ablation C (``loss.kind == "focal_last"``) has no
+    deep-supervision heads (they would get no gradient)."""
+    c = model_config
+    return DenserRadarNet(
+        doppler_bins, widths=tuple(c.widths), kernel_size=tuple(c.kernel_size), attention=c.attention,
+        attention_heads=c.attention_heads, coord_conv=c.coord_conv,
+        deep_supervision=c.deep_supervision and c.loss.kind == "hybrid", norm=c.norm, dropout=c.dropout,
+        output_factor=c.output_factor, grad_checkpointing=c.grad_checkpointing)
+
+
+class DenserRadarTask(Task):
+    """DenserRadar: AdamW on the hybrid (or ablation-C focal) loss, probabilities of head 0."""
+
+    name = "denserradar"
+    output_factor = 2
+
+    def __init__(self, model_config, train_config, *, doppler_bins: int, device="cpu"):
+        super().__init__(model_config, train_config, doppler_bins=doppler_bins, device=device)
+        self.output_factor = model_config.output_factor
+        self.model = build_model(model_config, doppler_bins=doppler_bins)
+
+    def modules(self) -> dict[str, nn.Module]:
+        return {"model": self.model}
+
+    def build_optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        t = self.train_config
+        return {"model": torch.optim.AdamW(self.model.parameters(), lr=t.lr, betas=tuple(t.betas),
+                                           weight_decay=t.weight_decay)}
+
+    def loss(self, logits: list[torch.Tensor], batch: dict) -> tuple[torch.Tensor, dict[str, float]]:
+        """The configured loss of ``logits`` against ``batch["target"]`` (masked if configured)."""
+        lc = self.model_config.loss
+        target = batch["target"].to(self.device)
+        mask = batch["mask"].to(self.device) if lc.ignore_unobserved else None
+        if lc.kind == "focal_last":
+            return focal_last_loss(logits, target, mask, alpha=lc.focal_alpha, gamma=lc.focal_gamma)
+        return hybrid_loss(logits, target, mask, focal_weight=lc.focal_weight, alpha=lc.focal_alpha,
+                           gamma=lc.focal_gamma, smooth=lc.dice_smooth, scale_weight=lc.scale_weight)
+
+    def training_step(self, batch: dict, step: int) -> dict[str, float]:
+        x = self.prepare(batch["input"])
+        with self.autocast():
+            logits = self.net()(x)
+        loss, parts = self.loss(logits, batch)
+        grad_norm = self.backward_step(loss, self.optimizers["model"], self.model.parameters())
+        return {"loss": float(loss.detach()), "grad_norm": grad_norm, **parts}
+
+    @torch.no_grad()
+    def validation_step(self, batch: dict) -> dict[str, float]:
+        with self.autocast():
+            logits = self.model(self.prepare(batch["input"]))
+        loss, parts = self.loss(logits, batch)
+        return {"loss": float(loss), **parts}
+
+    @torch.no_grad()
+    def predict(self, batch: dict) -> torch.Tensor:
+        with self.autocast():
+            logits = self.model(self.prepare(batch["input"]))[0]
+        return torch.sigmoid(logits.float())[:, 0]

@@ -1,0 +1,96 @@
+"""DenserRadar's weighted hybrid loss (paper Eq. 6):
+
+    L = Σ_{i=0..S-1} w^i (Dice_i + λ_F · Focal_i),   w = 1/2, λ_F = 700,
+
+over the deep-supervision outputs (i = 0 the finest, on the GT grid). Targets of the coarser outputs are
+the GT max-pooled by 2^i (a coarse voxel is occupied if any fine voxel inside is); so is the observed
+mask. Voxels outside ``mask`` (never observed by the GT) are excluded from both terms.
+
+Shapes: logits ``(B, 1, R_i, E_i, A_i)`` or ``(B, R_i, E_i, A_i)``; target and mask ``(B, R, E, A)`` on
+the finest grid; ``R_i = ⌈R / 2^i⌉`` (ceil-mode pooling, the sizes the model's heads are cropped to).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from denserradar.models.blocks import pool2
+
+
+def focal_loss(logits: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None, *,
+               alpha: float = 0.95, gamma: float = 2.0) -> torch.Tensor:
+    """Mean binary focal loss ``-α_t (1 - p_t)^γ log p_t`` over the voxels in ``mask`` (all if None).
+
+    ``p = σ(logits)``; ``p_t = p`` where target = 1 else ``1 - p``; ``α_t = α`` for positives, ``1 - α``
+    for negatives. Computed from logits (log-sigmoid), so it is finite for any logit.
+    """
+    logits, target = logits.float(), target.float()
+    log_p_t = -F.binary_cross_entropy_with_logits(logits, target, reduction="none")
+    p_t = log_p_t.exp()
+    alpha_t = target * alpha + (1 - target) * (1 - alpha)
+    loss = -alpha_t * (1 - p_t).pow(gamma) * log_p_t
+    if mask is None:
+        return loss.mean()
+    m = mask.to(loss.dtype)
+    return (loss * m).sum() / m.sum().clamp_min(1.0)
+
+
+def dice_loss(probabilities: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None, *,
+              smooth: float = 1.0) -> torch.Tensor:
+    """Soft Dice on probabilities over the whole batch: ``1 - (2 Σ p t + s) / (Σ p + Σ t + s)``,
+    sums over the voxels in ``mask``."""
+    p, t = probabilities.float(), target.float()
+    if mask is not None:
+        m = mask.to(p.dtype)
+        p, t = p * m, t * m
+    inter = (p * t).sum()
+    return 1 - (2 * inter + smooth) / (p.sum() + t.sum() + smooth)
+
+
+def pyramid_targets(target: torch.Tensor, mask: torch.Tensor, levels: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """[(target_i, mask_i)] for i = 0..levels-1: (B, R, E, A) max-pooled by 2^i (ceil mode)."""
+    t = target.float().unsqueeze(1)
+    m = mask.float().unsqueeze(1)
+    out = [(target.float(), mask.bool())]
+    for _ in range(1, levels):
+        t, m = pool2(t), pool2(m)
+        out.append((t[:, 0], m[:, 0] > 0))
+    return out
+
+
+def _squeeze(logits: torch.Tensor) -> torch.Tensor:
+    return logits[:, 0] if logits.dim() == 5 else logits
+
+
+def hybrid_loss(logits: list[torch.Tensor], target: torch.Tensor, mask: torch.Tensor | None = None, *,
+                focal_weight: float = 700.0, alpha: float = 0.95, gamma: float = 2.0, smooth: float = 1.0,
+                scale_weight: float = 0.5) -> tuple[torch.Tensor, dict[str, float]]:
+    """The paper's loss over ``logits`` (finest first). Returns (loss, parts) where parts holds the
+    per-output ``dice_i``, ``focal_i`` (unweighted) as floats for logging."""
+    if mask is None:
+        mask = torch.ones_like(target, dtype=torch.bool)
+    if target.shape != mask.shape:
+        raise ValueError(f"target {tuple(target.shape)} and mask {tuple(mask.shape)} differ")
+    total = torch.zeros((), device=target.device)
+    parts: dict[str, float] = {}
+    for i, (lg, (t, m)) in enumerate(zip(logits, pyramid_targets(target, mask, len(logits)))):
+        lg = _squeeze(lg)
+        if lg.shape != t.shape:
+            raise ValueError(f"output {i} has shape {tuple(lg.shape)}, its target {tuple(t.shape)}")
+        d = dice_loss(torch.sigmoid(lg.float()), t, m, smooth=smooth)
+        f = focal_loss(lg, t, m, alpha=alpha, gamma=gamma)
+        total = total + scale_weight ** i * (d + focal_weight * f)
+        parts[f"dice_{i}"] = float(d.detach())
+        parts[f"focal_{i}"] = float(f.detach())
+    return total, parts
+
+
+def focal_last_loss(logits: list[torch.Tensor], target: torch.Tensor, mask: torch.Tensor | None = None, *,
+                    alpha: float = 0.95, gamma: float = 2.0) -> tuple[torch.Tensor, dict[str, float]]:
+    """Ablation C: plain focal loss on the last (finest) output only."""
+    lg = _squeeze(logits[0])
+    if lg.shape != target.shape:
+        raise ValueError(f"output has shape {tuple(lg.shape)}, the target {tuple(target.shape)}")
+    f = focal_loss(lg, target, mask, alpha=alpha, gamma=gamma)
+    return f, {"focal_0": float(f.detach())}
