@@ -11,6 +11,7 @@ import torch
 from denserradar.models.rpdnet import (
     RPDNetCritic,
     RPDNetGenerator,
+    adversarial_distance,
     binarise_straight_through,
     clip_weights_,
     coord_channels,
@@ -170,6 +171,30 @@ def test_clip_weights_bounds_every_parameter():
         clip_weights_(critic, limit=0.0)
 
 
+def test_adversarial_distance_properties():
+    torch.manual_seed(0)
+    critic = RPDNetCritic(widths=(4, 8))
+    clip_weights_(critic, limit=0.01)
+    real = torch.rand(2, 1, 6, 4, 6)
+    fake = real * (torch.rand(2, 1, 6, 4, 6) > 0.5)
+    for kind in ("paired_abs", "wgan"):
+        assert adversarial_distance(critic, real, real, kind=kind).item() == 0.0  # same input -> 0
+    d_abs = adversarial_distance(critic, real, fake, kind="paired_abs")
+    assert d_abs.item() > 0.0
+    # symmetric vs antisymmetric under swapping real and fake
+    assert adversarial_distance(critic, fake, real, kind="paired_abs").item() == pytest.approx(d_abs.item(), rel=1e-6)
+    d_w = adversarial_distance(critic, real, fake, kind="wgan").item()
+    assert adversarial_distance(critic, fake, real, kind="wgan").item() == pytest.approx(-d_w, rel=1e-5, abs=1e-12)
+    # reference for paired_abs: element-wise loop over the feature maps
+    fr, ff = critic.feature_map(real).detach(), critic.feature_map(fake).detach()
+    ref = sum(abs(a - b) for a, b in zip(fr.ravel().tolist(), ff.ravel().tolist())) / fr.numel()
+    assert d_abs.item() == pytest.approx(ref, rel=1e-5)
+    with pytest.raises(ValueError, match="paired"):
+        adversarial_distance(critic, real, fake[:1])
+    with pytest.raises(ValueError, match="adversarial loss"):
+        adversarial_distance(critic, real, fake, kind="hinge")
+
+
 # ------------------------------------------------------------------ networks
 
 
@@ -215,36 +240,41 @@ def _setup(seed=0, width=4):
     return gen, critic, g_opt, c_opt
 
 
-def test_critic_weights_stay_clipped_after_gan_step():
+@pytest.mark.parametrize("adversarial_loss", ["paired_abs", "wgan"])
+def test_critic_weights_stay_clipped_after_gan_step(adversarial_loss):
     gen, critic, g_opt, c_opt = _setup()
     log_power, target = tiny_scene()
     net_input, radar_map = prepare_input(log_power)
     before = [p.detach().clone() for p in critic.parameters()]
     for _ in range(2):
-        gan_step(gen, critic, g_opt, c_opt, net_input, radar_map, target, critic_steps=3, weight_clip=0.01)
+        gan_step(gen, critic, g_opt, c_opt, net_input, radar_map, target, critic_steps=3, weight_clip=0.01,
+                 adversarial_loss=adversarial_loss)
     assert all(p.abs().max().item() <= 0.01 + 1e-9 for p in critic.parameters())
     assert any(not torch.equal(b, p) for b, p in zip(before, critic.parameters()))  # it did train
     assert all(p.requires_grad for p in critic.parameters())  # restored after the generator step
 
 
-def test_adversarial_term_reaches_generator_through_binariser():
+@pytest.mark.parametrize("adversarial_loss", ["paired_abs", "wgan"])
+def test_adversarial_term_reaches_generator_through_binariser(adversarial_loss):
     gen, critic, _, _ = _setup()
-    log_power, _ = tiny_scene()
+    log_power, target = tiny_scene()
     net_input, radar_map = prepare_input(log_power)
+    real = radar_map * target.unsqueeze(1)
     gen.train()
     prob = torch.sigmoid(gen(net_input))
     # threshold at the median so about half the cells are kept and the masked map is not all 0
     threshold = prob.median().item()
     assert (prob > threshold).any() and (prob <= threshold).any()
-    adversarial = -critic(radar_map * binarise_straight_through(prob, threshold=threshold).unsqueeze(1)).mean()
+    fake = radar_map * binarise_straight_through(prob, threshold=threshold).unsqueeze(1)
+    adversarial = adversarial_distance(critic, real, fake, kind=adversarial_loss)
     adversarial.backward()
     grads = [p.grad for p in gen.parameters()]
     assert all(g is not None for g in grads)
     assert sum(g.abs().sum().item() for g in grads) > 0.0
     # contrast: a hard threshold cuts the graph, so no gradient could reach the generator
     hard = radar_map * (prob > threshold).float().unsqueeze(1)
-    assert not critic(hard).requires_grad or all(
-        g is None for g in torch.autograd.grad(-critic(hard).mean(), list(gen.parameters()), allow_unused=True))
+    d_hard = adversarial_distance(critic, real, hard, kind=adversarial_loss)
+    assert all(g is None for g in torch.autograd.grad(d_hard, list(gen.parameters()), allow_unused=True))
 
 
 def test_tiny_overfit_focal_loss_falls():
@@ -262,8 +292,8 @@ def test_tiny_overfit_focal_loss_falls():
     assert recall > 0.8
 
 
-@pytest.mark.parametrize("use_gan", [False, True])
-def test_gan_on_and_off_both_train(use_gan):
+@pytest.mark.parametrize("use_gan,adversarial_loss", [(False, None), (True, "paired_abs"), (True, "wgan")])
+def test_gan_on_and_off_both_train(use_gan, adversarial_loss):
     gen, critic, g_opt, c_opt = _setup(seed=1)
     if not use_gan:
         g_opt = torch.optim.Adam(gen.parameters(), lr=5e-3, betas=(0.9, 0.99))
@@ -277,7 +307,8 @@ def test_gan_on_and_off_both_train(use_gan):
     critic_before = [p.detach().clone() for p in critic.parameters()]
     for _ in range(10):
         if use_gan:
-            r = gan_step(gen, critic, g_opt, c_opt, net_input, radar_map, target, valid=valid, critic_steps=2)
+            r = gan_step(gen, critic, g_opt, c_opt, net_input, radar_map, target, valid=valid, critic_steps=2,
+                         adversarial_loss=adversarial_loss)
             assert r.loss == pytest.approx(r.focal + r.adversarial, rel=1e-5, abs=1e-9)
         else:
             r = focal_step(gen, g_opt, net_input, target, valid=valid)

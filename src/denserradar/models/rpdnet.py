@@ -31,10 +31,16 @@ Adaptations (each also noted where it is implemented):
    ``ceil_mode`` and skips never pool an axis of length 1; the up path interpolates to the skip's
    exact size (the original pads instead). The critic uses kernel 3 / stride 2 / padding 1 (original:
    kernel 4), which maps any length n ≥ 1 to ceil(n / 2) ≥ 1.
-5. **Critic score** — the original critic ends on a feature map and compares real and fake with a
-   per-element absolute difference. We use the standard WGAN objective on a per-sample score (a 1×1×1
-   convolution to one channel, averaged over space): critic loss ``mean C(fake) - mean C(real)``,
-   generator adversarial term ``-mean C(fake)``.
+5. **Adversarial distance** — two choices (``adversarial_loss``), both with clipping + RMSprop +
+   several critic steps. ``"paired_abs"`` (default) is what RPD-Net's released code does: the critic
+   ends on a feature map, real and fake of the *same* radar map are compared element-wise,
+   ``d = mean |F(map·gt) - F(map·fake)|``; the critic maximises ``d``, the generator minimises it (a
+   conditional, feature-matching flavour of WGAN). ``"wgan"`` is the textbook objective on a
+   per-sample score (a 1×1×1 convolution to one channel averaged over space),
+   ``d = mean C(map·gt) - mean C(map·fake)``. Measured: with every critic parameter clipped to ±0.01
+   (batch-norm ones included, as in WGAN and RPD-Net) and batch-norm normalising the real and fake
+   batches separately, the ``"wgan"`` score difference is ~1e-7 and its gradient ~1000× weaker than
+   ``"paired_abs"``'s; hence the default.
 6. **Binarisation threshold** — the original thresholds the *logits* at 0.5; we threshold the
    *probability* at ``binarise_threshold`` (default 0.5 = logit 0), the meaning the description gives.
 7. **Clipping after each critic step** — the original clamps before each critic step (so weights are
@@ -68,6 +74,8 @@ __all__ = [
     "prepare_input",
     "focal_loss",
     "binarise_straight_through",
+    "ADVERSARIAL_LOSSES",
+    "adversarial_distance",
     "clip_weights_",
     "DoubleConv3d",
     "RPDNetGenerator",
@@ -284,6 +292,8 @@ class RPDNetCritic(nn.Module):
         widths: channels of the strided stages (each halves every axis longer than 1).
 
     ``forward``: ``(B, in_channels, R, E, A) → (B,)`` scores (unbounded; larger = "more real").
+    ``feature_map``: ``(B, in_channels, R, E, A) → (B, widths[-1], r, e, a)``, ``r = ceil(R / 2^n)`` ...
+    (the last LeakyReLU output; what RPD-Net's critic returns).
     """
 
     def __init__(self, *, in_channels: int = 1, widths: tuple[int, ...] = (8, 16, 32)):
@@ -299,7 +309,7 @@ class RPDNetCritic(nn.Module):
                        nn.BatchNorm3d(w), nn.LeakyReLU(0.2, inplace=True)]
             c = w
         self.features = nn.Sequential(*layers)
-        self.score = nn.Conv3d(c, 1, kernel_size=1)  # adaptation 5: a scalar score per sample
+        self.score = nn.Conv3d(c, 1, kernel_size=1)  # adaptation 5 ("wgan"): a scalar score per sample
         self._init_weights()
 
     def _init_weights(self) -> None:
@@ -314,10 +324,41 @@ class RPDNetCritic(nn.Module):
                 nn.init.normal_(m.weight, 1.0, 0.02)
                 nn.init.zeros_(m.bias)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def feature_map(self, x: torch.Tensor) -> torch.Tensor:
         if x.ndim != 5:
             raise ValueError(f"critic input must be (B, C, R, E, A), got shape {tuple(x.shape)}")
-        return self.score(self.features(x)).mean(dim=(1, 2, 3, 4))  # (B,)
+        return self.features(x)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.score(self.feature_map(x)).mean(dim=(1, 2, 3, 4))  # (B,)
+
+
+ADVERSARIAL_LOSSES = ("paired_abs", "wgan")
+
+
+def adversarial_distance(critic: RPDNetCritic, real: torch.Tensor, fake: torch.Tensor, *,
+                         kind: str = "paired_abs") -> torch.Tensor:
+    """The critic's distance between real and fake masked maps (adaptation 5).
+
+    The critic maximises it (its loss is ``-d``); the generator minimises it (its adversarial term is
+    ``d``; for ``"wgan"`` that has the gradient of the usual ``-mean C(fake)``).
+
+    Args:
+        real: ``(B, 1, R, E, A)`` radar map × GT mask. fake: ``(B, 1, R, E, A)`` radar map × binarised
+            prediction, paired with ``real`` sample by sample.
+        kind: ``"paired_abs"``: ``mean |F(real) - F(fake)|`` over the critic's feature map (RPD-Net's
+            code); ``"wgan"``: ``mean C(real) - mean C(fake)`` over per-sample scores.
+
+    Returns:
+        Scalar tensor ``d``.
+    """
+    if real.shape != fake.shape:
+        raise ValueError(f"real {tuple(real.shape)} and fake {tuple(fake.shape)} must be paired (same shape)")
+    if kind == "paired_abs":
+        return (critic.feature_map(real) - critic.feature_map(fake)).abs().mean()
+    if kind == "wgan":
+        return critic(real).mean() - critic(fake).mean()
+    raise ValueError(f"adversarial loss must be one of {ADVERSARIAL_LOSSES}, got {kind!r}")
 
 
 # ---------------------------------------------------------------------------------------------- steps
@@ -329,9 +370,8 @@ class GANStepResult:
 
     loss: float  # generator total loss (focal + adversarial_weight · adversarial)
     focal: float
-    adversarial: float = 0.0  # generator term -mean C(fake)
-    critic: float = 0.0  # last critic loss mean C(fake) - mean C(real)
-    wasserstein: float = 0.0  # -critic: the critic's estimate of the Wasserstein distance
+    adversarial: float = 0.0  # generator's adversarial term d (after the critic steps)
+    critic: float = 0.0  # last critic loss -d (before its last update)
 
     def as_dict(self) -> dict[str, float]:
         return dict(self.__dict__)
@@ -359,13 +399,14 @@ def gan_step(generator: nn.Module, critic: nn.Module, generator_optimizer: torch
              critic_optimizer: torch.optim.Optimizer, net_input: torch.Tensor, radar_map: torch.Tensor,
              target: torch.Tensor, *, valid: torch.Tensor | None = None, critic_steps: int = 5,
              weight_clip: float = 0.01, adversarial_weight: float = 1.0, binarise_threshold: float = 0.5,
-             alpha: float = 1.0, gamma: float = 2.0) -> GANStepResult:
+             adversarial_loss: str = "paired_abs", alpha: float = 1.0,
+             gamma: float = 2.0) -> GANStepResult:
     """One RPD-Net adversarial step: ``critic_steps`` critic updates, then one generator update.
 
-    Critic (WGAN): minimise ``mean C(map · mask_fake) - mean C(map · mask_gt)``, weights clipped to
-    ``±weight_clip`` after each update. Generator: minimise
-    ``focal(logits, gt) + adversarial_weight · (-mean C(map · binarise(sigmoid(logits))))``; the
-    straight-through binariser carries the critic's gradient to the generator.
+    With ``d`` = :func:`adversarial_distance` between ``map · mask_gt`` and ``map · mask_fake``:
+    the critic minimises ``-d``, weights clipped to ``±weight_clip`` after each update; the generator
+    minimises ``focal(logits, gt) + adversarial_weight · d`` with ``mask_fake =
+    binarise(sigmoid(logits))``; the straight-through binariser carries the critic's gradient to it.
 
     Args:
         net_input: ``(B, 4, R, E, A)``; radar_map: ``(B, 1, R, E, A)`` (both from :func:`prepare_input`).
@@ -375,6 +416,8 @@ def gan_step(generator: nn.Module, critic: nn.Module, generator_optimizer: torch
     """
     if critic_steps < 1:
         raise ValueError(f"critic_steps must be >= 1, got {critic_steps}")
+    if adversarial_loss not in ADVERSARIAL_LOSSES:
+        raise ValueError(f"adversarial_loss must be one of {ADVERSARIAL_LOSSES}, got {adversarial_loss!r}")
     generator.train()
     critic.train()
     keep = None if valid is None else valid.to(radar_map.dtype).unsqueeze(1)  # (B, 1, R, E, A)
@@ -394,7 +437,7 @@ def gan_step(generator: nn.Module, critic: nn.Module, generator_optimizer: torch
     fake_detached = fake.detach()
     critic_loss = torch.zeros(())
     for _ in range(critic_steps):
-        critic_loss = critic(fake_detached).mean() - critic(real).mean()
+        critic_loss = -adversarial_distance(critic, real, fake_detached, kind=adversarial_loss)
         critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
         critic_optimizer.step()
@@ -403,7 +446,7 @@ def gan_step(generator: nn.Module, critic: nn.Module, generator_optimizer: torch
     # ---- generator: focal + adversarial; the critic's parameters get no gradient here
     critic.requires_grad_(False)
     try:
-        adversarial = -critic(fake).mean()
+        adversarial = adversarial_distance(critic, real, fake, kind=adversarial_loss)
         focal = focal_loss(logits, target, alpha=alpha, gamma=gamma, valid=valid)
         loss = focal + adversarial_weight * adversarial
         generator_optimizer.zero_grad(set_to_none=True)
@@ -411,7 +454,5 @@ def gan_step(generator: nn.Module, critic: nn.Module, generator_optimizer: torch
         generator_optimizer.step()
     finally:
         critic.requires_grad_(True)
-    critic_value = float(critic_loss.detach())
     return GANStepResult(loss=float(loss.detach()), focal=float(focal.detach()),
-                         adversarial=float(adversarial.detach()), critic=critic_value,
-                         wasserstein=-critic_value)
+                         adversarial=float(adversarial.detach()), critic=float(critic_loss.detach()))
