@@ -107,6 +107,9 @@ class Box3D:
         heading_rad: yaw about +z, counter-clockwise from +x (radians; files store degrees).
         size: ``(3,)`` full length, width, height (m; files store half sizes).
         visibility: v2.1 visibility flag (``"R"``, ``"L"``, ``"L1"``) or ``None``.
+        prev_index: v1.0 labels only: ``idx_prev``, the object's ``idx_obj`` in the previous
+            labelled frame (−1 = new object); ``None`` for other versions. While
+            :attr:`Labels.provisional_ids` is set, ``track_id`` holds the file's ``idx_obj``.
     """
 
     track_id: int
@@ -115,6 +118,7 @@ class Box3D:
     heading_rad: float
     size: np.ndarray
     visibility: str | None = None
+    prev_index: int | None = None
 
     def __post_init__(self):
         self.center = np.asarray(self.center, dtype=np.float64).reshape(3)
@@ -138,6 +142,10 @@ class Labels:
         radar_index, lidar_index: indices from the label file name / header.
         boxes: objects of the frame.
         version: label format found (``"v1.0"``, ``"v1.1"``, ``"v2.0"``, ``"v2.1"``).
+        timestamp: header timestamp (s) when the file has one.
+        provisional_ids: ``True`` for v1.0/v1.1 files read alone: ``track_id`` is the per-frame
+            ``idx_obj``; :func:`denserradar.io.labels.resolve_track_chains` (or
+            ``KRadarSequence.read_labels``) turns the chains into stable ids and clears the flag.
     """
 
     sequence: str
@@ -146,6 +154,7 @@ class Labels:
     boxes: list[Box3D] = field(default_factory=list)
     version: str = "v2.0"
     timestamp: float | None = None
+    provisional_ids: bool = False
 
     def __len__(self) -> int:
         return len(self.boxes)

@@ -1,0 +1,398 @@
+"""K-Radar dataset layout: sequence discovery, frame index mapping, reading and writing.
+
+Layout of one sequence folder (``<root>/<seq>/``)::
+
+    radar_tesseract/tesseract_RRRRR.mat   4D tensor 'arrDREA' (D, R, E, A)
+    radar_zyx_cube/cube_RRRRR.mat         optional Cartesian cube 'arr_zyx'
+    os2-64/os2-64_LLLLL.pcd               LiDAR scans
+    info_label/RRRRR_LLLLL.txt            labels (the frames pipelines process)
+    info_calib/calib_radar_lidar.txt      frame_diff, dx, dy
+    description.txt                       road,time,weather
+    time_info/<sensor>.txt                optional "<sensor>_<idx>.<ext>, <time s>" lines
+
+The axis files ``info_arr.mat`` / ``arr_doppler.mat`` live in the sequence folder or the root
+(:meth:`RadarGrid.find`); without them the K-Radar grid is assumed.
+
+Example::
+
+    from denserradar.io.kradar import open_dataset
+    for seq in open_dataset("data/kradar"):
+        for r in seq.labelled_radar_indices():
+            frame = seq.read_radar(r)            # RadarFrame, power (D, R, E, A) float32
+            scan = seq.read_lidar_for_radar(r)   # LidarScan in the LiDAR frame
+            labels = seq.read_labels(r)          # Labels, stable track ids
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from denserradar.errors import DataFormatError, DenserRadarError, MissingDataError
+from denserradar.geometry.grid import ARR_DOPPLER_FILE, INFO_ARR_FILE, RadarGrid
+from denserradar.geometry.se3 import Calibration
+from denserradar.io import labels as label_io
+from denserradar.io.atomic import write_text
+from denserradar.io.calib import read_calibration, write_calibration
+from denserradar.io.pcd import read_pcd, write_pcd
+from denserradar.io.tensor import read_cube as _read_cube_file
+from denserradar.io.tensor import read_tensor, write_cube as _write_cube_file, write_tensor
+from denserradar.io.types import Labels, LidarScan, RadarFrame
+
+RADAR_DIR = "radar_tesseract"
+CUBE_DIR = "radar_zyx_cube"
+LIDAR_DIR = "os2-64"
+LABEL_DIR = "info_label"
+CALIB_DIR = "info_calib"
+CALIB_FILE = "calib_radar_lidar.txt"
+DESCRIPTION_FILE = "description.txt"
+TIME_DIR = "time_info"
+SEQUENCE_MARKERS = (RADAR_DIR, LIDAR_DIR, LABEL_DIR, CALIB_DIR)
+DESCRIPTION_KEYS = ("road", "time", "weather")
+_TIME_EXT = {"os2-64": "pcd", "os1-128": "pcd", "radar": "mat", "tesseract": "mat"}
+
+
+def natural_key(text: str):
+    """Sort key ordering ``"2"`` before ``"10"`` (digit runs compare as numbers)."""
+    return [(0, int(tok), "") if tok.isdigit() else (1, 0, tok.lower()) for tok in re.split(r"(\d+)", text) if tok]
+
+
+def _indices(folder: Path, prefix: str, suffix: str) -> list[int]:
+    if not folder.is_dir():
+        return []
+    pattern = re.compile(rf"^{re.escape(prefix)}(\d+){re.escape(suffix)}$")
+    out = []
+    for p in folder.iterdir():
+        m = pattern.match(p.name)
+        if m:
+            out.append(int(m.group(1)))
+    return sorted(out)
+
+
+def read_description(path: str | Path) -> dict:
+    """``description.txt`` (one line ``road,time,weather``) → ``{"road", "time", "weather"}``.
+
+    Raises:
+        MissingDataError: no such file. DataFormatError: not three comma-separated values.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise MissingDataError(path, "description file not found")
+    lines = [ln.strip() for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    parts = [p.strip() for p in lines[0].split(",")] if lines else []
+    if len(parts) != 3 or not all(parts):
+        raise DataFormatError(path, f"expected one line 'road,time,weather', got {lines[:1]}")
+    return dict(zip(DESCRIPTION_KEYS, parts))
+
+
+def read_split_file(path: str | Path) -> list[tuple[str, int, int]]:
+    """An official split file (``<seq>,<RRRRR>_<LLLLL>.txt`` per line) → ``[(seq, radar, lidar), ...]``."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingDataError(path, "split file not found")
+    out = []
+    for number, raw in enumerate(path.read_text(errors="replace").splitlines(), start=1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        parts = [p.strip() for p in line.split(",")]
+        parsed = label_io.parse_label_name(parts[1]) if len(parts) == 2 and parts[0] else None
+        if parsed is None:
+            raise DataFormatError(path, f"line {number}: expected '<seq>,<RRRRR>_<LLLLL>.txt', got {line[:60]!r}")
+        out.append((parts[0], parsed[0], parsed[1]))
+    return out
+
+
+def read_time_info(path: str | Path) -> dict[int, float]:
+    """``time_info/<sensor>.txt`` (``<name>_<idx>.<ext>, <time s>`` lines) → ``{index: time_s}``."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingDataError(path, "time info file not found")
+    out: dict[int, float] = {}
+    for number, raw in enumerate(path.read_text(errors="replace").splitlines(), start=1):
+        line = raw.strip()
+        if not line:
+            continue
+        parts = [p.strip() for p in line.split(",")]
+        m = re.search(r"_(\d+)\.\w+$", parts[0])
+        try:
+            if m is None or len(parts) < 2:
+                raise ValueError
+            out[int(m.group(1))] = float(parts[-1])
+        except ValueError as exc:
+            raise DataFormatError(path, f"line {number}: expected '<name>_<idx>.<ext>, <time>', got {line[:60]!r}") from exc
+    return out
+
+
+def is_sequence_folder(path: Path) -> bool:
+    return path.is_dir() and any((path / m).is_dir() for m in SEQUENCE_MARKERS)
+
+
+class KRadarSequence:
+    """One K-Radar sequence folder.
+
+    Attributes:
+        name: sequence name (folder name, e.g. ``"1"``).
+        root: the sequence folder.
+        grid: the radar grid (axis files of the sequence or its root, else K-Radar's).
+        calibration: radar ↔ LiDAR calibration (read on first use; raises if the file is missing).
+        description: ``{"road", "time", "weather"}`` (read on first use; raises if missing).
+    """
+
+    def __init__(self, root: str | Path, *, z_offset: float = 0.7, grid: RadarGrid | None = None):
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise MissingDataError(self.root, "sequence folder not found")
+        self.name = self.root.name
+        self.z_offset = float(z_offset)
+        self.grid = grid if grid is not None else RadarGrid.find(self.root)
+        self._calibration: Calibration | None = None
+        self._description: dict | None = None
+        self._label_files: dict[int, Path] | None = None
+        self._labels: dict[int, Labels] | None = None
+        self.label_problems: dict[int, DenserRadarError] = {}
+
+    def __repr__(self) -> str:
+        return f"KRadarSequence({self.name!r}, root={str(self.root)!r})"
+
+    # ------------------------------------------------------------------ metadata
+    @property
+    def calibration(self) -> Calibration:
+        if self._calibration is None:
+            self._calibration = read_calibration(self.root / CALIB_DIR / CALIB_FILE, z_offset=self.z_offset)
+        return self._calibration
+
+    @property
+    def description(self) -> dict:
+        if self._description is None:
+            self._description = read_description(self.root / DESCRIPTION_FILE)
+        return self._description
+
+    # ------------------------------------------------------------------ paths and indices
+    def tensor_path(self, radar_index: int) -> Path:
+        return self.root / RADAR_DIR / f"tesseract_{int(radar_index):05d}.mat"
+
+    def cube_path(self, radar_index: int) -> Path:
+        return self.root / CUBE_DIR / f"cube_{int(radar_index):05d}.mat"
+
+    def lidar_path(self, lidar_index: int) -> Path:
+        return self.root / LIDAR_DIR / f"{LIDAR_DIR}_{int(lidar_index):05d}.pcd"
+
+    def label_path(self, radar_index: int) -> Path:
+        """The label file of a radar index (its LiDAR index from the file name, else calib ``frame_diff``)."""
+        files = self._label_index()
+        if int(radar_index) in files:
+            return files[int(radar_index)]
+        return self.root / LABEL_DIR / label_io.label_file_name(radar_index, self.calibration.lidar_index(radar_index))
+
+    def radar_indices(self) -> list[int]:
+        """Radar indices with a tensor file."""
+        return _indices(self.root / RADAR_DIR, "tesseract_", ".mat")
+
+    def lidar_indices(self) -> list[int]:
+        return _indices(self.root / LIDAR_DIR, f"{LIDAR_DIR}_", ".pcd")
+
+    def cube_indices(self) -> list[int]:
+        return _indices(self.root / CUBE_DIR, "cube_", ".mat")
+
+    def labelled_radar_indices(self) -> list[int]:
+        """Radar indices with a label file: the frames pipelines process."""
+        return sorted(self._label_index())
+
+    def _label_index(self) -> dict[int, Path]:
+        if self._label_files is None:
+            files: dict[int, Path] = {}
+            folder = self.root / LABEL_DIR
+            if folder.is_dir():
+                for p in folder.iterdir():
+                    parsed = label_io.parse_label_name(p.name)
+                    if parsed is not None:
+                        files[parsed[0]] = p
+            self._label_files = files
+        return self._label_files
+
+    def lidar_index_for(self, radar_index: int) -> int:
+        """LiDAR index of a radar frame: from the label file name, else ``radar - frame_diff``."""
+        path = self._label_index().get(int(radar_index))
+        if path is not None:
+            return label_io.parse_label_name(path.name)[1]
+        return self.calibration.lidar_index(radar_index)
+
+    # ------------------------------------------------------------------ readers
+    def read_radar(self, radar_index: int, *, elevation_rows: tuple[int, int] | None = None) -> RadarFrame:
+        """The 4D tensor of a radar index as a :class:`RadarFrame` (grid cropped with ``elevation_rows``)."""
+        power = read_tensor(self.tensor_path(radar_index), grid=self.grid, elevation_rows=elevation_rows)
+        grid = self.grid if elevation_rows is None else self.grid.crop_elevation(*elevation_rows)
+        return RadarFrame(power=power, grid=grid, sequence=self.name, radar_index=int(radar_index),
+                          elevation_rows=None if elevation_rows is None else tuple(int(v) for v in elevation_rows))
+
+    def read_lidar(self, lidar_index: int) -> LidarScan:
+        scan = read_pcd(self.lidar_path(lidar_index))
+        scan.sequence = self.name
+        scan.lidar_index = int(lidar_index)
+        return scan
+
+    def read_lidar_for_radar(self, radar_index: int) -> LidarScan:
+        return self.read_lidar(self.lidar_index_for(radar_index))
+
+    def read_cube(self, radar_index: int) -> np.ndarray:
+        """``(Z, Y, X)`` float32 Cartesian cube, z ascending (see :func:`denserradar.io.tensor.read_cube`)."""
+        return _read_cube_file(self.cube_path(radar_index))
+
+    def all_labels(self, *, strict: bool = False) -> dict[int, Labels]:
+        """Every labelled frame: ``{radar_index: Labels}`` with stable track ids (v1.0 chains resolved).
+
+        Cached. Files that fail to parse are left out and recorded in :attr:`label_problems`
+        (``strict=True`` raises the first such error instead).
+        """
+        if self._labels is None:
+            parsed, problems = [], {}
+            for r, path in sorted(self._label_index().items()):
+                try:
+                    parsed.append(label_io.read_labels(path, sequence=self.name))
+                except DenserRadarError as exc:
+                    problems[r] = exc
+            self._labels = {lab.radar_index: lab for lab in label_io.resolve_track_chains(parsed)}
+            self.label_problems = problems
+        if strict and self.label_problems:
+            raise next(iter(self.label_problems.values()))
+        return self._labels
+
+    def read_labels(self, radar_index: int) -> Labels:
+        """Labels of one radar frame, track ids stable within the sequence.
+
+        Raises:
+            MissingDataError: the frame has no label file. DataFormatError: its file is malformed.
+        """
+        radar_index = int(radar_index)
+        labels = self.all_labels()
+        if radar_index in labels:
+            return labels[radar_index]
+        if radar_index in self.label_problems:
+            raise self.label_problems[radar_index]
+        raise MissingDataError(self.root / LABEL_DIR, f"no label file for radar index {radar_index:05d}")
+
+    def read_time_info(self, sensor: str = LIDAR_DIR) -> dict[int, float]:
+        return read_time_info(self.root / TIME_DIR / f"{sensor}.txt")
+
+
+def open_dataset(path: str | Path, *, z_offset: float = 0.7,
+                 sequences: Sequence[str] | None = None) -> list[KRadarSequence]:
+    """Open a dataset root (a folder of sequence folders) or a single sequence folder.
+
+    Args:
+        path: dataset root or sequence folder.
+        z_offset: vertical LiDAR → radar offset for every sequence's calibration (m).
+        sequences: keep only these sequence names (error if one is absent).
+
+    Returns:
+        Sequences sorted naturally by name (``"2"`` before ``"10"``).
+
+    Raises:
+        MissingDataError: ``path`` does not exist, holds no sequence folder, or lacks a requested one.
+    """
+    path = Path(path)
+    if not path.is_dir():
+        raise MissingDataError(path, "dataset folder not found")
+    if is_sequence_folder(path):
+        folders = [path]
+    else:
+        folders = sorted((p for p in path.iterdir() if is_sequence_folder(p)), key=lambda p: natural_key(p.name))
+    if not folders:
+        raise MissingDataError(path, f"no K-Radar sequence folders (a sequence holds one of {list(SEQUENCE_MARKERS)})")
+    if sequences is not None:
+        wanted = [str(s) for s in sequences]
+        by_name = {f.name: f for f in folders}
+        missing = [s for s in wanted if s not in by_name]
+        if missing:
+            raise MissingDataError(path, f"sequences {missing} not found (have {sorted(by_name, key=natural_key)})")
+        folders = [by_name[s] for s in wanted]
+    return [KRadarSequence(f, z_offset=z_offset) for f in folders]
+
+
+class KRadarWriter:
+    """Writes one sequence in K-Radar's layout (the simulator and tests use it).
+
+    On construction it writes the axis files into ``root`` (when absent; a different grid already
+    there is an error), ``info_calib/calib_radar_lidar.txt`` and ``description.txt``.
+
+    Example::
+
+        w = KRadarWriter("data/sim", "1", grid=RadarGrid.mini(), calibration=Calibration(frame_diff=2))
+        w.write_radar(RadarFrame(power, w.grid, "1", 5)); w.write_lidar(scan); w.write_labels(labels)
+    """
+
+    def __init__(self, root: str | Path, sequence: str, *, grid: RadarGrid, calibration: Calibration,
+                 description: str = "urban,day,normal", mat_version: str = "v5", tensor_dtype=np.float32,
+                 lidar_binary: bool = False):
+        if not sequence or "/" in str(sequence):
+            raise ValueError(f"sequence must be a plain folder name, got {sequence!r}")
+        parts = [p.strip() for p in description.split(",")]
+        if len(parts) != 3 or not all(parts):
+            raise ValueError(f"description must be 'road,time,weather', got {description!r}")
+        self.root = Path(root)
+        self.sequence = str(sequence)
+        self.seq_root = self.root / self.sequence
+        self.grid = grid
+        self.calibration = calibration
+        self.mat_version = mat_version
+        self.tensor_dtype = np.dtype(tensor_dtype)
+        self.lidar_binary = lidar_binary
+        self.seq_root.mkdir(parents=True, exist_ok=True)
+        if (self.root / INFO_ARR_FILE).is_file():
+            existing = RadarGrid.from_mat(self.root / INFO_ARR_FILE, self.root / ARR_DOPPLER_FILE)
+            if existing != grid:
+                raise ValueError(f"{self.root / INFO_ARR_FILE} holds a different grid ({existing!r}) than {grid!r}")
+        else:
+            grid.save_mat(self.root)
+        write_calibration(self.seq_root / CALIB_DIR / CALIB_FILE, calibration)
+        write_text(self.seq_root / DESCRIPTION_FILE, ",".join(parts) + "\n")
+        self._sequence_view = KRadarSequence(self.seq_root, z_offset=calibration.z_offset, grid=grid)
+
+    def write_radar(self, frame: RadarFrame) -> Path:
+        """Write ``frame.power`` ``(D, R, E, A)`` to ``radar_tesseract/tesseract_RRRRR.mat``."""
+        if frame.elevation_rows is not None or frame.grid != self.grid:
+            raise ValueError("frame grid differs from the writer's grid (cropped frames cannot be written)")
+        if frame.radar_index < 0:
+            raise ValueError(f"frame.radar_index must be >= 0, got {frame.radar_index}")
+        path = self._sequence_view.tensor_path(frame.radar_index)
+        write_tensor(path, frame.power, mat_version=self.mat_version, dtype=self.tensor_dtype)
+        return path
+
+    def write_lidar(self, scan: LidarScan) -> Path:
+        if scan.lidar_index < 0:
+            raise ValueError(f"scan.lidar_index must be >= 0, got {scan.lidar_index}")
+        path = self._sequence_view.lidar_path(scan.lidar_index)
+        write_pcd(path, scan.points, scan.fields, binary=self.lidar_binary)
+        return path
+
+    def write_labels(self, labels: Labels, *, version: str = "v2.0", header_form: str = "new") -> Path:
+        """Write ``info_label/RRRRR_LLLLL.txt`` (v2.0 with track ids by default)."""
+        path = self.seq_root / LABEL_DIR / label_io.label_file_name(labels.radar_index, labels.lidar_index)
+        label_io.write_labels(path, labels, version=version, header_form=header_form)
+        return path
+
+    def write_cube(self, radar_index: int, cube_zyx: np.ndarray) -> Path:
+        """Write a ``(Z, Y, X)`` cube (z ascending; stored flipped like K-Radar's files)."""
+        path = self._sequence_view.cube_path(radar_index)
+        _write_cube_file(path, cube_zyx, mat_version=self.mat_version, dtype=self.tensor_dtype)
+        return path
+
+    def write_time_info(self, sensor: str, entries: Iterable[tuple[int, float]]) -> Path:
+        """Write ``time_info/<sensor>.txt`` from ``(index, time_s)`` pairs."""
+        ext = _TIME_EXT.get(sensor, "png" if sensor.startswith("cam") else "dat")
+        lines = [f"{sensor}_{int(i):05d}.{ext}, {float(t)!r}" for i, t in entries]
+        path = self.seq_root / TIME_DIR / f"{sensor}.txt"
+        write_text(path, "\n".join(lines) + ("\n" if lines else ""))
+        return path
+
+    def reader(self) -> KRadarSequence:
+        """A reader over what was written so far."""
+        return KRadarSequence(self.seq_root, z_offset=self.calibration.z_offset)
+
+
+__all__ = ["KRadarSequence", "KRadarWriter", "open_dataset", "read_split_file", "read_description",
+           "read_time_info", "natural_key", "is_sequence_folder"]
