@@ -2,10 +2,52 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
+from pydantic import Field, field_validator
+
 from denserradar.config import StrictModel
 
 
 class EvalConfig(StrictModel):
-    delta_density_m: float = 0.3  # δd of RPCD
-    delta_accuracy_m: float = 0.5  # δa of RPCA
+    delta_density_m: float = Field(0.3, gt=0)  # δd of RPCD (m, inclusive)
+    delta_accuracy_m: float = Field(0.5, gt=0)  # δa of RPCA (m, inclusive)
     budgets: list[int] = [5000, 10000, 20000, 50000]  # points/frame on the K-Radar grid
+    # scale budgets by native_grid.num_cells / kradar.num_cells (metrics.budget.scale_budgets)
+    scale_budgets: bool = True
+    budget_tolerance: float = Field(0.05, ge=0)  # achieved mean points/frame within ±5 % of the target
+    gt_points: Literal["voxels", "stitched"] = "voxels"  # GT voxel centres (official) or stitched LiDAR
+    # how the table's per-budget number is aggregated over frames: mean of per-frame values or pooled
+    table_aggregate: Literal["mean", "pooled"] = "mean"
+    curve_points: int = Field(12, ge=2)  # extra operating points (log-spaced points/frame) on the curve
+    range_band_edges_m: list[float] = [0.0, 20.0, 40.0, 80.0]  # bands [e_i, e_i+1), last one open-ended
+    extra_metrics: bool = True  # Chamfer, F-score and occupancy IoU at each budget
+    fscore_delta_m: float = Field(0.5, gt=0)  # F-score threshold (m)
+    occupancy_voxel_m: float = Field(0.4, gt=0)  # RadarOcc-style Cartesian grid (radar frame)
+    occupancy_extent_m: list[float] = [0.0, 51.2, -25.6, 25.6, -2.6, 3.0]  # x min,max, y min,max, z min,max
+    workers: int = -1  # cKDTree query workers (-1 = all cores)
+
+    @field_validator("budgets")
+    @classmethod
+    def _positive_budgets(cls, v: list[int]) -> list[int]:
+        if not v or any(b <= 0 for b in v):
+            raise ValueError(f"budgets must be a non-empty list of positive counts, got {v}")
+        return sorted(set(v))
+
+    @field_validator("range_band_edges_m")
+    @classmethod
+    def _sorted_edges(cls, v: list[float]) -> list[float]:
+        if not v or v[0] < 0 or any(b <= a for a, b in zip(v, v[1:])):
+            raise ValueError(f"range_band_edges_m must be increasing and >= 0, got {v}")
+        return v
+
+    @field_validator("occupancy_extent_m")
+    @classmethod
+    def _extent(cls, v: list[float]) -> list[float]:
+        if len(v) != 6 or v[1] <= v[0] or v[3] <= v[2] or v[5] <= v[4]:
+            raise ValueError(f"occupancy_extent_m must be [xmin, xmax, ymin, ymax, zmin, zmax], got {v}")
+        return v
+
+    def range_bands(self) -> list[tuple[float, float]]:
+        e = list(self.range_band_edges_m)
+        return list(zip(e, e[1:] + [float("inf")]))
