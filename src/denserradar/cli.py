@@ -50,6 +50,8 @@ def version():
 def _register_commands() -> None:
     """Attach each part's commands (one line per part)."""
     # -- registered commands (each part adds its own line) --
+    from denserradar.metrics.commands import evaluate; app.command("evaluate")(evaluate)  # noqa: E702
+    from denserradar.io.commands import info; app.command("info")(info)  # noqa: E702
 
 
 _register_commands()

@@ -139,6 +139,13 @@ def read_cube(path: str | Path, *, key: str = CUBE_KEY) -> np.ndarray:
 
 
 def _read_array(path: Path, version: str, *, key: str, ndim: int, expected_shape, slice_axis, rows):
+    # float64 beyond float32's range becomes inf on the cast; _check_values reports it.
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _read_array_raw(path, version, key=key, ndim=ndim, expected_shape=expected_shape,
+                               slice_axis=slice_axis, rows=rows)
+
+
+def _read_array_raw(path: Path, version: str, *, key: str, ndim: int, expected_shape, slice_axis, rows):
     if version == "v7.3":
         return _read_hdf5(path, key=key, ndim=ndim, expected_shape=expected_shape, slice_axis=slice_axis,
                           rows=rows)
@@ -333,6 +340,45 @@ def _read_hdf5(path: Path, *, key: str, ndim: int, expected_shape, slice_axis, r
     return arr.transpose(tuple(range(ndim - 1, -1, -1))) if transposed else arr
 
 
+def tensor_info(path: str | Path, *, key: str = TENSOR_KEY) -> dict:
+    """Shape, stored dtype and MAT version of a tensor file without reading its values.
+
+    Returns:
+        ``{"mat_version": str, "shape": tuple (MATLAB axis order), "dtype": str}``.
+
+    Raises:
+        MissingDataError / DataFormatError as :func:`read_tensor`.
+    """
+    path = Path(path)
+    version = tensor_mat_version(path)
+    if version == "v7.3":
+        import h5py
+
+        try:
+            with h5py.File(path, "r") as fh:
+                if key not in fh:
+                    raise DataFormatError(path, f"variable '{key}' not found")
+                ds = fh[key]
+                return {"mat_version": version, "shape": tuple(ds.shape[::-1]), "dtype": str(ds.dtype)}
+        except OSError as exc:
+            raise DataFormatError(path, f"cannot open MAT v7.3 (HDF5) file ({exc})") from exc
+    if version == "v5":
+        located = _locate_v5_variable(path, key)
+        if located is not None:
+            return {"mat_version": version, "shape": tuple(located[0]), "dtype": str(located[1].newbyteorder("="))}
+    import scipy.io
+
+    try:
+        entries = scipy.io.whosmat(path)
+    except Exception as exc:
+        raise DataFormatError(path, f"cannot read MAT file ({type(exc).__name__}: {exc})") from exc
+    for name, shape, klass in entries:
+        if name == key:
+            dtype = {"double": "float64", "single": "float32"}.get(klass, klass)
+            return {"mat_version": version, "shape": tuple(shape), "dtype": dtype}
+    raise DataFormatError(path, f"variable '{key}' not found")
+
+
 # ---------------------------------------------------------------------------------------------
 # writing
 # ---------------------------------------------------------------------------------------------
@@ -398,5 +444,5 @@ def _write_hdf5_mat(path: Path, arr: np.ndarray, *, key: str) -> None:
         os.fsync(fh.fileno())
 
 
-__all__ = ["read_tensor", "write_tensor", "read_cube", "write_cube", "tensor_mat_version", "TENSOR_KEY",
+__all__ = ["read_tensor", "write_tensor", "read_cube", "write_cube", "tensor_mat_version", "tensor_info", "TENSOR_KEY",
            "CUBE_KEY", "MAT_VERSIONS"]

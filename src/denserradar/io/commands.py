@@ -1,0 +1,175 @@
+"""``denserradar info``: what a K-Radar-layout dataset holds, and what is wrong with it."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+
+import typer
+
+from denserradar.errors import DenserRadarError
+
+
+def summarize_sequence(seq, *, check_frames: bool = True) -> dict:
+    """Summary of one :class:`~denserradar.io.kradar.KRadarSequence`; problems are collected, not raised.
+
+    Keys: ``name``, ``path``, ``description``, ``radar_frames``, ``lidar_frames``, ``labelled_frames``,
+    ``cube_frames``, ``frame_diff``, ``calibration``, ``tensor_shape``, ``tensor_dtype``, ``mat_version``,
+    ``grid_shape``, ``lidar_points_first``, ``lidar_fields``, ``num_tracks``, ``classes`` (class → box
+    count), ``label_versions``, ``problems`` (list of strings).
+    """
+    from denserradar.io.tensor import tensor_info
+
+    problems: list[str] = []
+    radar = seq.radar_indices()
+    lidar = seq.lidar_indices()
+    labelled = seq.labelled_radar_indices()
+    out: dict = {"name": seq.name, "path": str(seq.root), "description": None,
+                 "radar_frames": len(radar), "lidar_frames": len(lidar), "labelled_frames": len(labelled),
+                 "cube_frames": len(seq.cube_indices()), "frame_diff": None, "calibration": None,
+                 "tensor_shape": None, "tensor_dtype": None, "mat_version": None,
+                 "grid_shape": list(seq.grid.shape), "lidar_points_first": None, "lidar_fields": None,
+                 "num_tracks": 0, "classes": {}, "label_versions": {}, "problems": problems}
+    try:
+        out["description"] = seq.description
+    except DenserRadarError as exc:
+        problems.append(str(exc))
+    try:
+        calib = seq.calibration
+        out["frame_diff"] = calib.frame_diff
+        out["calibration"] = {"frame_diff": calib.frame_diff, "dx": calib.dx, "dy": calib.dy,
+                              "z_offset": calib.z_offset}
+    except DenserRadarError as exc:
+        problems.append(str(exc))
+    if not radar:
+        problems.append(f"{seq.root}: no radar tensors in radar_tesseract/")
+    else:
+        try:
+            info = tensor_info(seq.tensor_path(radar[0]))
+            out.update(tensor_shape=list(info["shape"]), tensor_dtype=info["dtype"], mat_version=info["mat_version"])
+            if tuple(info["shape"]) != seq.grid.shape:
+                problems.append(f"{seq.tensor_path(radar[0])}: tensor shape {tuple(info['shape'])} does not match "
+                                f"the grid {seq.grid.shape}")
+        except DenserRadarError as exc:
+            problems.append(str(exc))
+    if not lidar:
+        problems.append(f"{seq.root}: no LiDAR scans in os2-64/")
+    else:
+        try:
+            scan = seq.read_lidar(lidar[0])
+            out["lidar_points_first"] = len(scan)
+            out["lidar_fields"] = list(scan.fields)
+        except DenserRadarError as exc:
+            problems.append(str(exc))
+    if not labelled:
+        problems.append(f"{seq.root}: no label files in info_label/")
+    labels = seq.all_labels()
+    for exc in seq.label_problems.values():
+        problems.append(str(exc))
+    classes: Counter = Counter()
+    versions: Counter = Counter()
+    tracks = set()
+    for lab in labels.values():
+        versions[lab.version] += 1
+        for box in lab.boxes:
+            classes[box.class_name] += 1
+            tracks.add(box.track_id)
+    out["classes"] = dict(sorted(classes.items()))
+    out["label_versions"] = dict(sorted(versions.items()))
+    out["num_tracks"] = len(tracks)
+    if check_frames and labelled:
+        radar_set, lidar_set = set(radar), set(lidar)
+        no_tensor = [r for r in labelled if r not in radar_set]
+        if no_tensor:
+            problems.append(f"{seq.root}: {len(no_tensor)} labelled frames without a radar tensor "
+                            f"(first {no_tensor[0]:05d})")
+        no_scan = []
+        for r in labelled:
+            try:
+                if seq.lidar_index_for(r) not in lidar_set:
+                    no_scan.append(r)
+            except DenserRadarError:
+                break  # calibration problem already reported
+        if no_scan:
+            problems.append(f"{seq.root}: {len(no_scan)} labelled frames without their LiDAR scan "
+                            f"(first {no_scan[0]:05d})")
+        if out["frame_diff"] is not None:
+            inconsistent = [r for r in labelled if seq.lidar_index_for(r) != r - out["frame_diff"]]
+            if inconsistent:
+                problems.append(f"{seq.root}: {len(inconsistent)} label file names disagree with calib frame_diff "
+                                f"{out['frame_diff']} (first {inconsistent[0]:05d})")
+    return out
+
+
+def summarize_dataset(path: str | Path, *, z_offset: float = 0.7) -> dict:
+    """``{"path", "sequences": [summarize_sequence(...), ...], "problems": [...]}``; never raises on bad data
+    inside a sequence (a missing or empty ``path`` is reported as a problem too)."""
+    from denserradar.io.kradar import open_dataset
+
+    result: dict = {"path": str(path), "sequences": [], "problems": []}
+    try:
+        sequences = open_dataset(path, z_offset=z_offset)
+    except DenserRadarError as exc:
+        result["problems"].append(str(exc))
+        return result
+    for seq in sequences:
+        try:
+            result["sequences"].append(summarize_sequence(seq))
+        except DenserRadarError as exc:  # defensive: a summary never stops the listing
+            result["sequences"].append({"name": seq.name, "problems": [str(exc)]})
+    return result
+
+
+def info(
+    path: Path = typer.Argument(..., help="A dataset root (folder of sequences) or one sequence folder."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of tables."),
+    z_offset: float = typer.Option(0.7, "--z-offset", help="Vertical LiDAR→radar offset (m) for the calibration."),
+):
+    """Summarise a K-Radar-layout dataset: frames per sensor, index offset, tensor shape / dtype / MAT
+    version, LiDAR points of the first scan, boxes per class, tracks, and the problems found.
+
+    Problems are listed, never fatal (exit code 0).
+
+    Example:
+
+        denserradar info data/kradar            # tables
+
+        denserradar info data/kradar/1 --json   # {"sequences": [{"name": "1", "radar_frames": ...}]}
+    """
+    from denserradar.errors import MissingDataError
+
+    if not path.exists():
+        raise MissingDataError(path, "dataset path not found")
+    summary = summarize_dataset(path, z_offset=z_offset)
+    if as_json:
+        typer.echo(json.dumps(summary, indent=2))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(width=max(Console().width, 120))
+    table = Table(title=f"K-Radar dataset {path}")
+    for col in ("sequence", "radar", "lidar", "labelled", "frame_diff", "tensor (D,R,E,A)", "MAT / dtype",
+                "lidar pts", "tracks", "boxes", "problems"):
+        table.add_column(col, overflow="fold")
+    for s in summary["sequences"]:
+        shape = s.get("tensor_shape")
+        dtype = f"{s.get('mat_version')} / {s.get('tensor_dtype')}" if s.get("mat_version") else "-"
+        table.add_row(s["name"], str(s.get("radar_frames", "-")), str(s.get("lidar_frames", "-")),
+                      str(s.get("labelled_frames", "-")), str(s.get("frame_diff")),
+                      "×".join(map(str, shape)) if shape else "-", dtype, str(s.get("lidar_points_first") or "-"),
+                      str(s.get("num_tracks", 0)), str(sum(s.get("classes", {}).values())),
+                      str(len(s.get("problems", []))))
+    console.print(table)
+    for s in summary["sequences"]:
+        if s.get("classes"):
+            classes = ", ".join(f"{k}: {v}" for k, v in s["classes"].items())
+            console.print(f"sequence {s['name']} boxes by class: {classes}", markup=False, highlight=False)
+    all_problems = summary["problems"] + [p for s in summary["sequences"] for p in s.get("problems", [])]
+    if all_problems:
+        console.print(f"[bold yellow]{len(all_problems)} problem(s):[/]")
+        for p in all_problems:
+            console.print(f"  - {p}", markup=False, highlight=False)
+    else:
+        console.print("[green]no problems found[/]")
