@@ -109,10 +109,9 @@ class GroundTruth:
 def _read_pcd_xyz(path: Path) -> np.ndarray:
     if not path.is_file():
         raise MissingDataError(path, "stitched GT cloud not found (run gt with stitched output, or use voxels)")
-    from denserradar.io.pcd import read_pcd  # the I/O part's reader (lazy: optional dependency)
+    from denserradar.io.pcd import read_pcd
 
-    cloud = read_pcd(path)
-    pts = np.asarray(cloud.points if hasattr(cloud, "points") else cloud, dtype=np.float64)
+    pts = np.asarray(read_pcd(path).points, dtype=np.float64)  # LidarScan: x, y, z first
     if pts.ndim != 2 or pts.shape[1] < 3 or not np.all(np.isfinite(pts[:, :3])):
         raise DataFormatError(path, f"expected finite (N, >=3) x y z points, got {pts.shape}")
     return pts[:, :3]
@@ -290,6 +289,10 @@ class EvalResult:
     def table(self) -> dict[str, dict[int, tuple[float, float]]]:
         """``[method][budget] → (rpcd, rpca)`` for :func:`denserradar.report.tables.markdown_table`."""
         return {m: {b: (p["rpcd"], p["rpca"]) for b, p in pts.items()} for m, pts in self.budget_points.items()}
+
+    def flagged(self) -> set[tuple[str, int]]:
+        """``(method, budget)`` pairs outside the budget tolerance (marked † in tables)."""
+        return {(m, b) for m, bs in self.off_tolerance().items() for b in bs}
 
     def off_tolerance(self) -> dict[str, list[int]]:
         """``[method]`` → budgets whose achieved mean points/frame is outside the tolerance."""
@@ -670,7 +673,8 @@ def write_results(result: EvalResult, out: Path, *, gt_dir: Path, preds: Mapping
                  for b, rows in per_b.items() for r in rows]
     write_text(out / "range_bands.csv", _csv(band_rows))
     notes = _table_notes(result)
-    write_text(out / "table.md", markdown_table(result.table(), budgets=result.budgets, notes=notes) + "\n")
+    write_text(out / "table.md", markdown_table(result.table(), budgets=result.budgets, notes=notes,
+                                                flagged=result.flagged()) + "\n")
     _write_summary(result, out, gt_dir=gt_dir, preds=preds, config_hash=config_hash)
 
 
@@ -685,9 +689,12 @@ def write_ablation_table(result: EvalResult, out: Path, rows: Sequence[str], *,
         raise ValueError(f"ablation rows {unknown} are not evaluated methods {result.methods}")
     labels = labels or {}
     table = {labels.get(r, r): result.table()[r] for r in rows}
+    flagged = {(labels.get(m, m), b) for m, b in result.flagged() if m in rows}
     path = Path(out) / "table_ablation.md"
     write_text(path, markdown_table(table, budgets=result.budgets, method_header="Variant",
-                                    caption="Ablation study (RPCD/RPCA)") + "\n")
+                                    caption="Ablation study (RPCD/RPCA)", flagged=flagged,
+                                    notes=[n for n in _table_notes(result)
+                                           if not n.startswith("†") or n.split()[1] in rows]) + "\n")
     return path
 
 
@@ -699,7 +706,7 @@ def _table_notes(result: EvalResult) -> list[str]:
     for m, bs in result.off_tolerance().items():
         for b in bs:
             p = result.budget_points[m][b]
-            notes.append(f"{m} at ∼{b}: {p['mean_points']:.0f} points/frame, outside "
+            notes.append(f"† {m} at ∼{b}: {p['mean_points']:.0f} points/frame, outside "
                          f"±{100 * result.config.budget_tolerance:.0f} % (not enough candidates or no score).")
     return notes
 

@@ -43,8 +43,8 @@ def curve_figure(curves: Mapping[str, tuple[Sequence[float], Sequence[float]]], 
     """RPCD (x) against RPCA (y), one line per method.
 
     Args:
-        curves: ``{method: (rpcd values, rpca values)}`` along the method's threshold sweep
-            (``nan`` points are dropped).
+        curves: ``{method: (rpcd values, rpca values)}`` along the method's threshold sweep, in
+            threshold order (the line follows that order; ``nan`` points are dropped).
         path: PNG path.
         markers: ``{method: {label: (rpcd, rpca)}}`` operating points to mark and label
             (e.g. the point budgets ``"5k"``).
@@ -54,9 +54,8 @@ def curve_figure(curves: Mapping[str, tuple[Sequence[float], Sequence[float]]], 
     colors = _colors(len(curves))
     for (name, (rpcd, rpca)), color in zip(curves.items(), colors):
         x, y = np.asarray(rpcd, float), np.asarray(rpca, float)
-        ok = ~(np.isnan(x) | np.isnan(y))
-        order = np.argsort(x[ok])
-        ax.plot(x[ok][order], y[ok][order], "-", color=color, lw=1.8, label=name)
+        ok = ~(np.isnan(x) | np.isnan(y))  # points stay in the given (threshold) order
+        ax.plot(x[ok], y[ok], "-", color=color, lw=1.8, label=name)
         for label, (px, py) in (markers or {}).get(name, {}).items():
             if math.isnan(px) or math.isnan(py):
                 continue
@@ -121,7 +120,9 @@ def bev_figure(panels: Mapping[str, np.ndarray], path: str | Path, *, arrow_m: f
     sc = None
     for ax, (title, xyz) in zip(axes, clouds.items()):
         # horizontal axis = −y (left is left), vertical = x (forward is up)
-        sc = ax.scatter(-xyz[:, 1], xyz[:, 0], c=xyz[:, 2], s=point_size, cmap="viridis",
+        # sparse clouds get bigger dots so that both a 1k and a 100k cloud read
+        size = point_size * float(np.clip(3000.0 / max(len(xyz), 1), 1.0, 6.0))
+        sc = ax.scatter(-xyz[:, 1], xyz[:, 0], c=xyz[:, 2], s=size, cmap="viridis",
                         vmin=z_range_m[0], vmax=z_range_m[1], linewidths=0, rasterized=True)
         ax.set_title(f"{title}\n{len(xyz)} points", fontsize=10)
         ax.set_aspect("equal")
@@ -177,8 +178,11 @@ def range_band_figure(bands: Mapping[str, Sequence[Mapping]], path: str | Path, 
             if [r["band"] for r in rows] != labels:
                 raise ValueError(f"method {method!r} has different bands {[r['band'] for r in rows]} vs {labels}")
             vals = np.array([r[key] for r in rows], dtype=float)
-            ax.bar(x + (i - (len(bands) - 1) / 2) * width, np.nan_to_num(vals, nan=0.0), width,
-                   label=method, color=color)
+            pos = x + (i - (len(bands) - 1) / 2) * width
+            ax.bar(pos, np.nan_to_num(vals, nan=0.0), width, label=method, color=color)
+            for p_, v in zip(pos, vals):
+                if np.isnan(v):  # empty band: say so instead of a misleading zero
+                    ax.text(p_, 0.02, "n/a", ha="center", fontsize=7, rotation=90, color="gray")
         ax.set_xticks(x, labels, fontsize=8)
         ax.set_title(name, fontsize=10)
         ax.grid(axis="y", alpha=0.3)

@@ -8,11 +8,12 @@ ties are all bold. Undefined values (``nan``) print as ``—`` and never win.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 
 Results = Mapping[str, Mapping[int, "tuple[float, float] | None"]]
 
 MISSING = "—"
+FLAG = "†"  # marks an operating point whose achieved points/frame misses the budget
 
 
 def _fmt(v: float | None, decimals: int) -> str:
@@ -29,7 +30,7 @@ def _best(results: Results, budget: int, which: int, decimals: int) -> float | N
 
 
 def _cells(results: Results, *, budgets: Sequence[int], bold_best: bool, decimals: int,
-           bold: tuple[str, str]) -> list[list[str]]:
+           bold: tuple[str, str], flagged: Collection[tuple[str, int]] = ()) -> list[list[str]]:
     if decimals < 0:
         raise ValueError(f"decimals must be >= 0, got {decimals}")
     best = {(b, w): _best(results, b, w, decimals) if bold_best else None for b in budgets for w in (0, 1)}
@@ -45,7 +46,7 @@ def _cells(results: Results, *, budgets: Sequence[int], bold_best: bool, decimal
                 if text != MISSING and best[(b, w)] is not None and round(v, decimals) == best[(b, w)]:
                     text = f"{bold[0]}{text}{bold[1]}"
                 parts.append(text)
-            row.append("/".join(parts))
+            row.append("/".join(parts) + (FLAG if (method, b) in flagged else ""))
         rows.append(row)
     return rows
 
@@ -56,7 +57,7 @@ def budget_header(budget: int) -> str:
 
 def markdown_table(results: Results, *, budgets: Sequence[int], bold_best: bool = True, decimals: int = 2,
                    method_header: str = "Algorithms", caption: str | None = None,
-                   notes: Sequence[str] = ()) -> str:
+                   notes: Sequence[str] = (), flagged: Collection[tuple[str, int]] = ()) -> str:
     """Markdown table: one row per method, one ``RPCD/RPCA`` column per budget.
 
     Args:
@@ -67,6 +68,7 @@ def markdown_table(results: Results, *, budgets: Sequence[int], bold_best: bool 
         decimals: printed decimals (the paper: 2).
         method_header: first column's header (``"Algorithms"``; ``"Variant"`` for ablations).
         caption, notes: optional lines above / below the table.
+        flagged: ``(method, budget)`` cells to mark with ``†`` (budget not met; explain in ``notes``).
 
     Example::
 
@@ -78,7 +80,8 @@ def markdown_table(results: Results, *, budgets: Sequence[int], bold_best: bool 
     """
     if not budgets:
         raise ValueError("budgets must not be empty")
-    rows = _cells(results, budgets=budgets, bold_best=bold_best, decimals=decimals, bold=("**", "**"))
+    rows = _cells(results, budgets=budgets, bold_best=bold_best, decimals=decimals, bold=("**", "**"),
+                  flagged=flagged)
     lines = [] if caption is None else [caption, ""]
     lines.append("| " + " | ".join([method_header] + [budget_header(b) for b in budgets]) + " |")
     lines.append("|" + "---|" * (len(budgets) + 1))
@@ -91,7 +94,8 @@ def markdown_table(results: Results, *, budgets: Sequence[int], bold_best: bool 
 
 def rich_table(results: Results, *, budgets: Sequence[int], title: str = "RPCD / RPCA at fixed point budgets",
                bold_best: bool = True, decimals: int = 2, method_header: str = "Algorithms",
-               mean_points: Mapping[str, Mapping[int, float]] | None = None):
+               mean_points: Mapping[str, Mapping[int, float]] | None = None,
+               flagged: Collection[tuple[str, int]] = ()):
     """The same table as a ``rich.table.Table`` (best values bold green) for the console.
 
     ``mean_points`` (``{method: {budget: achieved points/frame}}``) adds the achieved count under
@@ -104,7 +108,7 @@ def rich_table(results: Results, *, budgets: Sequence[int], title: str = "RPCD /
     for b in budgets:
         table.add_column(budget_header(b), justify="center")
     rows = _cells(results, budgets=budgets, bold_best=bold_best, decimals=decimals,
-                  bold=("[bold green]", "[/bold green]"))
+                  bold=("[bold green]", "[/bold green]"), flagged=flagged)
     for method, row in zip(results, rows):
         if mean_points is not None:
             row = [row[0]] + [f"{cell}\n[dim]{mean_points.get(method, {}).get(b, float('nan')):.0f} pts[/dim]"
