@@ -144,9 +144,12 @@ def _read_ascii(path: Path, body: bytes, n_points: int, n_cols: int) -> np.ndarr
     if n_points == 0:
         return np.zeros((0, n_cols), dtype=np.float32)
     text = body.decode("ascii", errors="replace")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)  # np.fromstring warns when it stops early
-        values = np.fromstring(text, dtype=np.float64, sep=" ")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)  # older numpy warns and stops early
+            values = np.fromstring(text, dtype=np.float64, sep=" ")
+    except ValueError as exc:  # numpy >= 2 raises on an unparsable token
+        raise DataFormatError(path, "non-numeric value in ASCII PCD data") from exc
     if values.size != n_points * n_cols:
         tokens = len(text.split())
         if tokens == n_points * n_cols:
@@ -160,7 +163,7 @@ def _records_to_table(rec: np.ndarray, struct_dtype: np.dtype) -> np.ndarray:
     cols = []
     for name in struct_dtype.names:
         col = rec[name]
-        cols.append(col.reshape(len(rec), -1).astype(np.float32))
+        cols.append(col.reshape(len(rec), int(np.prod(col.shape[1:], dtype=np.int64))).astype(np.float32))
     return np.concatenate(cols, axis=1) if cols else np.zeros((len(rec), 0), np.float32)
 
 
