@@ -173,26 +173,32 @@ def test_clip_weights_bounds_every_parameter():
 
 def test_adversarial_distance_properties():
     torch.manual_seed(0)
-    critic = RPDNetCritic(widths=(4, 8))
-    clip_weights_(critic, limit=0.01)
+    feature_critic = RPDNetCritic(widths=(4, 8))
+    score_critic = RPDNetCritic(widths=(4, 8), score_head=True)
+    for c in (feature_critic, score_critic):
+        clip_weights_(c, limit=0.01)
     real = torch.rand(2, 1, 6, 4, 6)
     fake = real * (torch.rand(2, 1, 6, 4, 6) > 0.5)
-    for kind in ("paired_abs", "wgan"):
+    for kind, critic in (("paired_abs", feature_critic), ("wgan", score_critic)):
         assert adversarial_distance(critic, real, real, kind=kind).item() == 0.0  # same input -> 0
-    d_abs = adversarial_distance(critic, real, fake, kind="paired_abs")
+    d_abs = adversarial_distance(feature_critic, real, fake, kind="paired_abs")
     assert d_abs.item() > 0.0
     # symmetric vs antisymmetric under swapping real and fake
-    assert adversarial_distance(critic, fake, real, kind="paired_abs").item() == pytest.approx(d_abs.item(), rel=1e-6)
-    d_w = adversarial_distance(critic, real, fake, kind="wgan").item()
-    assert adversarial_distance(critic, fake, real, kind="wgan").item() == pytest.approx(-d_w, rel=1e-5, abs=1e-12)
+    swapped = adversarial_distance(feature_critic, fake, real, kind="paired_abs").item()
+    assert swapped == pytest.approx(d_abs.item(), rel=1e-6)
+    d_w = adversarial_distance(score_critic, real, fake, kind="wgan").item()
+    swapped_w = adversarial_distance(score_critic, fake, real, kind="wgan").item()
+    assert swapped_w == pytest.approx(-d_w, rel=1e-5, abs=1e-12)
     # reference for paired_abs: element-wise loop over the feature maps
-    fr, ff = critic.feature_map(real).detach(), critic.feature_map(fake).detach()
+    fr, ff = feature_critic(real).detach(), feature_critic(fake).detach()
     ref = sum(abs(a - b) for a, b in zip(fr.ravel().tolist(), ff.ravel().tolist())) / fr.numel()
     assert d_abs.item() == pytest.approx(ref, rel=1e-5)
     with pytest.raises(ValueError, match="paired"):
-        adversarial_distance(critic, real, fake[:1])
+        adversarial_distance(feature_critic, real, fake[:1])
     with pytest.raises(ValueError, match="adversarial loss"):
-        adversarial_distance(critic, real, fake, kind="hinge")
+        adversarial_distance(feature_critic, real, fake, kind="hinge")
+    with pytest.raises(ValueError, match="score_head=True"):
+        adversarial_distance(feature_critic, real, fake, kind="wgan")  # mismatched critic
 
 
 # ------------------------------------------------------------------ networks
@@ -202,10 +208,14 @@ def test_adversarial_distance_properties():
 def test_generator_and_critic_shapes(shape):
     torch.manual_seed(0)
     gen = RPDNetGenerator(base_width=4, levels=3)
-    critic = RPDNetCritic(widths=(4, 8, 8))
     net_input, radar_map = prepare_input(torch.randn(2, *shape))
     assert gen(net_input).shape == (2, *shape)
-    assert critic(radar_map).shape == (2,)
+    assert RPDNetCritic(widths=(4, 8, 8), score_head=True)(radar_map).shape == (2,)
+    # feature map: every axis n -> ceil(n / 2) per strided stage
+    reduced = tuple(shape)
+    for _ in range(3):
+        reduced = tuple(-(-n // 2) for n in reduced)
+    assert RPDNetCritic(widths=(4, 8, 8))(radar_map).shape == (2, 8, *reduced)
 
 
 def test_generator_prior_probability_initialisation():
@@ -230,10 +240,10 @@ def test_generator_eval_single_cell_and_levels():
 # ------------------------------------------------------------------ training steps
 
 
-def _setup(seed=0, width=4):
+def _setup(seed=0, width=4, adversarial_loss="paired_abs"):
     torch.manual_seed(seed)
     gen = RPDNetGenerator(base_width=width, levels=3)
-    critic = RPDNetCritic(widths=(4, 8, 8))
+    critic = RPDNetCritic(widths=(4, 8, 8), score_head=adversarial_loss == "wgan")
     clip_weights_(critic, limit=0.01)
     g_opt = torch.optim.RMSprop(gen.parameters(), lr=5e-4)
     c_opt = torch.optim.RMSprop(critic.parameters(), lr=5e-4)
@@ -242,7 +252,7 @@ def _setup(seed=0, width=4):
 
 @pytest.mark.parametrize("adversarial_loss", ["paired_abs", "wgan"])
 def test_critic_weights_stay_clipped_after_gan_step(adversarial_loss):
-    gen, critic, g_opt, c_opt = _setup()
+    gen, critic, g_opt, c_opt = _setup(adversarial_loss=adversarial_loss)
     log_power, target = tiny_scene()
     net_input, radar_map = prepare_input(log_power)
     before = [p.detach().clone() for p in critic.parameters()]
@@ -251,12 +261,12 @@ def test_critic_weights_stay_clipped_after_gan_step(adversarial_loss):
                  adversarial_loss=adversarial_loss)
     assert all(p.abs().max().item() <= 0.01 + 1e-9 for p in critic.parameters())
     assert any(not torch.equal(b, p) for b, p in zip(before, critic.parameters()))  # it did train
-    assert all(p.requires_grad for p in critic.parameters())  # restored after the generator step
+    assert all(p.grad is None for p in critic.parameters())  # generator-step gradients discarded
 
 
 @pytest.mark.parametrize("adversarial_loss", ["paired_abs", "wgan"])
 def test_adversarial_term_reaches_generator_through_binariser(adversarial_loss):
-    gen, critic, _, _ = _setup()
+    gen, critic, _, _ = _setup(adversarial_loss=adversarial_loss)
     log_power, target = tiny_scene()
     net_input, radar_map = prepare_input(log_power)
     real = radar_map * target.unsqueeze(1)
@@ -292,9 +302,9 @@ def test_tiny_overfit_focal_loss_falls():
     assert recall > 0.8
 
 
-@pytest.mark.parametrize("use_gan,adversarial_loss", [(False, None), (True, "paired_abs"), (True, "wgan")])
+@pytest.mark.parametrize("use_gan,adversarial_loss", [(False, "paired_abs"), (True, "paired_abs"), (True, "wgan")])
 def test_gan_on_and_off_both_train(use_gan, adversarial_loss):
-    gen, critic, g_opt, c_opt = _setup(seed=1)
+    gen, critic, g_opt, c_opt = _setup(seed=1, adversarial_loss=adversarial_loss)
     if not use_gan:
         g_opt = torch.optim.Adam(gen.parameters(), lr=5e-3, betas=(0.9, 0.99))
     else:
@@ -308,20 +318,118 @@ def test_gan_on_and_off_both_train(use_gan, adversarial_loss):
     for _ in range(10):
         if use_gan:
             r = gan_step(gen, critic, g_opt, c_opt, net_input, radar_map, target, valid=valid, critic_steps=2,
-                         adversarial_loss=adversarial_loss)
+                         adversarial_loss=adversarial_loss, grad_clip_norm=1.0)
             assert r.loss == pytest.approx(r.focal + r.adversarial, rel=1e-5, abs=1e-9)
+            assert math.isfinite(r.grad_norm)
         else:
             r = focal_step(gen, g_opt, net_input, target, valid=valid)
-        assert all(math.isfinite(v) for v in r.as_dict().values())
+            assert math.isnan(r.grad_norm)  # clipping off
+        assert all(math.isfinite(v) for k, v in r.as_dict().items() if k != "grad_norm")
         results.append(r)
     assert results[-1].focal < 0.85 * results[0].focal
     critic_moved = any(not torch.equal(b, p) for b, p in zip(critic_before, critic.parameters()))
     assert critic_moved == use_gan  # the critic trains only in adversarial mode
 
 
-def test_gan_step_rejects_bad_critic_steps():
+def test_gan_step_rejects_bad_arguments():
     gen, critic, g_opt, c_opt = _setup()
     log_power, target = tiny_scene()
     net_input, radar_map = prepare_input(log_power)
     with pytest.raises(ValueError, match="critic_steps"):
         gan_step(gen, critic, g_opt, c_opt, net_input, radar_map, target, critic_steps=0)
+    with pytest.raises(ValueError, match="adversarial_loss"):
+        gan_step(gen, critic, g_opt, c_opt, net_input, radar_map, target, adversarial_loss="hinge")
+
+
+# ------------------------------------------------------------------ the training Task
+
+
+def _batch(shape=(12, 6, 10), batch=2, seed=0, doppler_bins=3):
+    log_power, target = tiny_scene(shape=shape, batch=batch, seed=seed)
+    mask = torch.ones_like(target, dtype=torch.bool)
+    mask[:, -2:] &= target[:, -2:].bool()  # far cells unobserved unless occupied (as the data layer does)
+    return {"input": torch.randn(batch, doppler_bins, *shape), "log_power_max": log_power,
+            "target": target, "mask": mask, "key": [f"seq/{i:05d}" for i in range(batch)]}
+
+
+def _task(**rpdnet):
+    from types import SimpleNamespace
+
+    from denserradar.models.registry import build_task
+    from denserradar.train.config import TrainConfig
+
+    model_config = SimpleNamespace(name="rpdnet", rpdnet={"base_width": 4, "critic_widths": [4, 8], **rpdnet})
+    torch.manual_seed(0)
+    task = build_task("rpdnet", model_config, TrainConfig(), doppler_bins=3)
+    task.configure()
+    task.setup()
+    return task
+
+
+def test_task_registry_modules_and_optimizers():
+    from denserradar.models.rpdnet import RPDNetTask
+
+    gan = _task()
+    assert isinstance(gan, RPDNetTask) and gan.output_factor == 1
+    assert set(gan.modules()) == {"model", "critic"}
+    assert {k: type(o).__name__ for k, o in gan.optimizers.items()} == {"model": "RMSprop", "critic": "RMSprop"}
+    assert gan.optimizers["model"].param_groups[0]["lr"] == 5e-4
+    assert all(p.abs().max() <= 0.01 for p in gan.critic.parameters())  # clipped from the start
+    plain = _task(use_gan=False, lr=None)
+    assert set(plain.modules()) == {"model"}
+    assert type(plain.optimizers["model"]).__name__ == "Adam"
+    assert plain.optimizers["model"].param_groups[0]["lr"] == plain.train_config.lr  # lr None -> train.lr
+
+
+@pytest.mark.parametrize("use_gan", [True, False])
+def test_task_training_step_predict_and_state_round_trip(use_gan):
+    task = _task(use_gan=use_gan, critic_steps=2)
+    batch = _batch()
+    task.train_mode()
+    logs = [task.training_step(batch, step) for step in range(3)]
+    assert all(math.isfinite(v) for v in logs[-1].values() if v == v)
+    assert ("critic" in logs[-1]) == use_gan and "loss" in logs[-1] and "grad_norm" in logs[-1]
+    if use_gan:
+        assert all(p.abs().max() <= 0.01 + 1e-9 for p in task.critic.parameters())
+    task.eval_mode()
+    prob = task.predict(batch)
+    assert prob.shape == batch["target"].shape and prob.dtype == torch.float32
+    assert 0.0 <= prob.min() and prob.max() <= 1.0
+    val = task.validation_step(batch)
+    assert set(val) == {"loss", "focal"} and math.isfinite(val["loss"])
+    # a fresh task loaded from the state dicts predicts the same
+    other = _task(use_gan=use_gan, critic_steps=2)
+    other.load_state_dicts(task.state_dicts())
+    other.eval_mode()
+    assert torch.equal(other.predict(batch), prob)
+
+
+def test_task_mini_training_learns():
+    task = _task(lr=5e-3, critic_steps=2)
+    batch = _batch(seed=4)
+    task.train_mode()
+    first = task.training_step(batch, 0)["focal"]
+    for step in range(1, 15):
+        last = task.training_step(batch, step)["focal"]
+    assert last < 0.7 * first
+
+
+def test_task_rejects_bad_batches_and_config():
+    from pydantic import ValidationError
+
+    from denserradar.models.rpdnet import RPDNetConfig, rpdnet_config
+
+    task = _task()
+    batch = _batch()
+    bad = dict(batch, target=torch.zeros(2, 24, 12, 20), mask=torch.ones(2, 24, 12, 20, dtype=torch.bool))
+    with pytest.raises(ValueError, match="--factor 1"):
+        task.training_step(bad, 0)
+    with pytest.raises(ValueError, match="log_power_max"):
+        task.predict({"input": batch["input"]})
+    for bad_field in ({"weight_clip": 0.0}, {"critic_steps": 0}, {"binarise_threshold": 1.0},
+                      {"adversarial_loss": "hinge"}, {"typo_field": 1}):
+        with pytest.raises(ValidationError):
+            RPDNetConfig.model_validate(bad_field)
+    assert rpdnet_config(object()) == RPDNetConfig()  # no section -> defaults
+    cfg = RPDNetConfig(use_gan=False)
+    assert rpdnet_config(cfg) is cfg

@@ -61,12 +61,19 @@ Shapes: ``B`` batch, ``R, E, A`` range, elevation, azimuth cells of the native g
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
+
+from typing import Literal
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+from pydantic import BaseModel, field_validator
+
+from denserradar.config import StrictModel
+from denserradar.train.task import Task
 
 __all__ = [
     "minmax_normalise",
@@ -83,6 +90,9 @@ __all__ = [
     "GANStepResult",
     "focal_step",
     "gan_step",
+    "RPDNetConfig",
+    "rpdnet_config",
+    "RPDNetTask",
 ]
 
 
@@ -285,18 +295,20 @@ class RPDNetGenerator(nn.Module):
 
 
 class RPDNetCritic(nn.Module):
-    """WGAN critic of RPD-Net: strided convolutions + batch-norm + LeakyReLU(0.2), one score per sample.
+    """Critic of RPD-Net: strided convolutions + batch-norm + LeakyReLU(0.2).
 
     Args:
         in_channels: channels of the masked radar map (1).
-        widths: channels of the strided stages (each halves every axis longer than 1).
+        widths: channels of the strided stages (each maps an axis of length n to ceil(n / 2)).
+        score_head: add a 1×1×1 convolution to one channel averaged over space (the textbook WGAN
+            critic, ``adversarial_loss="wgan"``); without it the critic returns its last feature map,
+            as RPD-Net's does (``"paired_abs"``). Unused parameters would break DDP, hence the switch.
 
-    ``forward``: ``(B, in_channels, R, E, A) → (B,)`` scores (unbounded; larger = "more real").
-    ``feature_map``: ``(B, in_channels, R, E, A) → (B, widths[-1], r, e, a)``, ``r = ceil(R / 2^n)`` ...
-    (the last LeakyReLU output; what RPD-Net's critic returns).
+    ``forward``: ``(B, in_channels, R, E, A)`` → ``(B,)`` scores with ``score_head``, else the feature
+    map ``(B, widths[-1], r, e, a)`` with ``r = ceil(R / 2**len(widths))`` (likewise e, a).
     """
 
-    def __init__(self, *, in_channels: int = 1, widths: tuple[int, ...] = (8, 16, 32)):
+    def __init__(self, *, in_channels: int = 1, widths: tuple[int, ...] = (8, 16, 32), score_head: bool = False):
         super().__init__()
         widths = tuple(int(w) for w in widths)
         if in_channels < 1 or not widths or min(widths) < 1:
@@ -309,7 +321,7 @@ class RPDNetCritic(nn.Module):
                        nn.BatchNorm3d(w), nn.LeakyReLU(0.2, inplace=True)]
             c = w
         self.features = nn.Sequential(*layers)
-        self.score = nn.Conv3d(c, 1, kernel_size=1)  # adaptation 5 ("wgan"): a scalar score per sample
+        self.score = nn.Conv3d(c, 1, kernel_size=1) if score_head else None  # adaptation 5
         self._init_weights()
 
     def _init_weights(self) -> None:
@@ -324,26 +336,27 @@ class RPDNetCritic(nn.Module):
                 nn.init.normal_(m.weight, 1.0, 0.02)
                 nn.init.zeros_(m.bias)
 
-    def feature_map(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.ndim != 5:
             raise ValueError(f"critic input must be (B, C, R, E, A), got shape {tuple(x.shape)}")
-        return self.features(x)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.score(self.feature_map(x)).mean(dim=(1, 2, 3, 4))  # (B,)
+        features = self.features(x)  # (B, widths[-1], r, e, a)
+        if self.score is None:
+            return features
+        return self.score(features).mean(dim=(1, 2, 3, 4))  # (B,)
 
 
 ADVERSARIAL_LOSSES = ("paired_abs", "wgan")
 
 
-def adversarial_distance(critic: RPDNetCritic, real: torch.Tensor, fake: torch.Tensor, *,
+def adversarial_distance(critic: nn.Module, real: torch.Tensor, fake: torch.Tensor, *,
                          kind: str = "paired_abs") -> torch.Tensor:
-    """The critic's distance between real and fake masked maps (adaptation 5).
+    """The critic's distance ``d`` between real and fake masked maps (adaptation 5).
 
     The critic maximises it (its loss is ``-d``); the generator minimises it (its adversarial term is
     ``d``; for ``"wgan"`` that has the gradient of the usual ``-mean C(fake)``).
 
     Args:
+        critic: an :class:`RPDNetCritic` (or its DDP wrapper) built with ``score_head = (kind == "wgan")``.
         real: ``(B, 1, R, E, A)`` radar map × GT mask. fake: ``(B, 1, R, E, A)`` radar map × binarised
             prediction, paired with ``real`` sample by sample.
         kind: ``"paired_abs"``: ``mean |F(real) - F(fake)|`` over the critic's feature map (RPD-Net's
@@ -352,13 +365,18 @@ def adversarial_distance(critic: RPDNetCritic, real: torch.Tensor, fake: torch.T
     Returns:
         Scalar tensor ``d``.
     """
+    if kind not in ADVERSARIAL_LOSSES:
+        raise ValueError(f"adversarial loss must be one of {ADVERSARIAL_LOSSES}, got {kind!r}")
     if real.shape != fake.shape:
         raise ValueError(f"real {tuple(real.shape)} and fake {tuple(fake.shape)} must be paired (same shape)")
+    out_real, out_fake = critic(real), critic(fake)
+    want_ndim = 5 if kind == "paired_abs" else 1
+    if out_real.ndim != want_ndim:
+        raise ValueError(f"adversarial loss {kind!r} needs a critic with score_head={kind == 'wgan'} "
+                         f"(got output of shape {tuple(out_real.shape)})")
     if kind == "paired_abs":
-        return (critic.feature_map(real) - critic.feature_map(fake)).abs().mean()
-    if kind == "wgan":
-        return critic(real).mean() - critic(fake).mean()
-    raise ValueError(f"adversarial loss must be one of {ADVERSARIAL_LOSSES}, got {kind!r}")
+        return (out_real - out_fake).abs().mean()
+    return out_real.mean() - out_fake.mean()
 
 
 # ---------------------------------------------------------------------------------------------- steps
@@ -370,6 +388,7 @@ class GANStepResult:
 
     loss: float  # generator total loss (focal + adversarial_weight · adversarial)
     focal: float
+    grad_norm: float = float("nan")  # generator gradient norm before clipping (nan when clipping is off)
     adversarial: float = 0.0  # generator's adversarial term d (after the critic steps)
     critic: float = 0.0  # last critic loss -d (before its last update)
 
@@ -377,30 +396,46 @@ class GANStepResult:
         return dict(self.__dict__)
 
 
+def _step(loss: torch.Tensor, optimizer: torch.optim.Optimizer, module: nn.Module,
+          grad_clip_norm: float | None) -> float:
+    """zero_grad, backward, optional gradient-norm clipping, step; the norm before clipping (or nan)."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    norm = float("nan")
+    if grad_clip_norm is not None:
+        params = [p for p in module.parameters() if p.grad is not None]
+        if params:
+            norm = float(torch.nn.utils.clip_grad_norm_(params, grad_clip_norm))
+    optimizer.step()
+    return norm
+
+
 def focal_step(generator: nn.Module, optimizer: torch.optim.Optimizer, net_input: torch.Tensor,
                target: torch.Tensor, *, valid: torch.Tensor | None = None, alpha: float = 1.0,
-               gamma: float = 2.0) -> GANStepResult:
+               gamma: float = 2.0, grad_clip_norm: float | None = None,
+               autocast=contextlib.nullcontext) -> GANStepResult:
     """One generator step on the focal loss only (RPD-Net without the GAN).
 
     Args:
         net_input: ``(B, 4, R, E, A)`` from :func:`prepare_input`. target/valid: ``(B, R, E, A)``.
+        grad_clip_norm: clip the generator's gradient norm to this (None = off).
+        autocast: a context-manager factory wrapped around forward passes (mixed precision).
     """
     generator.train()
-    logits = generator(net_input)
-    loss = focal_loss(logits, target, alpha=alpha, gamma=gamma, valid=valid)
-    optimizer.zero_grad(set_to_none=True)
-    loss.backward()
-    optimizer.step()
+    with autocast():
+        logits = generator(net_input)
+    loss = focal_loss(logits.float(), target, alpha=alpha, gamma=gamma, valid=valid)
+    norm = _step(loss, optimizer, generator, grad_clip_norm)
     value = float(loss.detach())
-    return GANStepResult(loss=value, focal=value)
+    return GANStepResult(loss=value, focal=value, grad_norm=norm)
 
 
 def gan_step(generator: nn.Module, critic: nn.Module, generator_optimizer: torch.optim.Optimizer,
              critic_optimizer: torch.optim.Optimizer, net_input: torch.Tensor, radar_map: torch.Tensor,
              target: torch.Tensor, *, valid: torch.Tensor | None = None, critic_steps: int = 5,
              weight_clip: float = 0.01, adversarial_weight: float = 1.0, binarise_threshold: float = 0.5,
-             adversarial_loss: str = "paired_abs", alpha: float = 1.0,
-             gamma: float = 2.0) -> GANStepResult:
+             adversarial_loss: str = "paired_abs", alpha: float = 1.0, gamma: float = 2.0,
+             grad_clip_norm: float | None = None, autocast=contextlib.nullcontext) -> GANStepResult:
     """One RPD-Net adversarial step: ``critic_steps`` critic updates, then one generator update.
 
     With ``d`` = :func:`adversarial_distance` between ``map · mask_gt`` and ``map · mask_fake``:
@@ -413,6 +448,13 @@ def gan_step(generator: nn.Module, critic: nn.Module, generator_optimizer: torch
         target: ``(B, R, E, A)`` 0/1 GT. valid: optional ``(B, R, E, A)`` bool; where given, both
             the focal loss and the critic's inputs ignore cells outside it (so the critic cannot tell
             real from fake by the unobserved cells the GT leaves empty).
+        grad_clip_norm: clip the *generator's* gradient norm (None = off); the critic is bounded by
+            weight clipping instead.
+        autocast: a context-manager factory wrapped around forward passes (mixed precision).
+
+    Works with DDP-wrapped modules: each network runs ``forward`` only, the generator once, and the
+    critic's parameters keep ``requires_grad`` (they receive, and later discard, gradients from the
+    generator's loss).
     """
     if critic_steps < 1:
         raise ValueError(f"critic_steps must be >= 1, got {critic_steps}")
@@ -425,7 +467,8 @@ def gan_step(generator: nn.Module, critic: nn.Module, generator_optimizer: torch
     if keep is not None:
         real = real * keep
 
-    logits = generator(net_input)  # (B, R, E, A); one forward serves critic and generator steps
+    with autocast():
+        logits = generator(net_input).float()  # (B, R, E, A); one forward serves all the steps below
     probability = torch.sigmoid(logits)
     fake_mask = binarise_straight_through(probability, threshold=binarise_threshold).unsqueeze(1)
     fake = radar_map * fake_mask
@@ -433,26 +476,198 @@ def gan_step(generator: nn.Module, critic: nn.Module, generator_optimizer: torch
         fake = fake * keep
 
     # ---- critic: the generator is fixed during these steps, so its detached output is reused
-    critic.requires_grad_(True)
     fake_detached = fake.detach()
     critic_loss = torch.zeros(())
     for _ in range(critic_steps):
-        critic_loss = -adversarial_distance(critic, real, fake_detached, kind=adversarial_loss)
-        critic_optimizer.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        critic_optimizer.step()
+        with autocast():
+            critic_loss = -adversarial_distance(critic, real, fake_detached, kind=adversarial_loss).float()
+        _step(critic_loss, critic_optimizer, critic, None)
         clip_weights_(critic, limit=weight_clip)  # adaptation 7: after every step
 
-    # ---- generator: focal + adversarial; the critic's parameters get no gradient here
-    critic.requires_grad_(False)
-    try:
-        adversarial = adversarial_distance(critic, real, fake, kind=adversarial_loss)
-        focal = focal_loss(logits, target, alpha=alpha, gamma=gamma, valid=valid)
-        loss = focal + adversarial_weight * adversarial
-        generator_optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        generator_optimizer.step()
-    finally:
-        critic.requires_grad_(True)
-    return GANStepResult(loss=float(loss.detach()), focal=float(focal.detach()),
+    # ---- generator: focal + adversarial (the critic's gradients from this backward are discarded)
+    with autocast():
+        adversarial = adversarial_distance(critic, real, fake, kind=adversarial_loss).float()
+    focal = focal_loss(logits, target, alpha=alpha, gamma=gamma, valid=valid)
+    loss = focal + adversarial_weight * adversarial
+    norm = _step(loss, generator_optimizer, generator, grad_clip_norm)
+    critic_optimizer.zero_grad(set_to_none=True)
+    return GANStepResult(loss=float(loss.detach()), focal=float(focal.detach()), grad_norm=norm,
                          adversarial=float(adversarial.detach()), critic=float(critic_loss.detach()))
+
+
+# ---------------------------------------------------------------------------------------------- config
+
+
+class RPDNetConfig(StrictModel):
+    """RPD-Net's settings (the ``model.rpdnet`` section once wired into ``ModelConfig``).
+
+    Defaults: the RPD-Net paper/code values where they exist, small widths for CPU training.
+    """
+
+    base_width: int = 8  # generator channels at full resolution (original 2D: 64)
+    levels: int = 3  # generator resolution levels (original 2D: 5)
+    critic_widths: list[int] = [8, 16, 32]  # channels of the strided critic stages (original: 16..128, 6 stages)
+    use_gan: bool = True  # adversarial training (RPD-Net); False = focal loss only (``--no-gan``)
+    adversarial_loss: Literal["paired_abs", "wgan"] = "paired_abs"  # see adaptation 5
+    critic_steps: int = 5  # critic updates per generator update (RPD-Net's d_iter)
+    weight_clip: float = 0.01  # critic parameters clamped to ±weight_clip
+    adversarial_weight: float = 1.0  # weight of the adversarial term in the generator loss
+    binarise_threshold: float = 0.5  # probability threshold of the straight-through binariser
+    lr: float | None = 5e-4  # both networks; None = the train section's lr
+    focal_alpha: float = 1.0
+    focal_gamma: float = 2.0
+    prior_probability: float = 0.01  # initial output probability (adaptation 9)
+    ignore_unobserved: bool = True  # leave voxels the GT never observed out (as DenserRadar does)
+
+    @field_validator("base_width", "levels", "critic_steps")
+    @classmethod
+    def _positive(cls, v: int) -> int:
+        if v < 1:
+            raise ValueError("must be >= 1")
+        return v
+
+    @field_validator("critic_widths")
+    @classmethod
+    def _widths(cls, v: list[int]) -> list[int]:
+        if not v or min(v) < 1:
+            raise ValueError("critic_widths must list channel counts >= 1")
+        return v
+
+    @field_validator("weight_clip", "adversarial_weight", "focal_alpha")
+    @classmethod
+    def _positive_float(cls, v: float) -> float:
+        if not v > 0:
+            raise ValueError("must be > 0")
+        return v
+
+    @field_validator("binarise_threshold", "prior_probability")
+    @classmethod
+    def _open_unit(cls, v: float) -> float:
+        if not 0.0 < v < 1.0:
+            raise ValueError("must be in (0, 1)")
+        return v
+
+    @field_validator("lr")
+    @classmethod
+    def _lr(cls, v: float | None) -> float | None:
+        if v is not None and not v > 0:
+            raise ValueError("lr must be > 0 (or null for the train section's lr)")
+        return v
+
+
+def rpdnet_config(model_config) -> RPDNetConfig:
+    """The RPD-Net section of a model config: ``model_config.rpdnet`` (as an object or a dict), or
+    ``model_config`` itself if it is an :class:`RPDNetConfig`, else the defaults."""
+    if isinstance(model_config, RPDNetConfig):
+        return model_config
+    section = getattr(model_config, "rpdnet", None)
+    if section is None:
+        return RPDNetConfig()
+    if isinstance(section, RPDNetConfig):
+        return section
+    if isinstance(section, BaseModel):
+        section = section.model_dump()
+    return RPDNetConfig.model_validate(section)
+
+
+# ---------------------------------------------------------------------------------------------- task
+
+
+class RPDNetTask(Task):
+    """RPD-Net's training task (registry name ``"rpdnet"``): native-grid probabilities (output_factor 1).
+
+    Batch keys used: ``log_power_max`` (B, R, E, A), ``target`` (B, R, E, A), ``mask`` (B, R, E, A)
+    (when ``ignore_unobserved``); ``input`` (the per-Doppler normalised tensor) is not used — RPD-Net
+    sees only the Doppler-max map (adaptation 1), so ``doppler_bins`` does not change the network.
+
+    Modules: ``"model"`` (generator) and, with the GAN, ``"critic"``. Optimizers: RMSprop for both with
+    the GAN (RPD-Net), Adam(betas 0.9, 0.99) for the generator without it (RPD-Net's non-GAN setting);
+    no weight decay (RPD-Net has none). ``train.grad_clip_norm`` applies to the generator only.
+    """
+
+    name = "rpdnet"
+    output_factor = 1  # adaptation 3: no super-resolution; the model config's output_factor is ignored
+
+    def __init__(self, model_config, train_config, *, doppler_bins: int, device="cpu"):
+        super().__init__(model_config, train_config, doppler_bins=doppler_bins, device=device)
+        self.config = rpdnet_config(model_config)
+        c = self.config
+        self.generator = RPDNetGenerator(in_channels=4, base_width=c.base_width, levels=c.levels,
+                                         prior_probability=c.prior_probability)
+        self.critic = (RPDNetCritic(in_channels=1, widths=tuple(c.critic_widths),
+                                    score_head=c.adversarial_loss == "wgan") if c.use_gan else None)
+        if self.critic is not None:
+            clip_weights_(self.critic, limit=c.weight_clip)  # the constraint holds from the start
+
+    def modules(self) -> dict[str, nn.Module]:
+        if self.critic is None:
+            return {"model": self.generator}
+        return {"model": self.generator, "critic": self.critic}
+
+    @property
+    def lr(self) -> float:
+        return self.config.lr if self.config.lr is not None else float(self.train_config.lr)
+
+    def build_optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        if self.critic is None:
+            return {"model": torch.optim.Adam(self.generator.parameters(), lr=self.lr, betas=(0.9, 0.99))}
+        return {"model": torch.optim.RMSprop(self.generator.parameters(), lr=self.lr),
+                "critic": torch.optim.RMSprop(self.critic.parameters(), lr=self.lr)}
+
+    # ------------------------------------------------------------------ batch handling
+    def inputs(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(net_input (B, 4, R, E, A), radar_map (B, 1, R, E, A))`` on the device."""
+        if "log_power_max" not in batch:
+            raise ValueError("RPD-Net needs the batch key 'log_power_max' (B, R, E, A)")
+        net_input, radar_map = prepare_input(batch["log_power_max"].to(self.device, non_blocking=True).float())
+        return self.prepare(net_input), radar_map
+
+    def targets(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``(target (B, R, E, A) float, valid (B, R, E, A) bool or None)`` on the device."""
+        target = batch["target"].to(self.device, non_blocking=True).float()
+        valid = None
+        if self.config.ignore_unobserved and batch.get("mask") is not None:
+            valid = batch["mask"].to(self.device, non_blocking=True).bool()
+        return target, valid
+
+    # ------------------------------------------------------------------ Task interface
+    def training_step(self, batch: dict, step: int) -> dict[str, float]:
+        c = self.config
+        net_input, radar_map = self.inputs(batch)
+        target, valid = self.targets(batch)
+        if target.shape != radar_map.shape[:1] + radar_map.shape[2:]:
+            raise ValueError(f"target {tuple(target.shape)} is not on the native grid "
+                             f"{tuple(radar_map.shape[2:])}: build GT with --factor 1")
+        common = dict(valid=valid, alpha=c.focal_alpha, gamma=c.focal_gamma,
+                      grad_clip_norm=self.grad_clip_norm, autocast=self.autocast)
+        if self.critic is None:
+            result = focal_step(self.net("model"), self.optimizers["model"], net_input, target, **common)
+        else:
+            result = gan_step(self.net("model"), self.net("critic"), self.optimizers["model"],
+                              self.optimizers["critic"], net_input, radar_map, target,
+                              critic_steps=c.critic_steps, weight_clip=c.weight_clip,
+                              adversarial_weight=c.adversarial_weight, binarise_threshold=c.binarise_threshold,
+                              adversarial_loss=c.adversarial_loss, **common)
+        logs = result.as_dict()
+        if self.critic is None:
+            logs.pop("adversarial")
+            logs.pop("critic")
+        return logs
+
+    @torch.no_grad()
+    def validation_step(self, batch: dict) -> dict[str, float]:
+        net_input, _ = self.inputs(batch)
+        target, valid = self.targets(batch)
+        with self.autocast():
+            logits = self.generator(net_input).float()
+        focal = float(focal_loss(logits, target, alpha=self.config.focal_alpha, gamma=self.config.focal_gamma,
+                                 valid=valid))
+        return {"loss": focal, "focal": focal}
+
+    @torch.no_grad()
+    def predict(self, batch: dict) -> torch.Tensor:
+        """``(B, R, E, A)`` float32 target probabilities on the native grid."""
+        net_input, _ = self.inputs(batch)
+        with self.autocast():
+            logits = self.generator(net_input)
+        return torch.sigmoid(logits.float())
