@@ -387,7 +387,7 @@ def test_task_training_step_predict_and_state_round_trip(use_gan):
     batch = _batch()
     task.train_mode()
     logs = [task.training_step(batch, step) for step in range(3)]
-    assert all(math.isfinite(v) for v in logs[-1].values() if v == v)
+    assert all(math.isfinite(v) for k, v in logs[-1].items() if k != "grad_norm")
     assert ("critic" in logs[-1]) == use_gan and "loss" in logs[-1] and "grad_norm" in logs[-1]
     if use_gan:
         assert all(p.abs().max() <= 0.01 + 1e-9 for p in task.critic.parameters())

@@ -64,35 +64,34 @@ from __future__ import annotations
 import contextlib
 import math
 from dataclasses import dataclass
-
 from typing import Literal
 
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
 from pydantic import BaseModel, field_validator
+from torch import nn
 
 from denserradar.config import StrictModel
 from denserradar.train.task import Task
 
 __all__ = [
-    "minmax_normalise",
-    "coord_channels",
-    "prepare_input",
-    "focal_loss",
-    "binarise_straight_through",
     "ADVERSARIAL_LOSSES",
-    "adversarial_distance",
-    "clip_weights_",
     "DoubleConv3d",
-    "RPDNetGenerator",
-    "RPDNetCritic",
     "GANStepResult",
+    "RPDNetConfig",
+    "RPDNetCritic",
+    "RPDNetGenerator",
+    "RPDNetTask",
+    "adversarial_distance",
+    "binarise_straight_through",
+    "clip_weights_",
+    "coord_channels",
+    "focal_loss",
     "focal_step",
     "gan_step",
-    "RPDNetConfig",
+    "minmax_normalise",
+    "prepare_input",
     "rpdnet_config",
-    "RPDNetTask",
 ]
 
 
@@ -506,7 +505,7 @@ class RPDNetConfig(StrictModel):
 
     base_width: int = 8  # generator channels at full resolution (original 2D: 64)
     levels: int = 3  # generator resolution levels (original 2D: 5)
-    critic_widths: list[int] = [8, 16, 32]  # channels of the strided critic stages (original: 16..128, 6 stages)
+    critic_widths: tuple[int, ...] = (8, 16, 32)  # channels of the strided critic stages (original: 16..128, 6 stages)
     use_gan: bool = True  # adversarial training (RPD-Net); False = focal loss only (``--no-gan``)
     adversarial_loss: Literal["paired_abs", "wgan"] = "paired_abs"  # see adaptation 5
     critic_steps: int = 5  # critic updates per generator update (RPD-Net's d_iter)
@@ -528,7 +527,7 @@ class RPDNetConfig(StrictModel):
 
     @field_validator("critic_widths")
     @classmethod
-    def _widths(cls, v: list[int]) -> list[int]:
+    def _widths(cls, v: tuple[int, ...]) -> tuple[int, ...]:
         if not v or min(v) < 1:
             raise ValueError("critic_widths must list channel counts >= 1")
         return v
@@ -638,8 +637,8 @@ class RPDNetTask(Task):
         if target.shape != radar_map.shape[:1] + radar_map.shape[2:]:
             raise ValueError(f"target {tuple(target.shape)} is not on the native grid "
                              f"{tuple(radar_map.shape[2:])}: build GT with --factor 1")
-        common = dict(valid=valid, alpha=c.focal_alpha, gamma=c.focal_gamma,
-                      grad_clip_norm=self.grad_clip_norm, autocast=self.autocast)
+        common = {"valid": valid, "alpha": c.focal_alpha, "gamma": c.focal_gamma,
+                  "grad_clip_norm": self.grad_clip_norm, "autocast": self.autocast}
         if self.critic is None:
             result = focal_step(self.net("model"), self.optimizers["model"], net_input, target, **common)
         else:
