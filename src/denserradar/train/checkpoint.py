@@ -1,0 +1,74 @@
+"""Checkpoints: one ``torch.save`` dict, written atomically, loaded with ``weights_only=True``.
+
+Contents (only tensors, numbers, strings, lists and dicts, so ``weights_only`` loading works)::
+
+    format        "denserradar-checkpoint/1"
+    task          registry name ("denserradar", "rpdnet")
+    step          optimisation steps done
+    modules       {name: unwrapped state_dict}
+    optimizers    {name: optimizer state_dict}
+    schedulers    {name: LR scheduler state_dict}
+    config        {"model": ..., "train": ...} resolved config sections (JSON-able)
+    config_hash   hash of ``config``
+    normalisation {"mean_db": [D], "std_db": [D], "frames": n}
+    grid          the (elevation-cropped) radar grid the model was trained on (RadarGrid.to_dict())
+    elevation_rows, output_factor, doppler_bins
+    split         the split record (method, train/val keys)
+    rng           {"torch": ByteTensor}  torch CPU RNG state (dropout etc.)
+    metrics       last validation metrics
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from denserradar.errors import DataFormatError, MissingDataError
+from denserradar.io.atomic import atomic_path
+
+FORMAT = "denserradar-checkpoint/1"
+REQUIRED = ("format", "task", "step", "modules", "config", "normalisation", "grid", "output_factor",
+            "doppler_bins")
+
+
+def save_checkpoint(path: str | Path, payload: dict) -> Path:
+    """Write ``payload`` (see module docstring) atomically to ``path``."""
+    payload = {"format": FORMAT, **payload}
+    missing = [k for k in REQUIRED if k not in payload]
+    if missing:
+        raise ValueError(f"checkpoint payload lacks {missing}")
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
+    return path
+
+
+def load_checkpoint(path: str | Path, *, map_location="cpu") -> dict:
+    """Load a checkpoint with ``weights_only=True``; bad files raise DataFormatError."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingDataError(path, "checkpoint not found")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:  # pickle/zip errors of several types
+        raise DataFormatError(path, f"cannot load checkpoint ({exc})") from exc
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        raise DataFormatError(path, f"not a {FORMAT} file")
+    missing = [k for k in REQUIRED if k not in ckpt]
+    if missing:
+        raise DataFormatError(path, f"checkpoint lacks {missing}")
+    return ckpt
+
+
+def task_from_checkpoint(ckpt: dict, *, device="cpu"):
+    """Rebuild the Task of a loaded checkpoint with its weights (no optimizers)."""
+    from denserradar.models.config import ModelConfig
+    from denserradar.models.registry import build_task
+    from denserradar.train.config import TrainConfig
+
+    model_cfg = ModelConfig.model_validate(ckpt["config"]["model"])
+    train_cfg = TrainConfig.model_validate(ckpt["config"]["train"])
+    task = build_task(ckpt["task"], model_cfg, train_cfg, doppler_bins=int(ckpt["doppler_bins"]), device=device)
+    task.load_state_dicts(ckpt["modules"])
+    return task

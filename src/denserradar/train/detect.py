@@ -1,0 +1,193 @@
+"""Point clouds from a trained model (``denserradar detect``), in the contract's PRED_DIR format.
+
+Per frame ``PRED_DIR/<seq>/<RRRRR>.npy`` float32 ``(N, 6)``: ``x, y, z`` (m, radar frame) of the output-grid
+voxel centres, ``power`` (linear) of the native cell ``i // factor`` at its strongest Doppler bin,
+``doppler`` (m/s) of that bin, ``score`` = occupancy probability; rows sorted by score, descending.
+Candidates: every voxel with probability > ``min_score``, at most ``max_points`` per frame (``evaluate``
+then picks each budget's threshold), or exactly ``--threshold T`` / the top ``--points N``.
+A ``.pcd`` copy is written beside each ``.npy`` for viewers.
+
+Power and Doppler come from the float16 dB cache (power to ~1.5 %).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from denserradar.config import config_hash
+from denserradar.errors import ConfigError, DenserRadarError
+from denserradar.geometry.grid import RadarGrid
+from denserradar.io.atomic import save_npy, write_json
+from denserradar.io.types import FrameKey
+
+COLUMNS = ["x", "y", "z", "power", "doppler", "score"]
+
+
+def default_max_points(grid: RadarGrid) -> int:
+    """2 × the largest K-Radar budget of the evaluation config, scaled to ``grid``."""
+    from denserradar.metrics.budget import scale_budgets
+    from denserradar.metrics.config import EvalConfig
+
+    return 2 * max(scale_budgets(EvalConfig().budgets, grid))
+
+
+def select_candidates(prob: np.ndarray, *, threshold: float | None = None, points: int | None = None,
+                      min_score: float = 0.01, max_points: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Voxels to output from ``prob`` (fR, fE, fA): (cells (N, 3) int64, scores (N,)), by score descending.
+
+    ``threshold``: all with prob > T. ``points``: the top N. Otherwise prob > ``min_score``, top
+    ``max_points``."""
+    if threshold is not None and points is not None:
+        raise ValueError("give threshold or points, not both")
+    flat = prob.ravel()
+    if points is not None:
+        if points < 1:
+            raise ValueError(f"points must be >= 1, got {points}")
+        k = min(points, flat.size)
+        idx = np.argpartition(flat, flat.size - k)[flat.size - k:]
+    else:
+        idx = np.flatnonzero(flat > (threshold if threshold is not None else min_score))
+        if threshold is None and max_points is not None and idx.size > max_points:
+            idx = idx[np.argpartition(flat[idx], idx.size - max_points)[idx.size - max_points:]]
+    idx = idx[np.argsort(-flat[idx], kind="stable")]
+    return np.stack(np.unravel_index(idx, prob.shape), 1).astype(np.int64), flat[idx]
+
+
+def points_from_prediction(prob: np.ndarray, log_power_db: np.ndarray, grid: RadarGrid, factor: int,
+                           **select) -> np.ndarray:
+    """(N, 6) float32 rows x, y, z, power, doppler, score of one frame.
+
+    Args:
+        prob: (fR, fE, fA) probabilities on ``grid.upsampled(factor)``.
+        log_power_db: (D, R, E, A) dB of the frame on ``grid``.
+    """
+    cells, scores = select_candidates(prob, **select)
+    xyz = grid.upsampled(factor).index_to_cartesian(cells) if len(cells) else np.zeros((0, 3))
+    native = cells // factor
+    spectra = log_power_db[:, native[:, 0], native[:, 1], native[:, 2]].astype(np.float32)  # (D, N)
+    best = spectra.argmax(0) if len(cells) else np.zeros(0, dtype=np.int64)
+    power = np.power(10.0, spectra[best, np.arange(len(cells))] / 10.0) if len(cells) else np.zeros(0)
+    doppler = grid.doppler_mps[best]
+    return np.column_stack([xyz, power, doppler, scores]).astype(np.float32).reshape(-1, 6)
+
+
+def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, threshold: float | None = None,
+           points: int | None = None, min_score: float | None = None, max_points: int | None = None,
+           frames: str = "auto", cache_dir: str | Path | None = None, batch_size: int | None = None,
+           device: str = "auto", strict: bool = False, progress: bool = True, write_pcd: bool = True) -> dict:
+    """Run a checkpoint over the labelled frames of ``data`` and write PRED_DIR ``out_dir``.
+
+    Args:
+        frames: ``auto`` = every frame not used for training (the checkpoint's train split and its gap
+            frames), ``all``, or ``val`` (the checkpoint's validation split only).
+        cache_dir: radar cache root (default: ``cache`` beside the checkpoint, reusing the training cache).
+    Resumable (frames with an output are skipped); a different configuration in ``out_dir`` is refused.
+    Returns a summary dict (frames written / skipped / failed, mean points).
+    """
+    from denserradar.train.checkpoint import load_checkpoint, task_from_checkpoint
+    from denserradar.train.data import RadarGTDataset, build_cache, parse_key
+    from denserradar.train.ddp import pick_device
+    from denserradar.train.loop import amp_dtype_for, collate
+
+    checkpoint, out_dir = Path(checkpoint), Path(out_dir)
+    if frames not in ("auto", "all", "val"):
+        raise ValueError(f"frames must be auto, all or val, got {frames!r}")
+    ckpt = load_checkpoint(checkpoint)
+    dcfg = ckpt["config"]["train"].get("detect", {})
+    min_score = dcfg.get("min_score", 0.01) if min_score is None else min_score
+    batch_size = dcfg.get("batch_size", 2) if batch_size is None else batch_size
+    grid = RadarGrid.from_dict(ckpt["grid"])
+    factor = int(ckpt["output_factor"])
+    if max_points is None:
+        max_points = dcfg.get("max_points") or default_max_points(grid)
+    rows = tuple(ckpt["elevation_rows"]) if ckpt.get("elevation_rows") is not None else None
+
+    dev = pick_device(device)
+    task = task_from_checkpoint(ckpt, device=dev)
+    task.configure(amp_dtype=amp_dtype_for(ckpt["config"]["train"].get("amp", "auto"), dev),
+                   channels_last=bool(ckpt["config"]["train"].get("channels_last", True)))
+    task.eval_mode()
+
+    cache_root = Path(cache_dir) if cache_dir is not None else checkpoint.parent / "cache"
+    cache, keys, report = build_cache(data, cache_root, elevation_rows=rows, strict=strict, progress=progress)
+    if cache.grid != grid:
+        raise ConfigError(f"{data}: radar grid {cache.grid!r} differs from the model's {grid!r}")
+    split = ckpt.get("split", {})
+    used = {parse_key(k) for k in split.get("train", []) + split.get("dropped", [])}
+    if frames == "auto":
+        keys = [k for k in keys if k not in used]
+    elif frames == "val":
+        val = {parse_key(k) for k in split.get("val", [])}
+        keys = [k for k in keys if k in val]
+
+    settings = {"checkpoint_config_hash": ckpt["config_hash"], "checkpoint_step": int(ckpt["step"]),
+                "threshold": threshold, "points": points, "min_score": min_score,
+                "max_points": None if (threshold is not None or points is not None) else max_points,
+                "factor": factor, "elevation_rows": None if rows is None else list(rows)}
+    h = config_hash(settings)
+    meta_path = out_dir / "meta.json"
+    if meta_path.is_file():
+        import json
+
+        old = json.loads(meta_path.read_text()).get("config_hash")
+        if old != h:
+            raise ConfigError(f"{out_dir} holds detections of another configuration (hash {old}, now {h}); "
+                              "use another output folder")
+    write_json(meta_path, {"config": settings, "config_hash": h, "checkpoint": str(checkpoint.resolve()),
+                           "task": ckpt["task"], "grid": grid.upsampled(factor).to_dict(),
+                           "native_grid": grid.to_dict(), "frames": frames})
+    write_json(out_dir / "columns.json", {"columns": COLUMNS, "method": ckpt["task"], "score": "probability",
+                                          "units": {"x": "m", "y": "m", "z": "m", "power": "linear",
+                                                    "doppler": "m/s", "score": "1"}})
+
+    todo = [k for k in keys if not (out_dir / k.sequence / f"{k.stem}.npy").is_file()]
+    ds = RadarGTDataset(cache, todo, ckpt["normalisation"], gt=None, output_factor=factor)
+    from tqdm.auto import tqdm
+
+    written, failed, npts = 0, [], []
+    bar = tqdm(total=len(todo), desc=f"detect {ckpt['task']}", unit="frame", disable=not progress,
+               dynamic_ncols=True)
+    for s in range(0, len(todo), batch_size):
+        items = []
+        for i in range(s, min(len(todo), s + batch_size)):
+            try:
+                items.append(ds[i])
+            except DenserRadarError as exc:
+                if strict:
+                    raise
+                failed.append((str(todo[i]), str(exc)))
+        if not items:
+            bar.update(min(len(todo), s + batch_size) - s)
+            continue
+        batch = collate(items)
+        prob = task.predict(batch).float().cpu().numpy()
+        for p, key_str in zip(prob, batch["key"]):
+            key = parse_key(key_str)
+            pts = points_from_prediction(p, cache.read(key), grid, factor, threshold=threshold, points=points,
+                                         min_score=min_score, max_points=max_points)
+            _write_frame(out_dir, key, pts, write_pcd=write_pcd)
+            written += 1
+            npts.append(len(pts))
+        bar.update(min(len(todo), s + batch_size) - s)
+    bar.close()
+    summary = {"frames": len(keys), "written": written, "skipped": len(keys) - len(todo),
+               "failed": failed + list(report.failed), "mean_points": float(np.mean(npts)) if npts else 0.0,
+               "max_points": max_points, "out_dir": str(out_dir)}
+    return summary
+
+
+def _write_frame(out_dir: Path, key: FrameKey, pts: np.ndarray, *, write_pcd: bool) -> None:
+    folder = out_dir / key.sequence
+    if write_pcd:
+        try:
+            from denserradar.io.pcd import write_pcd as _write_pcd
+
+            _write_pcd(folder / f"{key.stem}.pcd", pts, COLUMNS, binary=True)
+        except ImportError:
+            pass
+    save_npy(folder / f"{key.stem}.npy", pts)  # the .npy last: its presence marks the frame done
+
+
+__all__ = ["detect", "select_candidates", "points_from_prediction", "COLUMNS"]

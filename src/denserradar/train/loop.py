@@ -1,0 +1,367 @@
+"""The training loop, top to bottom: data -> split -> normalisation -> task -> steps -> checkpoints.
+
+Python API (what ``denserradar train`` and the demo call)::
+
+    from denserradar.train.loop import train
+    ckpt = train(cfg, data="DATA", gt_dir="GT", out_dir="RUN")            # -> RUN/checkpoint.pt
+    ckpt = train(cfg, data="DATA", gt_dir="GT", out_dir="RUN", resume=True)  # continue exactly
+
+Run folder: ``config.yaml``, ``split.json``, ``log.jsonl`` (one JSON line per logged step / validation),
+``metrics.json`` (final validation), ``checkpoint_last.pt`` (periodic), ``checkpoint.pt`` (final),
+``tb/`` (TensorBoard, when installed), ``cache/`` (radar cache, unless ``cache_dir`` is given).
+Distributed under torchrun: see :mod:`denserradar.train.ddp`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from denserradar.config import config_hash
+from denserradar.errors import ConfigError, MissingDataError
+from denserradar.io.atomic import write_json, write_text
+from denserradar.io.types import FrameKey
+from denserradar.train import ddp
+from denserradar.train.checkpoint import load_checkpoint, save_checkpoint
+from denserradar.train.data import (GTStore, RadarGTDataset, build_cache, compute_normalisation,
+                                    parse_key, split_frames)
+
+LAST = "checkpoint_last.pt"
+FINAL = "checkpoint.pt"
+
+
+def resolve_sections(config):
+    """(model_config, train_config) from a composed project config, a YAML path, or None (defaults)."""
+    from denserradar.config import load_project_config
+
+    if config is None or isinstance(config, (str, Path)):
+        config = load_project_config(config)
+    try:
+        return config.model, config.train
+    except AttributeError as exc:
+        raise ConfigError("config must be the project config (with 'model' and 'train' sections)") from exc
+
+
+def amp_dtype_for(mode: str, device: torch.device) -> torch.dtype | None:
+    """bf16 when ``mode`` is bf16, or auto on a GPU with bf16 / a CPU with native bf16; else None."""
+    if mode == "off":
+        return None
+    if mode == "bf16":
+        return torch.bfloat16
+    if device.type == "cuda":
+        return torch.bfloat16 if torch.cuda.is_bf16_supported() else None
+    cpu = getattr(torch, "cpu", None)
+    native = False
+    for probe in ("_is_avx512_bf16_supported", "_is_amx_tile_supported"):
+        fn = getattr(cpu, probe, None)
+        native |= bool(fn()) if fn else False
+    return torch.bfloat16 if native else None
+
+
+def lr_lambda(train_cfg):
+    """Step -> LR multiplier: linear warm-up, then cosine to ``min_lr_ratio`` (or constant)."""
+    warm, total, floor = train_cfg.warmup_steps, train_cfg.steps, train_cfg.min_lr_ratio
+
+    def f(step: int) -> float:
+        if warm > 0 and step < warm:
+            return (step + 1) / warm
+        if train_cfg.schedule == "constant":
+            return 1.0
+        t = (step - warm) / max(1, total - warm)
+        return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * min(1.0, t)))
+
+    return f
+
+
+def collate(items: list[dict]) -> dict:
+    out = {}
+    for k in items[0]:
+        vals = [it[k] for it in items]
+        out[k] = torch.stack(vals) if isinstance(vals[0], torch.Tensor) else vals
+    return out
+
+
+def to_device(batch: dict, device: torch.device) -> dict:
+    return {k: v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+
+
+class _Logger:
+    """Rank-0 log: JSON lines + TensorBoard (optional, lazily imported)."""
+
+    def __init__(self, out_dir: Path, *, enabled: bool, tensorboard: bool):
+        self.enabled = enabled
+        self.path = out_dir / "log.jsonl"
+        self.tb = None
+        if enabled and tensorboard:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+
+                self.tb = SummaryWriter(str(out_dir / "tb"))
+            except ImportError:  # tensorboard is the optional extra "tb"
+                self.tb = None
+
+    def log(self, kind: str, step: int, values: dict[str, float]) -> None:
+        if not self.enabled:
+            return
+        with open(self.path, "a") as fh:
+            fh.write(json.dumps({"kind": kind, "step": step, **values}) + "\n")
+        if self.tb is not None:
+            for k, v in values.items():
+                if isinstance(v, (int, float)) and math.isfinite(v):
+                    self.tb.add_scalar(f"{kind}/{k}", v, step)
+
+    def close(self):
+        if self.tb is not None:
+            self.tb.close()
+
+
+def validate(task, dataset: RadarGTDataset, *, max_frames: int | None, budget_points: int,
+             batch_size: int = 2) -> dict[str, float]:
+    """Mean validation loss, and RPCD/RPCA at one point budget (points/frame on this grid).
+
+    The budget's threshold is solved over the validation frames' probabilities; points are fine-voxel
+    centres; GT points are the centres of occupied GT voxels (same grid)."""
+    from denserradar.metrics.budget import threshold_for_budget
+
+    n = len(dataset) if max_frames is None else min(len(dataset), max_frames)
+    if n == 0:
+        return {}
+    idx = np.unique(np.linspace(0, len(dataset) - 1, n).round().astype(int))
+    fine = dataset.cache.grid.upsampled(task.output_factor)
+    task.eval_mode()
+    sums: dict[str, float] = {}
+    scores, cells, gts = [], [], []
+    for s in range(0, len(idx), batch_size):
+        batch = to_device(collate([dataset[int(i)] for i in idx[s:s + batch_size]]), task.device)
+        for k, v in task.validation_step(batch).items():
+            sums[k] = sums.get(k, 0.0) + v * len(batch["key"])
+        prob = task.predict(batch).float().cpu().numpy()
+        for p, t in zip(prob, batch["target"].cpu().numpy()):
+            k = min(p.size, 4 * budget_points)  # only the top candidates can be within the budget
+            flat = np.argpartition(p.ravel(), p.size - k)[p.size - k:]
+            scores.append(p.ravel()[flat])
+            cells.append(np.stack(np.unravel_index(flat, p.shape), 1))
+            gts.append(np.argwhere(t > 0.5))
+    out = {f"val_{k}": v / len(idx) for k, v in sums.items()}
+    try:
+        from denserradar.metrics.pointcloud import rpcd_rpca
+    except ImportError:
+        return out
+    thr = threshold_for_budget(scores, budget_points)
+    rpcd, rpca, npts = [], [], []
+    for sc, cl, gt in zip(scores, cells, gts):
+        keep = cl[sc > thr]
+        d, a = rpcd_rpca(fine.index_to_cartesian(keep), fine.index_to_cartesian(gt))
+        rpcd.append(d)
+        rpca.append(a)
+        npts.append(len(keep))
+    out.update({"val_rpcd": float(np.nanmean(rpcd)) if np.isfinite(rpcd).any() else float("nan"),
+                "val_rpca": float(np.nanmean(rpca)) if np.isfinite(rpca).any() else float("nan"),
+                "val_points": float(np.mean(npts)), "val_budget": float(budget_points)})
+    return out
+
+
+def train(config=None, *, data: str | Path, gt_dir: str | Path, out_dir: str | Path, resume: bool = False,
+          model: str | None = None, cache_dir: str | Path | None = None, device: str = "auto",
+          strict: bool = False, progress: bool = True, overrides: dict | None = None) -> Path:
+    """Train a model; returns the path of the final checkpoint (``out_dir/checkpoint.pt``).
+
+    Args:
+        config: the composed project config, a YAML path, or None (defaults). Uses its ``model`` and
+            ``train`` sections.
+        data: dataset root (K-Radar layout). gt_dir: GT folder (contract format). out_dir: run folder.
+        resume: continue from ``out_dir/checkpoint_last.pt`` exactly (same config required).
+        model: registry name overriding ``model.name`` (``denserradar``, ``rpdnet``).
+        cache_dir: radar cache root (default ``out_dir/cache``).
+        device: ``auto`` (GPU of the local rank when available), ``cpu`` or ``cuda``.
+        strict: fail on the first bad frame instead of skipping it.
+    """
+    model_cfg, train_cfg = resolve_sections(config)
+    if model is not None:
+        model_cfg = model_cfg.model_copy(update={"name": model})
+    info = ddp.init_distributed(device)
+    try:
+        return _train(model_cfg, train_cfg, info, data=Path(data), gt_dir=Path(gt_dir), out_dir=Path(out_dir),
+                      resume=resume, cache_dir=cache_dir, strict=strict, progress=progress and info.is_main)
+    finally:
+        ddp.cleanup(info)
+
+
+def _train(model_cfg, train_cfg, info: ddp.DistInfo, *, data: Path, gt_dir: Path, out_dir: Path, resume: bool,
+           cache_dir, strict: bool, progress: bool) -> Path:
+    from denserradar.metrics.budget import scale_budgets
+    from denserradar.models.registry import build_task
+
+    cfg_dict = {"model": model_cfg.model_dump(mode="json"), "train": train_cfg.model_dump(mode="json")}
+    cfg_hash = config_hash(cfg_dict)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    last = out_dir / LAST
+    ckpt = None
+    if last.is_file():
+        if not resume:
+            raise ConfigError(f"{out_dir} already holds a run; pass --resume to continue it or choose another --out")
+        ckpt = load_checkpoint(last)
+        if ckpt["config_hash"] != cfg_hash:
+            raise ConfigError(f"{last}: trained with another config (hash {ckpt['config_hash']}, now {cfg_hash}); "
+                              "use another --out")
+    dc = train_cfg.data
+    rows = tuple(dc.elevation_rows) if dc.elevation_rows is not None else None
+
+    # ---- data: rank 0 fills the cache, the others wait and open it
+    cache_root = Path(cache_dir) if cache_dir is not None else out_dir / "cache"
+    report = None
+    if info.is_main:
+        cache, cached_keys, report = build_cache(data, cache_root, elevation_rows=rows, sequences=dc.sequences,
+                                                 strict=strict, progress=progress)
+    ddp.barrier(info)
+    if not info.is_main:
+        cache, cached_keys, _ = build_cache(data, cache_root, elevation_rows=rows, sequences=dc.sequences,
+                                            strict=strict, progress=False)
+    gt = GTStore(gt_dir)
+    keys = [k for k in cached_keys if gt.has(k)]
+    no_gt = len(cached_keys) - len(keys)
+    if not keys:
+        raise MissingDataError(gt_dir, "no frame has both a radar tensor and GT")
+
+    # ---- split + normalisation (from the checkpoint on resume: identical data)
+    if ckpt is not None:
+        split, norm = ckpt["split"], ckpt["normalisation"]
+    else:
+        split = split_frames(keys, method=dc.split, val_fraction=dc.val_fraction, block_frames=dc.block_frames,
+                             gap_frames=dc.gap_frames, paper_sequences=dc.paper_sequences, seed=dc.split_seed)
+        norm = compute_normalisation(cache, [parse_key(k) for k in split["train"]], max_frames=dc.stats_frames)
+
+    # ---- task
+    torch.manual_seed(train_cfg.seed)
+    task = build_task(model_cfg.name, model_cfg, train_cfg, doppler_bins=cache.grid.shape[0], device=info.device)
+    output_factor = int(task.output_factor)
+    train_ds = RadarGTDataset(cache, split["train"], norm, gt=gt, output_factor=output_factor)
+    val_ds = RadarGTDataset(cache, split["val"], norm, gt=gt, output_factor=output_factor)
+    amp = amp_dtype_for(train_cfg.amp, info.device)
+    task.configure(amp_dtype=amp, channels_last=train_cfg.channels_last, wrap=ddp.ddp_wrapper(info))
+    task.setup()
+    schedulers = {n: torch.optim.lr_scheduler.LambdaLR(o, lr_lambda(train_cfg)) for n, o in task.optimizers.items()}
+    step = 0
+    metrics: dict[str, float] = {}
+    if ckpt is not None:
+        task.load_state_dicts(ckpt["modules"])
+        for n, o in task.optimizers.items():
+            o.load_state_dict(ckpt["optimizers"][n])
+        for n, s in schedulers.items():
+            s.load_state_dict(ckpt["schedulers"][n])
+        torch.set_rng_state(ckpt["rng"]["torch"])
+        step, metrics = int(ckpt["step"]), dict(ckpt.get("metrics", {}))
+
+    budget = scale_budgets([train_cfg.val_budget], cache.grid)[0]
+
+    def payload() -> dict:
+        return {"task": model_cfg.name, "step": step, "modules": task.state_dicts(),
+                "optimizers": {n: o.state_dict() for n, o in task.optimizers.items()},
+                "schedulers": {n: s.state_dict() for n, s in schedulers.items()},
+                "config": cfg_dict, "config_hash": cfg_hash, "normalisation": norm, "grid": cache.grid.to_dict(),
+                "elevation_rows": None if rows is None else list(rows), "output_factor": output_factor,
+                "doppler_bins": cache.grid.shape[0], "split": split, "rng": {"torch": torch.get_rng_state()},
+                "metrics": metrics}
+
+    if info.is_main:
+        write_text(out_dir / "config.yaml", f"# config hash: {cfg_hash}\n" + to_yaml_dict(cfg_dict))
+        write_json(out_dir / "split.json", {k: split[k] for k in ("method", "params", "train", "val", "dropped")})
+    logger = _Logger(out_dir, enabled=info.is_main, tensorboard=train_cfg.tensorboard)
+
+    # ---- sampling: deterministic order per epoch, so a resumed run sees the same batches
+    from torch.utils.data import DataLoader, DistributedSampler
+
+    sampler = DistributedSampler(train_ds, num_replicas=info.world_size, rank=info.rank, shuffle=True,
+                                 seed=train_cfg.seed, drop_last=True)
+    per_epoch = len(sampler) // train_cfg.batch_size
+    if per_epoch == 0:
+        raise ConfigError(f"batch_size {train_cfg.batch_size} x {info.world_size} processes exceeds the "
+                          f"{len(train_ds)} training frames")
+
+    def batches_from(start: int):
+        epoch, offset = divmod(start, per_epoch)
+        while True:
+            sampler.set_epoch(epoch)
+            order = list(sampler)
+            chunks = [order[i:i + train_cfg.batch_size] for i in range(0, per_epoch * train_cfg.batch_size,
+                                                                        train_cfg.batch_size)]
+            loader = DataLoader(train_ds, batch_sampler=chunks[offset:], collate_fn=collate,
+                                num_workers=train_cfg.data.num_workers)
+            yield from loader
+            epoch, offset = epoch + 1, 0
+
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=train_cfg.steps, initial=step, desc=f"train {model_cfg.name}", unit="step",
+               disable=not progress, dynamic_ncols=True)
+    t0, frames_seen = time.perf_counter(), 0
+    batches = batches_from(step)
+    while step < train_cfg.steps:
+        batch = to_device(next(batches), info.device)
+        task.train_mode()
+        logs = task.training_step(batch, step)
+        for s in schedulers.values():
+            s.step()
+        step += 1
+        frames_seen += len(batch["key"]) * info.world_size
+        bar.update(1)
+        if step % train_cfg.log_every == 0 or step == train_cfg.steps:
+            logs = ddp.mean_over_ranks(logs, info)
+            lr = next(iter(task.optimizers.values())).param_groups[0]["lr"] if task.optimizers else 0.0
+            rate = frames_seen / max(1e-9, time.perf_counter() - t0)
+            logger.log("train", step, {**logs, "lr": lr, "frames_per_s": rate})
+            bar.set_postfix(loss=f"{logs.get('loss', float('nan')):.4g}", fps=f"{rate:.2f}")
+        do_val = (train_cfg.val_every > 0 and step % train_cfg.val_every == 0) or step == train_cfg.steps
+        if do_val and info.is_main:
+            metrics = validate(task, val_ds, max_frames=train_cfg.val_max_frames, budget_points=budget)
+            logger.log("val", step, metrics)
+        if (step % train_cfg.checkpoint_every == 0 or step == train_cfg.steps) and info.is_main:
+            save_checkpoint(last, payload())
+        if do_val:
+            ddp.barrier(info)  # the other ranks wait for rank 0's validation
+    bar.close()
+    logger.close()
+    final = out_dir / FINAL
+    if info.is_main:
+        save_checkpoint(final, payload())
+        write_json(out_dir / "metrics.json", {"step": step, "metrics": metrics, "split": split["method"],
+                                              "train_frames": len(split["train"]), "val_frames": len(split["val"]),
+                                              "frames_without_gt": no_gt,
+                                              "cache_failed": report.failed if report else []})
+        if progress:
+            _summary(model_cfg.name, step, split, metrics, report, no_gt, task)
+    ddp.barrier(info)
+    return final
+
+
+def to_yaml_dict(d: dict) -> str:
+    import yaml
+
+    return yaml.safe_dump(d, sort_keys=False)
+
+
+def _summary(name, step, split, metrics, report, no_gt, task) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"train {name}: {step} steps")
+    table.add_column("item")
+    table.add_column("value", justify="right")
+    table.add_row("parameters", f"{task.num_parameters():,}")
+    table.add_row(f"split ({split['method']})", f"{len(split['train'])} train / {len(split['val'])} val")
+    if report is not None:
+        table.add_row("frames cached / reused / failed", f"{report.written} / {report.skipped} / {len(report.failed)}")
+    table.add_row("frames without GT", str(no_gt))
+    for k, v in metrics.items():
+        table.add_row(k, f"{v:.4g}")
+    Console().print(table)
+    for key, problem in (report.failed if report else [])[:10]:
+        Console().print(f"[yellow]skipped {key}: {problem}[/yellow]")
+
+
+__all__ = ["train", "validate", "amp_dtype_for", "lr_lambda", "FrameKey"]
