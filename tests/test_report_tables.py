@@ -1,0 +1,58 @@
+"""Markdown (Table II / III) and rich tables on known numbers."""
+
+import math
+
+import pytest
+
+from denserradar.report.tables import markdown_table, rich_table
+
+PAPER = {  # the paper's Table II
+    "Our Method": {5000: (0.11, 0.42), 10000: (0.14, 0.36), 20000: (0.19, 0.31), 50000: (0.32, 0.26)},
+    "RPD-Net": {5000: (0.02, 0.14), 10000: (0.04, 0.11), 20000: (0.08, 0.08), 50000: (0.13, 0.05)},
+    "CA-CFAR": {5000: (0.03, 0.22), 10000: (0.05, 0.18), 20000: (0.11, 0.15), 50000: (0.15, 0.08)},
+    "OS-CFAR": {5000: (0.04, 0.16), 10000: (0.08, 0.13), 20000: (0.15, 0.07), 50000: (0.18, 0.03)},
+}
+BUDGETS = [5000, 10000, 20000, 50000]
+
+
+def test_table_ii_reproduces_the_paper():
+    text = markdown_table(PAPER, budgets=BUDGETS)
+    lines = text.splitlines()
+    assert lines[0] == "| Algorithms | ∼5000 | ∼10000 | ∼20000 | ∼50000 |"
+    assert lines[1] == "|---|---|---|---|---|"
+    assert lines[2] == "| Our Method | **0.11**/**0.42** | **0.14**/**0.36** | **0.19**/**0.31** | **0.32**/**0.26** |"
+    assert lines[4] == "| CA-CFAR | 0.03/0.22 | 0.05/0.18 | 0.11/0.15 | 0.15/0.08 |"
+    assert len(lines) == 6
+
+
+def test_table_iii_bolds_metrics_independently_and_ties():
+    ablation = {"A": {10000: (0.14, 0.36), 20000: (0.19, 0.31)},
+                "B": {10000: (0.12, 0.38), 20000: (0.17, 0.312)}}  # 0.312 prints as 0.31: a displayed tie
+    text = markdown_table(ablation, budgets=[10000, 20000], method_header="Variant", caption="Table III")
+    assert text.splitlines()[0] == "Table III"
+    assert "| A | **0.14**/0.36 | **0.19**/**0.31** |" in text
+    assert "| B | 0.12/**0.38** | 0.17/**0.31** |" in text
+
+
+def test_missing_and_nan_cells_never_bold():
+    res = {"X": {1: (math.nan, 0.5)}, "Y": {}}
+    text = markdown_table(res, budgets=[1], notes=["a note"], flagged={("X", 1)})
+    assert "| X | —/**0.50**† |" in text
+    assert "| Y | —/— |" in text
+    assert text.endswith("*a note*")
+    assert "**" not in markdown_table(res, budgets=[1], bold_best=False)
+
+
+def test_decimals_and_validation():
+    assert "0.123/0.457" in markdown_table({"M": {1: (0.1234, 0.4567)}}, budgets=[1], decimals=3, bold_best=False)
+    with pytest.raises(ValueError):
+        markdown_table(PAPER, budgets=[])
+
+
+def test_rich_table_renders():
+    from rich.console import Console
+
+    console = Console(record=True, width=120)
+    console.print(rich_table(PAPER, budgets=BUDGETS, mean_points={"CA-CFAR": {5000: 4987.0}}))
+    out = console.export_text()
+    assert "0.11/0.42" in out and "4987 pts" in out and "∼50000" in out
