@@ -1,12 +1,93 @@
-"""Dense ground-truth configuration (owned by the gt package)."""
+"""Dense ground-truth configuration (owned by the gt package).
+
+Every field that changes the ground truth lives here, so the config hash stored in ``GT_DIR/meta.json``
+changes with it (a rerun with another config never mixes with old output). Options that do not change
+the result (workers, progress, saving the stitched cloud) are command-line flags, not config.
+"""
 
 from __future__ import annotations
+
+from typing import Literal, Optional
+
+from pydantic import Field, field_validator
 
 from denserradar.config import StrictModel
 
 
+class SplitConfig(StrictModel):
+    """Static/dynamic split by the labelled boxes, and the ego vehicle's own returns."""
+
+    box_scale: float = Field(1.1, gt=0)  # each box dimension multiplied by this before point-in-box
+    box_margin_m: float = Field(0.1, ge=0)  # plus this margin on every side (m)
+    ground_clearance_m: float = Field(0.15, ge=0)  # object points below box bottom + this are ground (m)
+    ego_box_center_m: tuple[float, float, float] = (0.3, 0.0, -1.0)  # ego vehicle box, LiDAR frame (m)
+    ego_box_size_m: tuple[float, float, float] = (5.2, 2.4, 2.6)  # full l, w, h (m); 0 → no ego removal
+    min_range_m: float = Field(0.5, ge=0)  # returns closer than this to the LiDAR are dropped (m)
+
+
+class GroundConfig(StrictModel):
+    """Ground removal on the static part of each scan."""
+
+    method: Literal["ransac", "patchwork", "none"] = "ransac"
+    distance_m: float = Field(0.2, gt=0)  # inlier distance to the plane (m)
+    iterations: int = Field(200, ge=1)  # RANSAC hypotheses
+    max_tilt_deg: float = Field(12.0, gt=0, le=90)  # plane normals further than this from +z are rejected
+    height_band_m: float = Field(0.8, gt=0)  # RANSAC candidates: z below the low reference height + this
+    reference_percentile: float = Field(2.0, ge=0, le=50)  # low reference height = this z percentile
+    reference_range_m: float = Field(40.0, gt=0)  # ... of the points within this horizontal range (m)
+    sample_points: int = Field(20000, ge=100)  # candidates scored per hypothesis (random subset)
+    seed: int = 0
+    patchwork_sensor_height_m: float = Field(1.8, gt=0)  # patchwork++: LiDAR height above the ground (m)
+    patchwork_max_range_m: float = Field(120.0, gt=0)  # patchwork++ labels points beyond as non-ground
+
+
+class FeatureConfig(StrictModel):
+    """LOAM curvature features on the scan rings (used by the ``loam-icp`` odometry)."""
+
+    neighbours: int = Field(5, ge=1)  # points on each side along the ring for the curvature
+    planar_curvature_max: float = Field(0.01, gt=0)  # c below → planar feature
+    edge_curvature_min: float = Field(0.1, gt=0)  # c above → corner (edge) feature
+    max_range_jump_m: float = Field(1.0, gt=0)  # neighbour range jumps above this mark occlusion edges
+    planar_voxel_m: float = Field(0.4, ge=0)  # planar features thinned on this voxel grid (0 = all)
+    edge_voxel_m: float = Field(0.2, ge=0)  # corner features thinned on this voxel grid (0 = all)
+    num_rings: int = Field(64, ge=1)  # only used when a scan has no ``ring`` field (rings from elevation)
+
+
+class RegistrationConfig(StrictModel):
+    """The ICP core of the LiDAR odometry."""
+
+    max_correspondence_m: float = Field(1.0, gt=0)
+    max_iterations: int = Field(30, ge=1)
+    covariance_neighbours: int = Field(10, ge=5)  # GICP covariances from this many feature neighbours
+    threads: int = Field(1, ge=1)  # small_gicp threads (its default is 1)
+    kiss_max_range_m: float = Field(100.0, gt=0)  # kiss-icp backend
+    kiss_voxel_m: Optional[float] = None  # kiss-icp voxel size (None → its max_range / 100)
+
+
 class GTConfig(StrictModel):
-    window: int = 10  # t: frames stitched before and after frame k
+    window: int = Field(10, ge=0)  # t: frames stitched before and after frame k (0 = single frame)
     odometry: str = "loam-icp"  # loam-icp | kiss-icp | truth | file:PATH
-    gate: str = "top30"  # radar-intensity gate
-    z_offset_m: float = 0.7  # radar↔LiDAR vertical offset (not in K-Radar's calib file)
+    gate: str = "top30"  # radar-intensity gate: top30 | topP | percentile:P | abs:LOG10 | none
+    factor: int = Field(2, ge=1, le=4)  # GT grid = grid.upsampled(factor); 1 = the native grid
+    z_offset_m: Optional[float] = None  # radar↔LiDAR vertical offset; None → the sequence's calibration
+    stitch_voxel_m: float = Field(0.05, ge=0)  # each scan's kept points thinned on this grid (0 = off)
+    visibility_no_return: Literal["unobserved", "free"] = "unobserved"  # rays without any LiDAR return
+    split: SplitConfig = Field(default_factory=SplitConfig)
+    ground: GroundConfig = Field(default_factory=GroundConfig)
+    features: FeatureConfig = Field(default_factory=FeatureConfig)
+    registration: RegistrationConfig = Field(default_factory=RegistrationConfig)
+
+    @field_validator("odometry")
+    @classmethod
+    def _check_odometry(cls, value: str) -> str:
+        if value in ("loam-icp", "kiss-icp", "truth") or (value.startswith("file:") and len(value) > 5):
+            return value
+        raise ValueError(f"odometry must be loam-icp, kiss-icp, truth or file:PATH, got {value!r}")
+
+    @field_validator("gate")
+    @classmethod
+    def _check_gate(cls, value: str) -> str:
+        from denserradar.gt.gate import parse_gate
+
+        parse_gate(value)  # raises ValueError with the accepted forms
+        return value

@@ -1,0 +1,421 @@
+"""The dense ground-truth pipeline (paper Sec. III-B), one frame at a time or a whole dataset.
+
+Per LiDAR scan (computed once per sequence and cached while any window needs it, :meth:`prepare_scan`):
+static/dynamic split by the boxes, ground removal on the static part, LOAM features, odometry pose.
+Per labelled radar frame k (:meth:`process_frame`): static + dynamic stitching of frames k−t … k+t,
+transform to the radar frame, voxelisation on ``grid.upsampled(factor)``, visibility, radar gate.
+
+Example (a notebook)::
+
+    from denserradar.gt.pipeline import GTPipeline
+    from denserradar.io.kradar import open_dataset
+    seq = open_dataset("data/sim")[0]
+    pipe = GTPipeline(GTConfig(window=10))
+    frame = pipe.process_frame(seq, seq.labelled_radar_indices()[15])
+    frame.occupied.shape, frame.counts
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from denserradar.config import config_hash
+from denserradar.errors import DenserRadarError
+from denserradar.geometry.grid import RadarGrid
+from denserradar.geometry.se3 import invert
+from denserradar.gt.config import GTConfig
+from denserradar.gt.features import Features, extract_features, voxel_thin
+from denserradar.gt.gate import apply_gate, doppler_max_log_power, gate_cells, parse_gate
+from denserradar.gt.ground import GroundRemover
+from denserradar.gt.odometry import TRUTH_POSES_FILE, KissIcpOdometry, LoamIcpOdometry, PoseTable
+from denserradar.gt.split import split_scan
+from denserradar.gt.stitch import stitch_dynamic, stitch_static, transform_f32
+from denserradar.gt.visibility import first_return, visible_until
+from denserradar.gt.voxelize import fov_prefilter, point_cells, unique_cells
+
+SURFACE_FILE = "surface_{:05d}.npy"
+
+
+@dataclass
+class ScanParts:
+    """What a LiDAR scan contributes to every window it belongs to (LiDAR frame, m).
+
+    Attributes:
+        lidar_index: the scan's index.
+        static_xyz: ``(S, 3)`` float32 static non-ground points (thinned by ``stitch_voxel_m``).
+        object_points: ``track_id → (K, 3)`` float32 object points in their box frame.
+        observed_xyz: ``(N, 3)`` float32 every kept return (ground included), for visibility.
+        features: LOAM features (``None`` unless the odometry uses them).
+        counts: points per part; timings: seconds per stage.
+    """
+
+    lidar_index: int
+    static_xyz: np.ndarray
+    object_points: dict[int, np.ndarray]
+    observed_xyz: np.ndarray
+    features: Features | None
+    counts: dict[str, int] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class GTFrame:
+    """The ground truth of one radar frame.
+
+    Attributes:
+        occupied: ``(M, 3)`` int16 gated occupied (range, elevation, azimuth) cells of the GT grid.
+        occupied_ungated: ``(M0, 3)`` int16 occupied cells before the radar gate.
+        visible_until: ``(E', A')`` int16 observed range cells per ray of the GT grid.
+        stitched_xyz: ``(P, 3)`` float32 stitched points in the radar frame, inside the field of view.
+        counts: stitched points (static, dynamic), occupied before/after the gate, window frames, ...
+        timings: seconds per stage (this frame's share: stitching, voxelisation, gate, visibility).
+        quality: voxel precision/recall against the simulator's surfaces when present.
+    """
+
+    sequence: str
+    radar_index: int
+    lidar_index: int
+    occupied: np.ndarray
+    occupied_ungated: np.ndarray
+    visible_until: np.ndarray
+    stitched_xyz: np.ndarray
+    counts: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+    quality: dict = field(default_factory=dict)
+
+    def meta(self) -> dict:
+        """The ``meta`` JSON saved with the frame."""
+        return {"sequence": self.sequence, "radar_index": self.radar_index, "lidar_index": self.lidar_index,
+                **self.counts, **{f"quality_{k}": v for k, v in self.quality.items()}}
+
+
+class _SequenceState:
+    """Per-sequence caches: prepared scans, odometry backend and the poses it produced."""
+
+    def __init__(self, sequence, frames: list[int]):
+        self.sequence = sequence
+        self.frames = frames  # labelled radar indices, sorted
+        self.position = {r: i for i, r in enumerate(frames)}
+        self.scans: dict[int, ScanParts | None] = {}  # by position; None = unreadable scan
+        self.poses: dict[int, np.ndarray] = {}  # by position
+        self.odometry = None
+        self.odometry_next = None  # next position the sequential odometry will consume
+        self.ground = None
+        self.labels: dict[int, object] = {}
+        self.problems: dict[int, str] = {}
+
+
+class GTPipeline:
+    """Dense occupancy GT from stitched LiDAR.
+
+    Args:
+        config: :class:`GTConfig`.
+        grid: the native radar grid; ``None`` → each sequence's own grid (``sequence.grid``).
+    """
+
+    def __init__(self, config: GTConfig | None = None, *, grid: RadarGrid | None = None):
+        self.config = config if config is not None else GTConfig()
+        self.native_grid_override = grid
+        self.gate_spec = parse_gate(self.config.gate)
+        self._state: _SequenceState | None = None
+
+    # ------------------------------------------------------------------ configuration
+    def native_grid(self, sequence) -> RadarGrid:
+        return self.native_grid_override if self.native_grid_override is not None else sequence.grid
+
+    def fine_grid(self, sequence) -> RadarGrid:
+        """The GT grid: ``native.upsampled(factor)``."""
+        return self.native_grid(sequence).upsampled(self.config.factor)
+
+    def lidar_to_radar(self, sequence) -> np.ndarray:
+        calib = sequence.calibration
+        if self.config.z_offset_m is not None:
+            calib = dataclasses.replace(calib, z_offset=self.config.z_offset_m)
+        return calib.lidar_to_radar
+
+    def config_hash(self, grid: RadarGrid) -> str:
+        """Hash of the config and the native grid: what the GT files depend on."""
+        return config_hash({"gt": self.config.model_dump(mode="json"), "native_grid": grid.digest()})
+
+    def _make_odometry(self, sequence):
+        spec = self.config.odometry
+        reg = self.config.registration
+        if spec == "loam-icp":
+            return LoamIcpOdometry(max_correspondence_m=reg.max_correspondence_m, max_iterations=reg.max_iterations,
+                                   covariance_neighbours=reg.covariance_neighbours, threads=reg.threads)
+        if spec == "kiss-icp":
+            return KissIcpOdometry(max_range_m=reg.kiss_max_range_m, voxel_m=reg.kiss_voxel_m, threads=reg.threads)
+        return PoseTable.for_sequence(spec, sequence.name, sequence.root)
+
+    def _make_ground(self) -> GroundRemover:
+        g = self.config.ground.model_dump()
+        return GroundRemover(g.pop("method"), **g)
+
+    # ------------------------------------------------------------------ sequence state
+    def state(self, sequence) -> _SequenceState:
+        """The caches of ``sequence`` (a new sequence drops the previous one's)."""
+        if self._state is None or self._state.sequence is not sequence:
+            st = _SequenceState(sequence, list(sequence.labelled_radar_indices()))
+            st.ground = self._make_ground()
+            self._state = st
+        return self._state
+
+    def window(self, sequence, radar_index: int) -> list[int]:
+        """Positions (in the labelled-frame list) of frames k−t … k+t that exist."""
+        st = self.state(sequence)
+        if radar_index not in st.position:
+            raise DenserRadarError(f"{sequence.name}/{radar_index:05d}: not a labelled frame of the sequence")
+        k = st.position[radar_index]
+        t = self.config.window
+        return list(range(max(0, k - t), min(len(st.frames), k + t + 1)))
+
+    def labels(self, sequence, position: int):
+        st = self.state(sequence)
+        if position not in st.labels:
+            st.labels[position] = sequence.read_labels(st.frames[position])
+        return st.labels[position]
+
+    # ------------------------------------------------------------------ per-scan steps
+    def prepare_scan(self, sequence, radar_index: int) -> ScanParts:
+        """Split, ground removal and features of the LiDAR scan of a labelled radar frame (cached)."""
+        st = self.state(sequence)
+        pos = st.position[radar_index]
+        if pos in st.scans:
+            if st.scans[pos] is None:
+                raise DenserRadarError(st.problems[pos])
+            return st.scans[pos]
+        try:
+            st.scans[pos] = parts = self._prepare(sequence, st, pos)
+        except DenserRadarError as exc:
+            st.scans[pos] = None
+            st.problems[pos] = str(exc)
+            raise
+        return parts
+
+    def _prepare(self, sequence, st: _SequenceState, pos: int) -> ScanParts:
+        cfg = self.config
+        timings = {}
+        t0 = time.perf_counter()
+        labels = self.labels(sequence, pos)
+        lidar_index = sequence.lidar_index_for(st.frames[pos])
+        scan = sequence.read_lidar(lidar_index)
+        timings["read_lidar"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        s = cfg.split
+        parts = split_scan(scan.xyz, labels.boxes, box_scale=s.box_scale, box_margin_m=s.box_margin_m,
+                           ground_clearance_m=s.ground_clearance_m, ego_box_center_m=s.ego_box_center_m,
+                           ego_box_size_m=s.ego_box_size_m, min_range_m=s.min_range_m)
+        timings["split"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        ground = st.ground(parts.static_xyz)
+        timings["ground"] = time.perf_counter() - t0
+        features = None
+        if cfg.odometry == "loam-icp":
+            t0 = time.perf_counter()
+            ring = scan.field("ring")[parts.static_index] if "ring" in scan.fields else None
+            f = cfg.features
+            features = extract_features(parts.static_xyz, ring, neighbours=f.neighbours,
+                                        planar_curvature_max=f.planar_curvature_max,
+                                        edge_curvature_min=f.edge_curvature_min,
+                                        max_range_jump_m=f.max_range_jump_m, planar_voxel_m=f.planar_voxel_m,
+                                        edge_voxel_m=f.edge_voxel_m, num_rings=f.num_rings)
+            timings["features"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        static_ng = parts.static_xyz[~ground]
+        static_ng = static_ng[voxel_thin(static_ng, cfg.stitch_voxel_m)]
+        kept_xyz = np.ascontiguousarray(scan.xyz[parts.kept], dtype=np.float32)
+        timings["thin"] = time.perf_counter() - t0
+        counts = {"points": len(scan), "static": int(parts.static_xyz.shape[0]), "ground": int(ground.sum()),
+                  "static_nonground_kept": int(static_ng.shape[0]),
+                  "object": int(sum(v.shape[0] for v in parts.object_points.values()))}
+        if features is not None:
+            counts.update(planar_features=int(features.planar.shape[0]), edge_features=int(features.edges.shape[0]))
+        return ScanParts(lidar_index, static_ng, parts.object_points, kept_xyz, features, counts, timings)
+
+    def pose(self, sequence, radar_index: int) -> np.ndarray:
+        """Odometry pose of the scan of a labelled frame (LiDAR → the backend's world).
+
+        Sequential backends consume the scans in order from the first position a window asked for;
+        asking for an earlier frame restarts them there (poses of one run share a world frame).
+        """
+        st = self.state(sequence)
+        pos = st.position[radar_index]
+        if pos in st.poses:
+            return st.poses[pos]
+        if st.odometry is None:
+            st.odometry = self._make_odometry(sequence)
+        if isinstance(st.odometry, PoseTable):
+            parts = self.prepare_scan(sequence, radar_index)
+            st.poses[pos] = st.odometry.pose(parts.lidar_index)
+            return st.poses[pos]
+        if st.odometry_next is None or pos < st.odometry_next:
+            st.odometry.reset()
+            st.poses.clear()
+            st.odometry_next = max(0, pos - self.config.window) if st.odometry_next is None else pos
+        while st.odometry_next <= pos:
+            p = st.odometry_next
+            try:
+                parts = self.prepare_scan(sequence, st.frames[p])
+            except DenserRadarError:
+                st.odometry_next += 1  # an unreadable scan: the chain bridges it
+                continue
+            t0 = time.perf_counter()
+            st.poses[p] = st.odometry.next_pose(parts.lidar_index, static_xyz=parts.static_xyz,
+                                                features=parts.features)
+            parts.timings["odometry"] = time.perf_counter() - t0
+            st.odometry_next += 1
+        if pos not in st.poses:
+            raise DenserRadarError(st.problems.get(pos, f"no pose for {sequence.name}/{radar_index:05d}"))
+        return st.poses[pos]
+
+    def evict(self, sequence, radar_index: int) -> None:
+        """Drop cached scans no later frame's window needs (frames are processed in order)."""
+        st = self.state(sequence)
+        first_needed = st.position[radar_index] + 1 - self.config.window
+        for pos in [p for p in st.scans if p < first_needed]:
+            del st.scans[pos]
+            st.labels.pop(pos, None)
+
+    # ------------------------------------------------------------------ per-frame steps
+    def stitch(self, sequence, radar_index: int) -> tuple[np.ndarray, dict]:
+        """Stitched static + dynamic cloud of frame k in the *radar* frame, pre-cropped to the grid.
+
+        Returns:
+            ``(points (P, 3) float32, counts)``.
+        """
+        st = self.state(sequence)
+        k = st.position[radar_index]
+        parts_k = self.prepare_scan(sequence, radar_index)
+        pose_k = self.pose(sequence, radar_index)
+        to_radar = self.lidar_to_radar(sequence)
+        clouds, transforms, objects, used = [], [], [], []
+        for pos in self.window(sequence, radar_index):
+            try:
+                parts = self.prepare_scan(sequence, st.frames[pos])
+                pose_j = pose_k if pos == k else self.pose(sequence, st.frames[pos])
+            except DenserRadarError:
+                continue  # a bad neighbour scan: stitch without it
+            used.append(pos)
+            clouds.append(parts.static_xyz)
+            transforms.append(to_radar @ invert(pose_k) @ pose_j)
+            objects.append(parts.object_points)
+        static = stitch_static(clouds, transforms)
+        dynamic, _ = stitch_dynamic(objects, self.labels(sequence, k).boxes, to_frame=to_radar)
+        grid = self.fine_grid(sequence)
+        static = static[fov_prefilter(static, grid)]
+        dynamic = dynamic[fov_prefilter(dynamic, grid)]
+        counts = {"window_frames": len(used), "stitched_static": int(static.shape[0]),
+                  "stitched_dynamic": int(dynamic.shape[0]),
+                  "frame_points": int(parts_k.counts["points"])}
+        return np.concatenate([static, dynamic]), counts
+
+    def visibility(self, sequence, radar_index: int, occupied: np.ndarray) -> np.ndarray:
+        """``(E', A')`` int16 ``visible_until`` of frame k: first returns of its own scan and ``occupied``."""
+        grid = self.fine_grid(sequence)
+        parts = self.prepare_scan(sequence, radar_index)
+        own = point_cells(transform_f32(self.lidar_to_radar(sequence), parts.observed_xyz), grid)
+        cells = np.concatenate([own, np.asarray(occupied, dtype=np.int64).reshape(-1, 3)])
+        R = grid.spatial_shape[0]
+        return visible_until(first_return(cells, grid.spatial_shape), R, no_return=self.config.visibility_no_return)
+
+    def gate(self, occupied: np.ndarray, radar_power: np.ndarray | None) -> np.ndarray:
+        """``(M,)`` bool: occupied fine voxels passing the radar gate (all when the gate is ``none``)."""
+        if self.gate_spec.kind == "none":
+            return np.ones(occupied.shape[0], dtype=bool)
+        if radar_power is None:
+            raise ValueError(f"gate {self.config.gate!r} needs the radar tensor")
+        passed = gate_cells(doppler_max_log_power(radar_power), self.gate_spec)
+        return apply_gate(occupied, passed, factor=self.config.factor)
+
+    def read_radar_power(self, sequence, radar_index: int) -> np.ndarray | None:
+        """The frame's ``(D, R, E, A)`` power, or None when the gate needs none."""
+        if self.gate_spec.kind == "none":
+            return None
+        frame = sequence.read_radar(radar_index)
+        if frame.grid != self.native_grid(sequence):
+            raise DenserRadarError(f"{sequence.name}/{radar_index:05d}: radar tensor grid {frame.grid!r} differs "
+                                   f"from the GT's native grid")
+        return frame.power
+
+    def truth_quality(self, sequence, radar_index: int, occupied_ungated: np.ndarray,
+                      occupied: np.ndarray) -> dict:
+        """Voxel precision/recall (exact and ±1 cell) against ``sim_truth/surface_RRRRR.npy`` if present."""
+        from denserradar.gt.quality import voxel_precision_recall
+
+        path = Path(sequence.root) / "sim_truth" / SURFACE_FILE.format(radar_index)
+        if not path.is_file():
+            return {}
+        grid = self.fine_grid(sequence)
+        truth = unique_cells(point_cells(np.load(path).astype(np.float32).reshape(-1, 3), grid), grid.spatial_shape)
+        out = {}
+        for name, occ in (("ungated", occupied_ungated), ("gated", occupied)):
+            for tol in (0, 1):
+                pr = voxel_precision_recall(occ, truth, grid.spatial_shape, tolerance_cells=tol)
+                out[f"{name}_precision_tol{tol}"] = pr["precision"]
+                out[f"{name}_recall_tol{tol}"] = pr["recall"]
+        return out
+
+    def process_frame(self, sequence, radar_index: int, *, radar_power: np.ndarray | None = None,
+                      with_quality: bool = True) -> GTFrame:
+        """The GT of one labelled radar frame (reads its radar tensor unless ``radar_power`` is given)."""
+        radar_index = int(radar_index)
+        timings = {}
+        t0 = time.perf_counter()
+        xyz, counts = self.stitch(sequence, radar_index)
+        timings["stitch"] = time.perf_counter() - t0
+        grid = self.fine_grid(sequence)
+        t0 = time.perf_counter()
+        idx, inside = grid.cartesian_to_cell(xyz) if xyz.shape[0] else (np.zeros((0, 3), np.int64), np.zeros(0, bool))
+        xyz = xyz[inside]
+        occupied_ungated = unique_cells(idx[inside], grid.spatial_shape)
+        timings["voxelize"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        visible = self.visibility(sequence, radar_index, occupied_ungated)
+        timings["visibility"] = time.perf_counter() - t0
+        if radar_power is None and self.gate_spec.kind != "none":
+            t0 = time.perf_counter()
+            radar_power = self.read_radar_power(sequence, radar_index)
+            timings["read_radar"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        occupied = occupied_ungated[self.gate(occupied_ungated, radar_power)]
+        timings["gate"] = time.perf_counter() - t0
+        counts.update(stitched_points=int(xyz.shape[0]), occupied_ungated=int(occupied_ungated.shape[0]),
+                      occupied=int(occupied.shape[0]))
+        quality = self.truth_quality(sequence, radar_index, occupied_ungated, occupied) if with_quality else {}
+        parts_k = self.prepare_scan(sequence, radar_index)
+        # each scan is frame k of exactly one frame: its one-off costs are reported with that frame
+        timings.update({f"scan_{name}": sec for name, sec in parts_k.timings.items()})
+        return GTFrame(sequence.name, radar_index, parts_k.lidar_index, occupied,
+                       occupied_ungated, visible, xyz, counts, timings, quality)
+
+    # ------------------------------------------------------------------ odometry quality
+    def odometry_quality(self, sequence) -> dict:
+        """ATE / RPE of the poses computed so far against ``sim_truth/ego_poses.npz`` (if present)."""
+        from denserradar.gt.quality import trajectory_errors
+
+        st = self.state(sequence)
+        truth_file = Path(sequence.root) / TRUTH_POSES_FILE
+        if not truth_file.is_file() or len(st.poses) < 2:
+            return {}
+        truth = PoseTable.load(truth_file)
+        positions = sorted(st.poses)
+        lidar = [sequence.lidar_index_for(st.frames[p]) for p in positions]
+        if not all(i in truth for i in lidar):
+            return {}
+        return trajectory_errors(np.stack([st.poses[p] for p in positions]), np.stack([truth.pose(i) for i in lidar]))
+
+    # ------------------------------------------------------------------ whole runs
+    def run(self, data: str | Path, out: str | Path, **kwargs):
+        """Build the GT of a dataset; see :func:`denserradar.gt.runner.run_gt` for the options."""
+        from denserradar.gt.runner import run_gt
+
+        return run_gt(self.config, data, out, **kwargs)
+
+
+__all__ = ["GTPipeline", "GTFrame", "ScanParts"]

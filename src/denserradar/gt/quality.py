@@ -1,0 +1,67 @@
+"""Quality of the ground truth against the simulator's truth: odometry ATE / RPE, voxel precision / recall."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from denserradar.geometry.se3 import invert
+
+
+def _rotation_angle_deg(R: np.ndarray) -> np.ndarray:
+    cos = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return np.rad2deg(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def trajectory_errors(estimated: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    """Odometry errors of ``(N, 4, 4)`` estimated poses against ``(N, 4, 4)`` true poses (same frames).
+
+    Both trajectories are re-anchored at their first pose (``P_0⁻¹ P_i``), so the world frames may differ.
+
+    Returns:
+        ``ate_m``: RMSE of the position differences; ``rpe_m`` / ``rpe_deg``: mean translation (m) and
+        rotation (deg) error of consecutive relative poses ``(Q_i⁻¹Q_{i+1})⁻¹ (P_i⁻¹P_{i+1})`` (per frame);
+        ``end_drift_m``: position error of the last pose.
+    """
+    est = np.asarray(estimated, dtype=np.float64)
+    gt = np.asarray(truth, dtype=np.float64)
+    if est.shape != gt.shape or est.ndim != 3 or est.shape[1:] != (4, 4) or est.shape[0] < 1:
+        raise ValueError(f"need two (N, 4, 4) pose arrays of equal shape, got {est.shape} and {gt.shape}")
+    est = invert(est[0]) @ est
+    gt = invert(gt[0]) @ gt
+    d = est[:, :3, 3] - gt[:, :3, 3]
+    out = {"ate_m": float(np.sqrt(np.mean(np.sum(d * d, axis=1)))), "end_drift_m": float(np.linalg.norm(d[-1])),
+           "rpe_m": 0.0, "rpe_deg": 0.0}
+    if est.shape[0] > 1:
+        rel_e = invert(est[:-1]) @ est[1:]
+        rel_g = invert(gt[:-1]) @ gt[1:]
+        err = invert(rel_g) @ rel_e
+        out["rpe_m"] = float(np.mean(np.linalg.norm(err[:, :3, 3], axis=1)))
+        out["rpe_deg"] = float(np.mean(_rotation_angle_deg(err[:, :3, :3])))
+    return out
+
+
+def voxel_precision_recall(predicted: np.ndarray, truth: np.ndarray, shape: tuple[int, int, int], *,
+                           tolerance_cells: int = 0) -> dict[str, float]:
+    """Precision and recall of ``(M, 3)`` occupied cells against ``(T, 3)`` true cells on a grid ``shape``.
+
+    With ``tolerance_cells = d``, a cell counts as matched when a cell of the other set lies within ``d``
+    cells on every axis (a (2d+1)³ neighbourhood). Empty denominators give NaN.
+    """
+    from scipy.ndimage import binary_dilation
+
+    from denserradar.gt.voxelize import densify
+
+    if tolerance_cells < 0:
+        raise ValueError(f"tolerance_cells must be >= 0, got {tolerance_cells}")
+    pred = densify(predicted, shape)
+    true = densify(truth, shape)
+    if tolerance_cells:
+        footprint = np.ones((2 * tolerance_cells + 1,) * 3, dtype=bool)
+        true_near = binary_dilation(true, structure=footprint)
+        pred_near = binary_dilation(pred, structure=footprint)
+    else:
+        true_near, pred_near = true, pred
+    n_pred, n_true = int(pred.sum()), int(true.sum())
+    precision = float((pred & true_near).sum() / n_pred) if n_pred else float("nan")
+    recall = float((true & pred_near).sum() / n_true) if n_true else float("nan")
+    return {"precision": precision, "recall": recall}
