@@ -433,3 +433,42 @@ def test_task_rejects_bad_batches_and_config():
     assert rpdnet_config(object()) == RPDNetConfig()  # no section -> defaults
     cfg = RPDNetConfig(use_gan=False)
     assert rpdnet_config(cfg) is cfg
+
+
+# ------------------------------------------------------------------ end to end (train loop + detect)
+
+
+def _has_rpdnet_section() -> bool:
+    from denserradar.models.config import ModelConfig
+
+    return "rpdnet" in ModelConfig.model_fields
+
+
+@pytest.mark.parametrize("use_gan", [True, False])
+def test_train_and_detect_end_to_end(tmp_path, use_gan):
+    if not use_gan and not _has_rpdnet_section():
+        pytest.skip("model.rpdnet is not wired into ModelConfig yet (needed to switch the GAN off)")
+    from test_train_helpers import tiny_config, write_dataset
+
+    from denserradar.train.checkpoint import load_checkpoint
+    from denserradar.train.detect import detect
+    from denserradar.train.loop import train
+
+    grid = write_dataset(tmp_path / "data", tmp_path / "gt", sequences=("1",), frames=10, factor=1)
+    model = {"name": "rpdnet"}
+    if _has_rpdnet_section():
+        model["rpdnet"] = {"base_width": 4, "critic_widths": [4, 8], "critic_steps": 2, "use_gan": use_gan}
+    cfg = tiny_config({"model": model, "train": {"steps": 4, "val_every": 0, "checkpoint_every": 4}})
+    ckpt_path = train(cfg, data=tmp_path / "data", gt_dir=tmp_path / "gt", out_dir=tmp_path / "run",
+                      device="cpu", progress=False)
+    ckpt = load_checkpoint(ckpt_path)
+    assert ckpt["task"] == "rpdnet" and ckpt["output_factor"] == 1
+    assert ("critic" in ckpt["modules"]) == use_gan
+    summary = detect(ckpt_path, tmp_path / "data", tmp_path / "pred", frames="all", device="cpu", progress=False)
+    assert summary, summary
+    files = sorted((tmp_path / "pred" / "1").glob("*.npy"))
+    assert len(files) == 10
+    pts = np.load(files[0])
+    assert pts.ndim == 2 and pts.shape[1] == 6 and pts.dtype == np.float32
+    assert np.all((pts[:, 5] >= 0) & (pts[:, 5] <= 1))  # score = probability
+    assert len(pts) <= grid.num_cells
