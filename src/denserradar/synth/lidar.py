@@ -1,0 +1,93 @@
+"""Ouster OS2-64-like spinning LiDAR: ray directions, ray casting, noise, weather, the 9 PCD fields.
+
+Beams are spaced uniformly over the vertical field of view (ring 0 = top beam, as Ouster numbers
+them); columns sweep the full circle. A return needs enough light: albedo · cos(incidence) ·
+e^(−2αr) / r² above ``detection_threshold`` (α: weather extinction), so dark, grazing or far
+surfaces drop out naturally; random dropouts and particle returns (rain, snow, fog) come on top.
+Scans are instantaneous (no rolling shutter; objects do not move within a scan).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from denserradar.io.types import LIDAR_FIELDS
+from denserradar.synth.config import LidarConfig, MaterialConfig, WeatherConditionConfig
+from denserradar.synth.raycast import cast_rays
+from denserradar.synth.scene import ASPHALT, MATERIALS, Ground, Primitives
+
+SCAN_PERIOD_S = 0.1
+
+
+def lidar_directions(beams: int, columns: int, vertical_fov_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Unit ray directions in the LiDAR frame, ``(beams · columns, 3)``, and the ring of each ray.
+
+    Ray ``i = ring · columns + column``; column 0 looks backwards and the scan turns clockwise
+    seen from above (Ouster order), elevation from ``+fov/2`` (ring 0) to ``−fov/2``.
+    """
+    if beams < 1 or columns < 1:
+        raise ValueError(f"beams and columns must be >= 1, got {beams}, {columns}")
+    el = np.deg2rad(np.linspace(vertical_fov_deg / 2, -vertical_fov_deg / 2, beams))
+    az = np.pi - 2 * np.pi * np.arange(columns) / columns
+    E, A = np.meshgrid(el, az, indexing="ij")
+    dirs = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], -1).reshape(-1, 3)
+    ring = np.repeat(np.arange(beams), columns)
+    return dirs, ring
+
+
+def simulate_lidar(pose: np.ndarray, *, ground: Ground, prims: Primitives, cfg: LidarConfig, columns: int,
+                   materials: dict[str, MaterialConfig], weather: WeatherConditionConfig,
+                   rng: np.random.Generator, night: bool = False) -> np.ndarray:
+    """One scan in the LiDAR frame: ``(beams · columns, 9)`` float32 in :data:`LIDAR_FIELDS` order.
+
+    Args:
+        pose: 4 × 4 LiDAR frame → world.
+        columns: azimuth steps per revolution.
+        night: lower ambient light.
+
+    Fields: x, y, z (m), intensity (0..~1000 counts), t (ns since scan start), reflectivity (0..255),
+    ring, ambient (counts), range (mm). Rays without a return are all-zero rows except t, ring and
+    ambient when ``cfg.write_no_return_points`` (as Ouster organised clouds), else omitted.
+    """
+    dirs_l, ring = lidar_directions(cfg.beams, columns, cfg.vertical_fov_deg)
+    R, origin = pose[:3, :3], pose[:3, 3]
+    dirs_w = dirs_l @ R.T
+    hits = cast_rays(origin, dirs_w, ground=ground, prims=prims, max_range_m=cfg.max_range_m)
+    n = len(dirs_l)
+    rng_t = hits.t.copy()
+
+    albedo_table = np.array([materials[m].lidar_reflectivity for m in MATERIALS])
+    albedo = np.zeros(n)
+    hit = hits.hit
+    albedo[hit] = albedo_table[hits.material[hit]]
+    albedo[hit & (hits.material == ASPHALT)] *= weather.ground_lidar_factor
+    cos_i = np.abs(np.einsum("ij,ij->i", hits.normal, dirs_w))
+    alpha = weather.lidar_extinction_per_km / 1000.0
+    with np.errstate(invalid="ignore", over="ignore"):
+        signal = albedo * cos_i * np.exp(-2 * alpha * rng_t) / np.maximum(rng_t, 0.1) ** 2
+    valid = hit & (signal >= cfg.detection_threshold) & (rng_t >= cfg.min_range_m)
+    p_drop = cfg.dropout_probability + weather.lidar_dropout_probability
+    valid &= rng.random(n) >= p_drop
+    # Particle returns (rain drops, snow flakes, fog droplets) in front of the true surface.
+    particle = rng.random(n) < weather.lidar_particle_probability
+    r_particle = cfg.min_range_m + rng.exponential(weather.lidar_particle_mean_range_m, n)
+    particle &= r_particle < np.where(valid, rng_t, np.inf)
+    rng_t = np.where(particle, r_particle, rng_t)
+    signal = np.where(particle, rng.uniform(0.02, 0.2, n) / r_particle ** 2, signal)
+    valid |= particle
+    rng_t = rng_t + rng.normal(0.0, cfg.range_noise_m, n)
+
+    out = np.zeros((n, len(LIDAR_FIELDS)), dtype=np.float64)
+    xyz = dirs_l * np.where(valid, rng_t, 0.0)[:, None]
+    out[valid, 0:3] = xyz[valid]
+    out[valid, 3] = np.clip(signal[valid] * 4.0e4, 0, 6.5e4)  # intensity counts
+    col = np.tile(np.arange(columns), cfg.beams)
+    out[:, 4] = np.round(col * (SCAN_PERIOD_S * 1e9 / columns))  # ns since scan start
+    refl = np.where(particle, 5.0, albedo * 255.0)
+    out[valid, 5] = np.round(refl[valid])
+    out[:, 6] = ring
+    out[:, 7] = np.round(rng.gamma(4.0, 30.0 if night else 150.0, n))  # ambient light counts
+    out[valid, 8] = np.round(rng_t[valid] * 1000.0)  # range (mm)
+    if not cfg.write_no_return_points:
+        out = out[valid]
+    return out.astype(np.float32)
