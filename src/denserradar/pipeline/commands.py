@@ -1,0 +1,76 @@
+"""CLI commands ``demo`` and ``experiment``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def demo(
+    out: Path = typer.Option(Path("demo_out"), "--out", "-o", help="Results folder (steps cached and reused)."),
+    quick: bool = typer.Option(False, "--quick", help="A < 2 minute smoke version (tiny world, few steps)."),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML of partial overrides."),
+):
+    """Run the whole chain on a small simulated world and print a Table II-style comparison.
+
+    Simulates 3 `mini` sequences, builds dense (t = 10) and single-frame GT, trains a small DenserRadar
+    and RPD-Net on the CPU, runs CA-/OS-CFAR, and evaluates all at point budgets scaled to the grid.
+
+    Example: denserradar demo            (about 10 minutes on a 2-core CPU)
+             denserradar demo --quick    (smoke test)
+    """
+    from denserradar.config import read_yaml
+    from denserradar.pipeline.demo import run_demo
+
+    res = run_demo(out, quick=quick, overrides=read_yaml(config) if config else None)
+    _print_result(res)
+
+
+def experiment(
+    config: Path = typer.Option(..., "--config", "-c", help="Experiment YAML, e.g. configs/paper.yaml."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Results folder (default: experiment.out)."),
+    data: Optional[Path] = typer.Option(None, "--data", help="K-Radar-layout dataset (overrides experiment.data)."),
+    nproc_per_node: Optional[int] = typer.Option(None, "--nproc-per-node", help="Train under torchrun with N processes/GPUs."),
+    check: bool = typer.Option(False, "--check", help="Validate the config and print the plan; run nothing."),
+):
+    """The paper's full protocol: GT (t = 10 and t = 0), DenserRadar (A) and ablations B/C/D, RPD-Net,
+    CA-/OS-CFAR, evaluation at ~5k/10k/20k/50k points → Table II and Table III with figures.
+
+    Every step is resumable: rerun the same command after an interruption.
+
+    Example: denserradar experiment --config configs/paper.yaml --data /data/kradar --out runs/paper
+             denserradar experiment --config configs/paper.yaml --nproc-per-node 8   (8 GPUs, DDP)
+    """
+    from denserradar.pipeline.config import load_experiment_config
+    from denserradar.pipeline.runner import gt_variants, run_protocol
+
+    overrides: dict = {"experiment": {}}
+    if data is not None:
+        overrides["experiment"]["data"] = str(data)
+    if nproc_per_node is not None:
+        overrides["experiment"]["nproc_per_node"] = nproc_per_node
+    cfg = load_experiment_config(config, overrides)
+    if check:
+        exp = cfg.experiment
+        typer.echo(f"data: {exp.data or '(simulated: ' + cfg.synth.preset + ')'}")
+        typer.echo(f"out: {out or exp.out}")
+        typer.echo("ground truth: " + ", ".join(f"{k} (window {g.window}, factor {g.factor})"
+                                              for k, g in gt_variants(cfg).items()))
+        for name, run in exp.runs.items():
+            typer.echo(f"run {name}: {run.label}; gt={run.gt}; model overrides={run.model}; table={run.table}")
+        typer.echo(f"CFAR: {exp.cfar_methods} ({exp.cfar_domain}); budgets: {cfg.eval.budgets}")
+        return
+    _print_result(run_protocol(cfg, out=out))
+
+
+def _print_result(res) -> None:
+    from rich.console import Console
+
+    console = Console()
+    for title, table in res.tables.items():
+        console.rule(title)
+        console.print(table)
+    total = sum(res.timings.values())
+    console.print(f"\nresults: {res.out}/summary.md, {res.out}/results/ (total {total:.0f} s)")

@@ -1,0 +1,197 @@
+"""The paper's protocol as one resumable pipeline: data → dense / single-frame GT → train every run →
+detect → CFAR baselines → evaluation at fixed point budgets → Table II / Table III + figures.
+
+``denserradar demo`` and ``denserradar experiment`` both run :func:`run_protocol`; the demo only differs
+by its built-in configuration (a small simulated world, two learned methods, short training).
+
+Layout of ``OUT`` (every step skips what is already complete, so a rerun resumes)::
+
+    OUT/config.yaml            resolved config (+ hash)
+    OUT/data/                  simulated dataset (when experiment.data is not given)
+    OUT/gt/dense|single|single_native/
+    OUT/runs/<run>/            checkpoints, logs
+    OUT/pred/<method>/         point clouds of every method (contract format)
+    OUT/results/comparison/    Table II (methods × budgets), curves, BEV figures
+    OUT/results/ablation/      Table III
+    OUT/summary.md             both tables and the step timings
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rich.console import Console
+
+from denserradar.config import config_hash, deep_merge, save_config
+
+console = Console(stderr=True)
+
+
+@dataclass
+class ProtocolResult:
+    out: Path
+    comparison: object | None = None  # EvalResult of Table II
+    ablation: object | None = None  # EvalResult of Table III
+    timings: dict[str, float] = field(default_factory=dict)
+    tables: dict[str, str] = field(default_factory=dict)
+
+
+def _step(name: str, timings: dict[str, float]):
+    class _Timer:
+        def __enter__(self):
+            console.rule(f"[bold]{name}")
+            self.t0 = time.perf_counter()
+
+        def __exit__(self, *exc):
+            timings[name] = time.perf_counter() - self.t0
+            if exc[0] is None:
+                console.print(f"[green]✓[/] {name} ({timings[name]:.1f} s)")
+
+    return _Timer()
+
+
+def gt_variants(cfg) -> dict[str, object]:
+    """The GT configs the runs need: ``dense`` (window t, factor 2), ``single`` (t = 0, factor 2: ablation D),
+    ``single_native`` (t = 0, factor 1: RPD-Net's supervision on the radar's native grid)."""
+    need = {"dense"} | {r.gt for r in cfg.experiment.runs.values()}
+    variants = {"dense": cfg.gt}
+    if "single" in need:
+        variants["single"] = cfg.gt.model_copy(update={"window": 0})
+    if "single_native" in need:
+        variants["single_native"] = cfg.gt.model_copy(update={"window": 0, "factor": 1})
+    return variants
+
+
+def run_config(cfg, run) -> dict:
+    """The project config of one run: the base sections with the run's partial overrides."""
+    base = cfg.model_dump(mode="json")
+    merged = {"model": deep_merge(base["model"], run.model), "train": deep_merge(base["train"], run.train)}
+    return merged
+
+
+def _train_run(cfg, name: str, run, data: Path, gt_dir: Path, run_dir: Path, timings: dict) -> Path:
+    from denserradar.config import load_project_config
+
+    final = run_dir / "checkpoint.pt"
+    if final.is_file():
+        console.print(f"{name}: checkpoint exists, reused ({final})")
+        return final
+    run_cfg = load_project_config(overrides=run_config(cfg, run))
+    resume = (run_dir / "checkpoint_last.pt").is_file()
+    nproc = cfg.experiment.nproc_per_node
+    if nproc > 1:
+        # Multi-GPU / multi-process: the same train command under torchrun (DDP).
+        run_dir.mkdir(parents=True, exist_ok=True)
+        cfg_path = run_dir / "run_config.yaml"
+        save_config(run_cfg, run_dir, "run_config.yaml")
+        cmd = [sys.executable, "-m", "torch.distributed.run", f"--nproc_per_node={nproc}", "-m", "denserradar",
+               "train", "--config", str(cfg_path), "--data", str(data), "--gt", str(gt_dir), "--out", str(run_dir)]
+        if resume:
+            cmd.append("--resume")
+        console.print("running: " + " ".join(cmd))
+        subprocess.run(cmd, check=True, env={**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")})
+        return final
+    from denserradar.train.loop import train
+
+    return Path(train(run_cfg, data=data, gt_dir=gt_dir, out_dir=run_dir, resume=resume))
+
+
+def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> ProtocolResult:
+    """Run (or resume) the whole protocol described by an experiment config; see the module docstring."""
+    exp = cfg.experiment
+    out = Path(out if out is not None else exp.out)
+    out.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, out)
+    res = ProtocolResult(out=out)
+    t = res.timings
+
+    # 1. data -------------------------------------------------------------------------------------
+    if exp.data is None:
+        data = out / "data"
+        with _step("simulate the world", t):
+            from denserradar.synth.sequence import synthesize_dataset
+
+            s = cfg.synth
+            synthesize_dataset(data, sequences=s.sequences, frames=s.frames, preset=s.preset, seed=s.seed,
+                               weather=s.weather, workers=exp.workers, config=s)
+    else:
+        data = Path(exp.data)
+
+    # 2. ground truth -----------------------------------------------------------------------------
+    from denserradar.gt.runner import run_gt
+
+    gt_dirs: dict[str, Path] = {}
+    for variant, gcfg in gt_variants(cfg).items():
+        gt_dirs[variant] = out / "gt" / variant
+        with _step(f"ground truth: {variant} (window {gcfg.window}, factor {gcfg.factor})", t):
+            run_gt(gcfg, data, gt_dirs[variant], workers=exp.workers, save_stitched=False)
+
+    # 3-4. learned methods ------------------------------------------------------------------------
+    from denserradar.train.detect import detect
+
+    preds: dict[str, Path] = {}
+    for name, run in exp.runs.items():
+        run_dir = out / "runs" / name
+        with _step(f"train {name}", t):
+            ckpt = _train_run(cfg, name, run, data, gt_dirs[run.gt], run_dir, t)
+        with _step(f"detect {name}", t):
+            preds[name] = out / "pred" / name
+            detect(ckpt, data, preds[name], frames="auto")
+
+    # 5. CFAR baselines ---------------------------------------------------------------------------
+    from denserradar.cfar.commands import run_cfar
+
+    for method in exp.cfar_methods:
+        name = f"{method}_cfar"
+        with _step(f"{method.upper()}-CFAR ({exp.cfar_domain})", t):
+            preds[name] = out / "pred" / name
+            run_cfar(data, preds[name], method=method, domain=exp.cfar_domain, config=cfg.cfar,
+                     workers=exp.workers)
+
+    # 6. evaluation -------------------------------------------------------------------------------
+    from denserradar.metrics.evaluate import evaluate_methods
+
+    first = next(iter(exp.runs))
+    test_frames = sorted(_frames_of(preds[first]))
+    labels = {name: run.label for name, run in exp.runs.items()}
+    labels.update({f"{m}_cfar": f"{m.upper()}-CFAR" for m in exp.cfar_methods})
+    comparison = [n for n, r in exp.runs.items() if r.table in ("comparison", "both")]
+    comparison += [f"{m}_cfar" for m in exp.cfar_methods]
+    ablation = [n for n, r in exp.runs.items() if r.table in ("ablation", "both")]
+    with _step("evaluate (Table II)", t):
+        res.comparison = evaluate_methods(gt_dirs["dense"], {labels[n]: preds[n] for n in comparison},
+                                          out / "results" / "comparison", config=cfg.eval, frames=test_frames,
+                                          figure_frames=exp.figure_frames, overwrite=True, progress=not quiet)
+    if len(ablation) > 1:
+        with _step("evaluate (Table III)", t):
+            res.ablation = evaluate_methods(gt_dirs["dense"], {labels[n]: preds[n] for n in ablation},
+                                            out / "results" / "ablation", config=cfg.eval, frames=test_frames,
+                                            figure_frames=0, overwrite=True, progress=not quiet)
+    _write_summary(res, cfg)
+    return res
+
+
+def _frames_of(pred_dir: Path) -> list[str]:
+    return [f"{p.parent.name}/{p.stem}" for p in Path(pred_dir).glob("*/*.npy")]
+
+
+def _write_summary(res: ProtocolResult, cfg) -> None:
+    from denserradar.io.atomic import write_text
+
+    lines = ["# denserradar protocol results", "", f"config hash: `{config_hash(cfg)}`", ""]
+    for title, r in (("Table II — comparison (RPCD/RPCA)", res.comparison), ("Table III — ablation", res.ablation)):
+        if r is None:
+            continue
+        md = (res.out / "results" / ("comparison" if r is res.comparison else "ablation") / "table.md")
+        text = md.read_text() if md.is_file() else ""
+        res.tables[title] = text
+        lines += [f"## {title}", "", text, ""]
+    lines += ["## Step timings", "", "| step | seconds |", "|---|---:|"]
+    lines += [f"| {k} | {v:.1f} |" for k, v in res.timings.items()]
+    lines += [f"| **total** | {sum(res.timings.values()):.1f} |", ""]
+    write_text(res.out / "summary.md", "\n".join(lines))
