@@ -29,7 +29,7 @@ class GroundConfig(StrictModel):
     """Ground removal on the static part of each scan."""
 
     method: Literal["ransac", "patchwork", "none"] = "ransac"
-    distance_m: float = Field(0.2, gt=0)  # inlier distance to the plane (m)
+    distance_m: float = Field(0.15, gt=0)  # inlier distance to the plane (m); wall bottoms within it count as ground
     iterations: int = Field(200, ge=1)  # RANSAC hypotheses
     max_tilt_deg: float = Field(12.0, gt=0, le=90)  # plane normals further than this from +z are rejected
     height_band_m: float = Field(0.8, gt=0)  # RANSAC candidates: z below the low reference height + this

@@ -366,6 +366,12 @@ class GTPipeline:
         """The GT of one labelled radar frame (reads its radar tensor unless ``radar_power`` is given)."""
         radar_index = int(radar_index)
         timings = {}
+        for pos in self.window(sequence, radar_index):  # per-scan steps first (timed per scan)
+            try:
+                self.pose(sequence, self.state(sequence).frames[pos])
+            except DenserRadarError:
+                if pos == self.state(sequence).position[radar_index]:
+                    raise
         t0 = time.perf_counter()
         xyz, counts = self.stitch(sequence, radar_index)
         timings["stitch"] = time.perf_counter() - t0

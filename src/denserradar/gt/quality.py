@@ -8,8 +8,10 @@ from denserradar.geometry.se3 import invert
 
 
 def _rotation_angle_deg(R: np.ndarray) -> np.ndarray:
+    """Angle of rotation matrices ``(..., 3, 3)`` (deg); atan2 form, accurate near 0 unlike arccos."""
     cos = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
-    return np.rad2deg(np.arccos(np.clip(cos, -1.0, 1.0)))
+    axis = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    return np.rad2deg(np.arctan2(np.linalg.norm(axis, axis=-1) / 2.0, cos))
 
 
 def trajectory_errors(estimated: np.ndarray, truth: np.ndarray) -> dict[str, float]:

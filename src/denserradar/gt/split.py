@@ -54,7 +54,7 @@ def points_in_boxes(xyz: np.ndarray, boxes: Sequence[Box3D], *, box_scale: float
         if near.size == 0:
             continue
         T = invert(box.pose).astype(np.float32)
-        q = pts[near] @ T[:3, :3].T + T[:3, 3]
+        q = pts[near] @ np.ascontiguousarray(T[:3, :3].T) + T[:3, 3]
         inside = np.all(np.abs(q) <= half, axis=1)
         idx = near[inside]
         dist = np.einsum("ij,ij->i", q[inside], q[inside])
@@ -124,7 +124,7 @@ def split_scan(xyz: np.ndarray, boxes: Sequence[Box3D], *, box_scale: float = 1.
         if not rows.any():
             continue
         T = invert(box.pose)
-        q = (xyz[rows].astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
+        q = (xyz[rows].astype(np.float64) @ np.ascontiguousarray(T[:3, :3].T) + T[:3, 3]).astype(np.float32)
         q = q[q[:, 2] > -box.size[2] / 2.0 + ground_clearance_m]
         prev = objects.get(int(box.track_id))
         objects[int(box.track_id)] = q if prev is None else np.concatenate([prev, q])

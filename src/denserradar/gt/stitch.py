@@ -17,7 +17,8 @@ from denserradar.io.types import Box3D
 def transform_f32(T: np.ndarray, xyz: np.ndarray) -> np.ndarray:
     """``(N, 3)`` float32 ``T · p`` (float32 arithmetic: the scans are float32 to start with)."""
     T32 = np.asarray(T, dtype=np.float32)
-    return np.asarray(xyz, dtype=np.float32)[:, :3] @ T32[:3, :3].T + T32[:3, 3]
+    rot_t = np.ascontiguousarray(T32[:3, :3].T)
+    return np.asarray(xyz, dtype=np.float32)[:, :3] @ rot_t + T32[:3, 3]
 
 
 def stitch_static(clouds: Sequence[np.ndarray], transforms: Sequence[np.ndarray]) -> np.ndarray:

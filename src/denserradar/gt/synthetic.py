@@ -88,14 +88,16 @@ def _ray_box(origin: np.ndarray, dirs: np.ndarray, pose: np.ndarray, size: np.nd
     """Entry distance of each ray into an oriented box (inf when missed); slab method in the box frame."""
     T = invert(pose)
     o = T[:3, :3] @ origin + T[:3, 3]
-    d = dirs @ T[:3, :3].T
-    half = size / 2.0
+    d = (dirs @ np.ascontiguousarray(T[:3, :3].T)).astype(np.float32)
+    o = o.astype(np.float32)
+    half = (size / 2.0).astype(np.float32)
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / d
         t1 = (-half - o) * inv
         t2 = (half - o) * inv
-    tmin = np.nanmax(np.minimum(t1, t2), axis=1)
-    tmax = np.nanmin(np.maximum(t1, t2), axis=1)
+    lo, hi = np.minimum(t1, t2), np.maximum(t1, t2)
+    tmin = np.maximum(np.maximum(lo[:, 0], lo[:, 1]), lo[:, 2])  # nan (0 · inf) only on exact edges
+    tmax = np.minimum(np.minimum(hi[:, 0], hi[:, 1]), hi[:, 2])
     hit = (tmax >= np.maximum(tmin, 0.0))
     return np.where(hit & (tmin > 0), tmin, np.inf)
 
@@ -105,7 +107,7 @@ def raycast(world: World, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarra
     ground, else the index of the box hit."""
     pose = world.ego_poses[frame]
     dirs_l, ring = lidar_rays(world.n_rings, world.n_columns, world.vertical_fov_deg)
-    dirs_w = dirs_l @ pose[:3, :3].T
+    dirs_w = dirs_l @ np.ascontiguousarray(pose[:3, :3].T)
     origin = pose[:3, 3]
     best = np.full(dirs_w.shape[0], np.inf)
     hit_id = np.full(dirs_w.shape[0], -2, dtype=np.int64)

@@ -1,0 +1,80 @@
+"""``denserradar gt``: dense occupancy ground truth from stitched LiDAR."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+
+def gt(
+    data: Path = typer.Argument(..., help="Dataset root (K-Radar layout or `denserradar synth` output) or one sequence."),
+    out: Path = typer.Argument(..., help="GT folder (created; a rerun resumes it)."),
+    window: Optional[int] = typer.Option(None, "--window", "-t", help="Frames stitched before and after (0 = single frame). Default 10."),
+    odometry: Optional[str] = typer.Option(None, "--odometry", help="loam-icp | kiss-icp | truth | file:PATH (.npz lidar_index+poses, or .npy N×4×4; a folder of <seq>.npz/.npy)."),
+    gate: Optional[str] = typer.Option(None, "--gate", help="Radar gate: top30 | topP | percentile:Q | abs:LOG10 | none."),
+    factor: Optional[int] = typer.Option(None, "--factor", help="GT grid = native grid up-sampled by this (2 = the paper; 1 = native, for RPD-Net)."),
+    ground: Optional[str] = typer.Option(None, "--ground", help="Ground removal: ransac | patchwork | none."),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML with a `gt:` section of overrides."),
+    workers: int = typer.Option(1, "--workers", "-j", min=1, help="Processes (sequences and frame ranges in parallel)."),
+    sequences: Optional[List[str]] = typer.Option(None, "--sequences", "-s", help="Only these sequences (repeat the option)."),
+    strict: bool = typer.Option(False, "--strict", help="Stop at the first bad frame instead of skipping it."),
+    save_stitched: bool = typer.Option(False, "--save-stitched", help="Also write <seq>/stitched/<RRRRR>.pcd (radar frame)."),
+    no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+):
+    """Build dense 3D occupancy GT (paper Sec. III-B): split by boxes, ground removal, LOAM odometry,
+    static + dynamic stitching of ±t frames, voxelisation on the 2× radar grid, radar-intensity gate.
+
+    Writes GT_DIR/meta.json (config + hash, grids, window), GT_DIR/<seq>/<RRRRR>.npz (occupied, visible_until,
+    meta) and GT_DIR/summary.json. A rerun skips finished frames; a different config is refused.
+
+    Example:
+
+        denserradar gt data/sim gt/sim --window 10 --odometry loam-icp --gate top30 --workers 2
+
+        denserradar gt data/kradar gt/kradar_f1 --factor 1 --odometry file:poses/ --sequences 1 --sequences 2
+    """
+    from denserradar.config import load_project_config
+    from denserradar.gt.runner import run_gt
+
+    overrides: dict = {}
+    for key, value in (("window", window), ("odometry", odometry), ("gate", gate), ("factor", factor)):
+        if value is not None:
+            overrides[key] = value
+    if ground is not None:
+        overrides["ground"] = {"method": ground}
+    cfg = load_project_config(config, {"gt": overrides} if overrides else None).gt
+    summary = run_gt(cfg, data, out, sequences=sequences, workers=workers, strict=strict,
+                     save_stitched=save_stitched, progress=not no_progress)
+    _print_summary(summary, out)
+
+
+def _fmt(value, digits: int = 1) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "–"
+    return f"{value:,.{digits}f}" if isinstance(value, float) else f"{value:,}"
+
+
+def _print_summary(summary, out: Path) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    table = Table(title=f"dense GT → {out} (config {summary.config_hash}{', resumed' if summary.resumed else ''})")
+    for col in ("sequence", "done", "skipped", "failed", "mean occupied", "mean ungated", "mean stitched pts",
+                "odom ATE m", "odom RPE m/frame", "precision ±1", "recall ±1"):
+        table.add_column(col, justify="left" if col == "sequence" else "right")
+    for row in summary.per_sequence():
+        table.add_row(row["sequence"], str(row["done"]), str(row["skipped"]), str(row["failed"]),
+                      _fmt(row["mean_occupied"]), _fmt(row["mean_occupied_ungated"]),
+                      _fmt(row["mean_stitched_points"], 0), _fmt(row["odometry_ate_m"], 3),
+                      _fmt(row["odometry_rpe_m"], 4), _fmt(row["precision_tol1"], 3), _fmt(row["recall_tol1"], 3))
+    console.print(table)
+    stages = summary.stage_seconds()
+    if stages:
+        console.print("seconds per frame: " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in stages.items()))
+    for f in summary.failures():
+        console.print(f"[red]failed[/red] {f.sequence}/{f.radar_index:05d}: {f.error}")
+    console.print(f"{summary.seconds:.1f} s; summary in {out / 'summary.json'}")
