@@ -194,3 +194,9 @@ def test_write_validates(tmp_path):
         write_pcd(tmp_path / "a.pcd", np.zeros((3, 4)))
     with pytest.raises(ValueError, match="x, y, z"):
         write_pcd(tmp_path / "a.pcd", np.zeros((3, 3)), ("a", "b", "c"))
+
+
+def test_points_are_writeable(tmp_path):
+    write_pcd(tmp_path / "w.pcd", random_points(5), binary=True)
+    scan = read_pcd(tmp_path / "w.pcd")
+    scan.points[0, 0] = 1.0  # must not raise (no read-only view of the file bytes)

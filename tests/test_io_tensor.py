@@ -218,3 +218,22 @@ def test_bad_arguments(tmp_path):
     with pytest.raises(ValueError, match="E = 3"):
         read_tensor(tmp_path / "a.mat", grid=grid, elevation_rows=(0, 4))
     assert not list(tmp_path.glob(".*tmp*"))  # failed writes leave no temporary files
+
+
+def test_fast_path_chunked_conversion_and_extrema(tmp_path, monkeypatch):
+    """Many small chunks: values, NaN in a late chunk and negatives are all still caught."""
+    import denserradar.io.tensor as tensor_mod
+
+    monkeypatch.setattr(tensor_mod, "_CHUNK_BYTES", 64)
+    power = random_power((3, 5, 4, 7), seed=9)
+    path = tmp_path / "chunks.mat"
+    write_tensor(path, power, dtype=np.float64)
+    np.testing.assert_array_equal(read_tensor(path), naive_loadmat_float32(path))
+    power[2, 4, 3, 6] = np.nan  # the very last value: the last chunk
+    write_tensor(path, power, dtype=np.float64)
+    with pytest.raises(DataFormatError, match=r"1 non-finite values \(1 NaN"):
+        read_tensor(path)
+    power[2, 4, 3, 6] = -1.0
+    write_tensor(path, power, dtype=np.float64)
+    with pytest.raises(DataFormatError, match="1 negative"):
+        read_tensor(path)

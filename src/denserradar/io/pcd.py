@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import io
 import struct
-import warnings
 from pathlib import Path
 from typing import Sequence
 
@@ -121,8 +120,11 @@ def read_pcd(path: str | Path, *, drop_origin: bool = True) -> LidarScan:
             if len(body) < need:
                 raise DataFormatError(path, f"truncated binary PCD: {len(body)} data bytes, {n_points} points "
                                             f"need {need}")
-            rec = np.frombuffer(body, dtype=struct_dtype, count=n_points)
-            table = _records_to_table(rec, struct_dtype)
+            if all(d == "f4" for d in dtypes):  # all float32 (what write_pcd writes): a plain view
+                table = np.frombuffer(body, dtype="<f4", count=n_points * len(names)).reshape(n_points, len(names))
+            else:
+                rec = np.frombuffer(body, dtype=struct_dtype, count=n_points)
+                table = _records_to_table(rec, struct_dtype)
         else:
             table = _read_binary_compressed(path, body, n_points, dtypes, counts)
     else:
@@ -137,26 +139,32 @@ def read_pcd(path: str | Path, *, drop_origin: bool = True) -> LidarScan:
         ok &= ~((np.abs(xyz[:, 0]) <= ORIGIN_TOLERANCE_M) & (np.abs(xyz[:, 1]) <= ORIGIN_TOLERANCE_M))
         if not ok.all():
             table = table[ok]
-    return LidarScan(points=np.ascontiguousarray(table, dtype=np.float32), fields=tuple(names))
+    points = np.ascontiguousarray(table, dtype=np.float32)
+    if not points.flags.writeable:  # a view of the file bytes: hand out an array callers may modify
+        points = points.copy()
+    return LidarScan(points=points, fields=tuple(names))
 
 
 def _read_ascii(path: Path, body: bytes, n_points: int, n_cols: int) -> np.ndarray:
     if n_points == 0:
         return np.zeros((0, n_cols), dtype=np.float32)
-    text = body.decode("ascii", errors="replace")
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", DeprecationWarning)  # older numpy warns and stops early
-            values = np.fromstring(text, dtype=np.float64, sep=" ")
-    except ValueError as exc:  # numpy >= 2 raises on an unparsable token
+        # numpy's C tokenizer; whitespace-separated (tolerates trailing blanks and tabs).
+        table = np.loadtxt(io.BytesIO(body), dtype=np.float32, ndmin=2, comments=None)
+    except ValueError:
+        table = None
+    if table is not None and table.shape == (n_points, n_cols):
+        return table
+    # Diagnose (slow path, bad files only).
+    tokens = body.decode("ascii", errors="replace").split()
+    try:
+        np.asarray(tokens, dtype=np.float64)
+    except ValueError as exc:
         raise DataFormatError(path, "non-numeric value in ASCII PCD data") from exc
-    if values.size != n_points * n_cols:
-        tokens = len(text.split())
-        if tokens == n_points * n_cols:
-            raise DataFormatError(path, "non-numeric value in ASCII PCD data")
-        raise DataFormatError(path, f"ASCII PCD holds {tokens} values, header says {n_points} points × "
+    if len(tokens) != n_points * n_cols:
+        raise DataFormatError(path, f"ASCII PCD holds {len(tokens)} values, header says {n_points} points × "
                                     f"{n_cols} fields = {n_points * n_cols} (truncated or garbled)")
-    return values.reshape(n_points, n_cols).astype(np.float32)
+    raise DataFormatError(path, f"ASCII PCD rows do not have {n_cols} values each")
 
 
 def _records_to_table(rec: np.ndarray, struct_dtype: np.dtype) -> np.ndarray:

@@ -41,7 +41,7 @@ _MI_DTYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 9: 
 # Array classes that hold plain numeric data (double, single, int8 … uint64).
 _NUMERIC_CLASSES = set(range(6, 16))
 _COMPLEX_FLAG = 0x0800
-_CHUNK_BYTES = 8 << 20  # conversion chunk of the v5 fast path (fits in L2/L3 comfortably)
+_CHUNK_BYTES = 2 << 20  # conversion chunk of the v5 fast path (float64 in, float32 out stay in L2/L3)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -116,9 +116,10 @@ def read_tensor(path: str | Path, *, grid: RadarGrid | None = None,
         rows: tuple[int, int] | None = (e0, e1)
     else:
         rows = None
-    arr = _read_array(path, version, key=key, ndim=4, expected_shape=expected, slice_axis=2, rows=rows)
+    arr, extrema = _read_array(path, version, key=key, ndim=4, expected_shape=expected, slice_axis=2, rows=rows,
+                               want_extrema=check_values)
     if check_values:
-        _check_values(path, arr, key=key, nonnegative=True)
+        _check_values(path, arr, key=key, nonnegative=True, extrema=extrema)
     return arr
 
 
@@ -132,31 +133,29 @@ def read_cube(path: str | Path, *, key: str = CUBE_KEY) -> np.ndarray:
         ``(Z, Y, X)`` float32 (K-Radar: 150 × 400 × 250, 0.4 m cells).
     """
     path = Path(path)
-    arr = _read_array(path, tensor_mat_version(path), key=key, ndim=3, expected_shape=None,
-                      slice_axis=None, rows=None)
-    _check_values(path, arr, key=key, nonnegative=False)
+    arr, extrema = _read_array(path, tensor_mat_version(path), key=key, ndim=3, expected_shape=None,
+                               slice_axis=None, rows=None, want_extrema=True)
+    _check_values(path, arr, key=key, nonnegative=False, extrema=extrema)
     return np.ascontiguousarray(arr[::-1])
 
 
-def _read_array(path: Path, version: str, *, key: str, ndim: int, expected_shape, slice_axis, rows):
+def _read_array(path: Path, version: str, *, key: str, ndim: int, expected_shape, slice_axis, rows,
+                want_extrema: bool = False):
+    """``(float32 array, (min, max) or None)``; the v5 fast path computes the extrema chunk by chunk
+    while the data is in cache (NaN propagates into them), other paths leave it to :func:`_check_values`."""
     # float64 beyond float32's range becomes inf on the cast; _check_values reports it.
     with np.errstate(over="ignore", invalid="ignore"):
-        return _read_array_raw(path, version, key=key, ndim=ndim, expected_shape=expected_shape,
-                               slice_axis=slice_axis, rows=rows)
-
-
-def _read_array_raw(path: Path, version: str, *, key: str, ndim: int, expected_shape, slice_axis, rows):
-    if version == "v7.3":
-        return _read_hdf5(path, key=key, ndim=ndim, expected_shape=expected_shape, slice_axis=slice_axis,
-                          rows=rows)
-    if version == "v5":
-        located = _locate_v5_variable(path, key)
-        if located is not None:
-            return _read_v5_located(path, located, key=key, ndim=ndim, expected_shape=expected_shape,
-                                    slice_axis=slice_axis, rows=rows)
-        # Not a plain numeric variable in an uncompressed element: let scipy decide.
-    return _read_scipy(path, key=key, ndim=ndim, expected_shape=expected_shape, slice_axis=slice_axis,
-                       rows=rows)
+        if version == "v7.3":
+            return _read_hdf5(path, key=key, ndim=ndim, expected_shape=expected_shape, slice_axis=slice_axis,
+                              rows=rows), None
+        if version == "v5":
+            located = _locate_v5_variable(path, key)
+            if located is not None:
+                return _read_v5_located(path, located, key=key, ndim=ndim, expected_shape=expected_shape,
+                                        slice_axis=slice_axis, rows=rows, want_extrema=want_extrema)
+            # Not a plain numeric variable in an uncompressed element: let scipy decide.
+        return _read_scipy(path, key=key, ndim=ndim, expected_shape=expected_shape, slice_axis=slice_axis,
+                           rows=rows), None
 
 
 def _check_shape(path: Path, shape: tuple[int, ...], *, key: str, ndim: int, expected_shape) -> None:
@@ -174,11 +173,13 @@ def _slice_rows(arr: np.ndarray, slice_axis, rows) -> np.ndarray:
     return arr[tuple(index)]
 
 
-def _check_values(path: Path, arr: np.ndarray, *, key: str, nonnegative: bool) -> None:
-    """Finite (and optionally >= 0); the common case costs two vectorised reductions."""
+def _check_values(path: Path, arr: np.ndarray, *, key: str, nonnegative: bool, extrema=None) -> None:
+    """Finite (and optionally >= 0); the common case costs two reductions (or none with ``extrema``)."""
     if arr.size == 0:
         raise DataFormatError(path, f"'{key}' is empty")
-    lo, hi = float(arr.min()), float(arr.max())  # min is NaN if any NaN; max is inf if any +inf
+    if extrema is None:
+        extrema = (arr.min(), arr.max())  # min is NaN if any NaN; max is inf if any +inf
+    lo, hi = float(extrema[0]), float(extrema[1])
     if np.isfinite(lo) and np.isfinite(hi) and (lo >= 0 or not nonnegative):
         return
     finite = np.isfinite(arr)
@@ -274,7 +275,8 @@ def _parse_matrix_header(buf: bytes, end: str):
     return name, dims, klass, flags, data_at, data_type, data_nbytes
 
 
-def _read_v5_located(path: Path, located, *, key: str, ndim: int, expected_shape, slice_axis, rows):
+def _read_v5_located(path: Path, located, *, key: str, ndim: int, expected_shape, slice_axis, rows,
+                     want_extrema: bool = False):
     dims, dtype, offset, _ = located
     _check_shape(path, dims, key=key, ndim=ndim, expected_shape=expected_shape)
     # Column-major payload == a C-ordered array with the axes reversed.
@@ -283,7 +285,9 @@ def _read_v5_located(path: Path, located, *, key: str, ndim: int, expected_shape
     if rows is not None:
         out_rev_shape[ndim - 1 - slice_axis] = rows[1] - rows[0]
     out = np.empty(out_rev_shape, dtype=np.float32)
+    extrema = None
     if rows is None:
+        mins, maxs = [], []
         flat = out.reshape(-1)
         chunk = max(1, _CHUNK_BYTES // dtype.itemsize)
         buf = np.empty(chunk, dtype=dtype)
@@ -296,15 +300,21 @@ def _read_v5_located(path: Path, located, *, key: str, ndim: int, expected_shape
                 got = fh.readinto(memoryview(view).cast("B"))
                 if got != n * dtype.itemsize:
                     raise DataFormatError(path, f"truncated MAT file while reading '{key}'")
-                flat[done:done + n] = view  # cast to float32 chunk by chunk
+                part = flat[done:done + n]
+                part[...] = view  # cast to float32 chunk by chunk
+                if want_extrema:  # while the chunk is in cache
+                    mins.append(part.min())
+                    maxs.append(part.max())
                 done += n
+        if want_extrema and mins:
+            extrema = (np.min(mins), np.max(maxs))  # np.min/np.max propagate NaN
     else:
         mm = np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=rev_shape)
         try:
             np.copyto(out, _slice_rows(mm, ndim - 1 - slice_axis, rows), casting="unsafe")
         finally:
             del mm
-    return out.transpose(tuple(range(ndim - 1, -1, -1)))
+    return out.transpose(tuple(range(ndim - 1, -1, -1))), extrema
 
 
 # ----------------------------------------------------------------------------- v7.3 (HDF5)
