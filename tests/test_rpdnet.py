@@ -472,3 +472,46 @@ def test_train_and_detect_end_to_end(tmp_path, use_gan):
     assert pts.ndim == 2 and pts.shape[1] == 6 and pts.dtype == np.float32
     assert np.all((pts[:, 5] >= 0) & (pts[:, 5] <= 1))  # score = probability
     assert len(pts) <= grid.num_cells
+
+
+# ------------------------------------------------------------------ DDP (2 CPU processes, gloo)
+
+
+def _ddp_worker(rank: int, world: int, port: int, use_gan: bool, out_dir: str) -> None:
+    import os
+
+    import torch.distributed as dist
+    from torch.nn.parallel import DistributedDataParallel as DDP
+
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    torch.set_num_threads(1)
+    dist.init_process_group("gloo", rank=rank, world_size=world)
+    try:
+        task = _task(use_gan=use_gan, critic_steps=2)  # same seed -> same initial weights on each rank
+        task.configure(wrap=lambda m: DDP(m))
+        task.setup()
+        task.train_mode()
+        for step in range(2):
+            task.training_step(_batch(seed=10 * rank + step), step)  # each rank its own data
+        flat = torch.cat([p.detach().flatten() for m in task.modules().values() for p in m.parameters()])
+        torch.save(flat, f"{out_dir}/rank{rank}.pt")
+    finally:
+        dist.destroy_process_group()
+
+
+@pytest.mark.slow
+def test_ddp_ranks_stay_in_sync(tmp_path, use_gan=True):
+    """Generator and critic (the GAN path is the one with several forwards per backward) stay identical."""
+    import socket
+
+    import torch.multiprocessing as mp
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    mp.spawn(_ddp_worker, args=(2, port, use_gan, str(tmp_path)), nprocs=2, join=True)
+    a, b = (torch.load(tmp_path / f"rank{r}.pt") for r in range(2))
+    assert torch.equal(a, b)  # gradients were averaged: identical updates on both ranks
+    start = torch.cat([p.detach().flatten() for m in _task(use_gan=use_gan).modules().values()
+                       for p in m.parameters()])
+    assert not torch.equal(a, start)  # and they did train
