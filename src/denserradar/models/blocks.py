@@ -37,7 +37,11 @@ def _norm(kind: str, channels: int) -> nn.Module:
     if kind == "batch":
         return nn.BatchNorm3d(channels)
     if kind == "group":
-        return nn.GroupNorm(min(8, channels), channels)
+        # up to 8 groups of >= 2 channels (a 1-channel group on a 1-voxel map cannot be normalised)
+        groups = max(1, min(8, channels // 2))
+        while channels % groups:
+            groups -= 1
+        return nn.GroupNorm(groups, channels)
     raise ValueError(f"unknown norm {kind!r}; choose none, batch or group")
 
 

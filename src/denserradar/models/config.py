@@ -41,7 +41,8 @@ class ModelConfig(StrictModel):
     attention_heads: int = 4  # heads of the SDPA range-ring cross-attention
     coord_conv: bool = True  # append 3 normalised (range, elevation, azimuth) coordinate channels
     deep_supervision: bool = True  # probability heads on the two coarser decoder stages too
-    norm: Literal["none", "batch", "group"] = "none"  # normalisation after each backbone conv
+    norm: Literal["none", "batch", "group"] = "group"  # after each backbone conv (official code: none;
+    # GroupNorm learns the tiny-batch overfit ~10x faster, see benchmarks/model.md)
     dropout: float = 0.0  # dropout after each backbone conv (official code: 0.2)
     grad_checkpointing: bool = False  # recompute backbone blocks in backward (memory for time)
     output_factor: int = 2  # the output grid is the radar grid up-sampled by this factor

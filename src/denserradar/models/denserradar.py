@@ -58,7 +58,7 @@ class DenserRadarNet(nn.Module):
 
     def __init__(self, in_channels: int, *, widths=(16, 32, 64, 128), kernel_size=(5, 3, 3),
                  attention: str = "gate", attention_heads: int = 4, coord_conv: bool = True,
-                 deep_supervision: bool = True, norm: str = "none", dropout: float = 0.0,
+                 deep_supervision: bool = True, norm: str = "group", dropout: float = 0.0,
                  output_factor: int = 2, grad_checkpointing: bool = False):
         super().__init__()
         if len(widths) != 4:
