@@ -102,16 +102,18 @@ def bench_pcd(folder: Path, repeats: int) -> None:
         ours_path, ref_path = folder / f"ours_{kind}.pcd", folder / f"ref_{kind}.pcd"
         encoding = pypcd4.Encoding.BINARY if binary else pypcd4.Encoding.ASCII
 
-        def ref_write():
+        def ref_write(ref_path=ref_path, encoding=encoding):
             pypcd4.PointCloud.from_points(pts, LIDAR_FIELDS, [np.float32] * 9).save(str(ref_path), encoding=encoding)
 
-        side_by_side(f"PCD {kind} write {n} x 9 (ours vs pypcd4)", lambda: write_pcd(ours_path, pts, binary=binary),
-                     ref_write, repeats)
+        def our_write(ours_path=ours_path, binary=binary):
+            write_pcd(ours_path, pts, binary=binary)
+
+        side_by_side(f"PCD {kind} write {n} x 9 (ours vs pypcd4)", our_write, ref_write, repeats)
         ours = read_pcd(ours_path, drop_origin=False).points
         ref = pypcd4.PointCloud.from_path(str(ref_path)).numpy().astype(np.float32)
         print(f"  exact round trip: ours {np.array_equal(ours, pts)}, pypcd4 {np.array_equal(ref, pts)}")
-        side_by_side(f"PCD {kind} read {n} x 9 (ours vs pypcd4)", lambda: read_pcd(ref_path),
-                     lambda: pypcd4.PointCloud.from_path(str(ref_path)).numpy(), repeats)
+        side_by_side(f"PCD {kind} read {n} x 9 (ours vs pypcd4)", lambda p=ref_path: read_pcd(p),
+                     lambda p=ref_path: pypcd4.PointCloud.from_path(str(p)).numpy(), repeats)
 
 
 def main() -> None:

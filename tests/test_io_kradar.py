@@ -12,8 +12,15 @@ from typer.testing import CliRunner
 from denserradar.errors import DataFormatError, MissingDataError
 from denserradar.geometry.grid import RadarGrid
 from denserradar.io.calib import read_calibration, write_calibration
-from denserradar.io.kradar import (KRadarSequence, KRadarWriter, natural_key, open_dataset, read_description,
-                                   read_split_file, read_time_info)
+from denserradar.io.kradar import (
+    KRadarSequence,
+    KRadarWriter,
+    natural_key,
+    open_dataset,
+    read_description,
+    read_split_file,
+    read_time_info,
+)
 from denserradar.io.labels import chain_track_ids
 from denserradar.io.types import Box3D, Calibration, Labels, LidarScan, RadarFrame
 
@@ -50,7 +57,7 @@ def make_sequence(root, name="1", *, frame_diff=2, radar_indices=(5, 6, 7), mat_
 
 @pytest.mark.parametrize("mat_version, lidar_binary", [("v5", False), ("v7", True), ("v7.3", False)])
 def test_writer_reader_round_trip(tmp_path, mat_version, lidar_binary):
-    writer, powers, scans, labels = make_sequence(tmp_path, mat_version=mat_version, lidar_binary=lidar_binary)
+    _, powers, scans, _ = make_sequence(tmp_path, mat_version=mat_version, lidar_binary=lidar_binary)
     (seq,) = open_dataset(tmp_path)
     assert seq.name == "1" and seq.grid == tiny_grid()
     assert seq.radar_indices() == [5, 6, 7] and seq.lidar_indices() == [3, 4, 5]
@@ -141,9 +148,9 @@ def test_missing_frames_and_files_name_the_path(tmp_path):
     (tmp_path / "1" / "description.txt").unlink()
     seq = open_dataset(tmp_path)[0]
     with pytest.raises(MissingDataError, match="calib_radar_lidar.txt"):
-        seq.calibration
+        _ = seq.calibration
     with pytest.raises(MissingDataError, match="description.txt"):
-        seq.description
+        _ = seq.description
     with pytest.raises(MissingDataError, match="nowhere"):
         open_dataset(tmp_path / "nowhere")
     with pytest.raises(MissingDataError):

@@ -7,8 +7,14 @@ import numpy as np
 import pytest
 
 from denserradar.errors import DataFormatError, MissingDataError
-from denserradar.io.labels import (chain_track_ids, format_labels, parse_label_header, read_labels,
-                                   resolve_track_chains, write_labels)
+from denserradar.io.labels import (
+    chain_track_ids,
+    format_labels,
+    parse_label_header,
+    read_labels,
+    resolve_track_chains,
+    write_labels,
+)
 from denserradar.io.types import Box3D, Labels
 
 NEW_HEADER = "* idx(tesseract_os2-64_cam-front_os1-128_cam-lrr)=00857_00834_02499_00830_02501, timestamp=1630000123.25"

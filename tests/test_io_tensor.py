@@ -9,8 +9,14 @@ import scipy.io
 
 from denserradar.errors import DataFormatError, MissingDataError
 from denserradar.geometry.grid import RadarGrid
-from denserradar.io.tensor import (read_cube, read_tensor, tensor_info, tensor_mat_version, write_cube,
-                                   write_tensor)
+from denserradar.io.tensor import (
+    read_cube,
+    read_tensor,
+    tensor_info,
+    tensor_mat_version,
+    write_cube,
+    write_tensor,
+)
 
 VERSIONS = ("v5", "v7", "v7.3")
 
@@ -237,3 +243,54 @@ def test_fast_path_chunked_conversion_and_extrema(tmp_path, monkeypatch):
     write_tensor(path, power, dtype=np.float64)
     with pytest.raises(DataFormatError, match="1 negative"):
         read_tensor(path)
+
+
+def hand_built_v5(values_f_order: np.ndarray, dims, *, name=b"arrDREA", big_endian=False) -> bytes:
+    """A Level-5 MAT file assembled byte by byte: 128-byte header, one miMATRIX of class double."""
+    e = ">" if big_endian else "<"
+    import struct as st
+
+    def element(dtype_code, payload):
+        pad = -len(payload) % 8
+        return st.pack(e + "II", dtype_code, len(payload)) + payload + b"\0" * pad
+
+    flags = element(6, st.pack(e + "II", 6, 0))                       # miUINT32: class 6 = double
+    dim_el = element(5, st.pack(e + f"{len(dims)}i", *dims))           # miINT32 dims
+    name_el = element(1, name)                                         # miINT8 name
+    data_el = element(9, np.asarray(values_f_order, dtype=e + "f8").tobytes())  # miDOUBLE
+    body = flags + dim_el + name_el + data_el
+    header = b"MATLAB 5.0 MAT-file, hand built".ljust(116, b" ") + b"\0" * 8
+    header += st.pack(e + "H", 0x0100) + (b"MI" if big_endian else b"IM")
+    return header + st.pack(e + "II", 14, len(body)) + body
+
+
+@pytest.mark.parametrize("big_endian", [False, True])
+def test_hand_built_v5_file(tmp_path, big_endian):
+    # MATLAB's A(d, r, e, a) with dims (2, 1, 1, 3): column-major means d varies fastest.
+    dims = (2, 1, 1, 3)
+    stored = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+    expected = np.zeros(dims, np.float32)
+    expected[:, 0, 0, 0] = [1, 2]
+    expected[:, 0, 0, 1] = [3, 4]
+    expected[:, 0, 0, 2] = [5, 6]
+    path = tmp_path / "hand.mat"
+    path.write_bytes(hand_built_v5(stored, dims, big_endian=big_endian))
+    assert tensor_mat_version(path) == "v5"
+    np.testing.assert_array_equal(read_tensor(path), expected)
+    np.testing.assert_array_equal(naive_loadmat_float32(path), expected)  # scipy agrees on the bytes
+    path.write_bytes(hand_built_v5(stored, dims, big_endian=big_endian)[:-8])  # payload cut short
+    with pytest.raises(DataFormatError, match="truncated MAT file"):
+        read_tensor(path)
+
+
+def test_plain_hdf5_in_c_order_is_recognised_by_the_grid(tmp_path):
+    import h5py
+
+    grid = small_grid()
+    power = random_power(grid.shape, seed=10).astype(np.float32)
+    path = tmp_path / "plain.mat"
+    with h5py.File(path, "w") as fh:  # no MATLAB header, not transposed (written by a non-MATLAB tool)
+        fh["arrDREA"] = power
+    assert tensor_mat_version(path) == "v7.3"
+    np.testing.assert_array_equal(read_tensor(path, grid=grid), power)
+    np.testing.assert_array_equal(read_tensor(path, grid=grid, elevation_rows=(2, 4)), power[:, :, 2:4])

@@ -56,4 +56,4 @@ def write_calibration(path: str | Path, calib: Calibration) -> None:
     write_text(path, f"{CALIB_HEADER}\n{int(calib.frame_diff)},{float(calib.dx)!r},{float(calib.dy)!r}\n")
 
 
-__all__ = ["read_calibration", "write_calibration", "CALIB_HEADER"]
+__all__ = ["CALIB_HEADER", "read_calibration", "write_calibration"]

@@ -26,8 +26,8 @@ Example::
 from __future__ import annotations
 
 import re
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -39,7 +39,8 @@ from denserradar.io.atomic import write_text
 from denserradar.io.calib import read_calibration, write_calibration
 from denserradar.io.pcd import read_pcd, write_pcd
 from denserradar.io.tensor import read_cube as _read_cube_file
-from denserradar.io.tensor import read_tensor, write_cube as _write_cube_file, write_tensor
+from denserradar.io.tensor import read_tensor, write_tensor
+from denserradar.io.tensor import write_cube as _write_cube_file
 from denserradar.io.types import Labels, LidarScan, RadarFrame
 
 RADAR_DIR = "radar_tesseract"
@@ -394,5 +395,13 @@ class KRadarWriter:
         return KRadarSequence(self.seq_root, z_offset=self.calibration.z_offset)
 
 
-__all__ = ["KRadarSequence", "KRadarWriter", "open_dataset", "read_split_file", "read_description",
-           "read_time_info", "natural_key", "is_sequence_folder"]
+__all__ = [
+    "KRadarSequence",
+    "KRadarWriter",
+    "is_sequence_folder",
+    "natural_key",
+    "open_dataset",
+    "read_description",
+    "read_split_file",
+    "read_time_info",
+]

@@ -114,15 +114,14 @@ def read_labels(path: str | Path, *, sequence: str = "", version: str | None = N
             continue
         if not line.startswith("*"):
             raise DataFormatError(path, f"line {number}: expected '*' or '#' at the start: {line[:60]!r}")
-        if number == 1 or (not header and not object_lines and _looks_like_header(line)):
-            if _looks_like_header(line):
-                head, glued = _split_glued(line)
-                header = parse_label_header(head)
-                if not header:
-                    raise DataFormatError(path, f"line {number}: unrecognised header {head[:80]!r}")
-                if glued:
-                    object_lines.append((number, glued))
-                continue
+        if not header and not object_lines and _looks_like_header(line):  # the header comes first
+            head, glued = _split_glued(line)
+            header = parse_label_header(head)
+            if not header:
+                raise DataFormatError(path, f"line {number}: unrecognised header {head[:80]!r}")
+            if glued:
+                object_lines.append((number, glued))
+            continue
         object_lines.append((number, line))
 
     from_name = parse_label_name(path.name)
@@ -347,5 +346,14 @@ def label_file_name(radar_index: int, lidar_index: int) -> str:
     return f"{int(radar_index):05d}_{int(lidar_index):05d}.txt"
 
 
-__all__ = ["read_labels", "write_labels", "format_labels", "resolve_track_chains", "chain_track_ids",
-           "parse_label_header", "parse_label_name", "label_file_name", "LABEL_VERSIONS"]
+__all__ = [
+    "LABEL_VERSIONS",
+    "chain_track_ids",
+    "format_labels",
+    "label_file_name",
+    "parse_label_header",
+    "parse_label_name",
+    "read_labels",
+    "resolve_track_chains",
+    "write_labels",
+]

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import io
 import struct
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -234,4 +234,4 @@ def write_pcd(path: str | Path, points: np.ndarray, fields: Sequence[str] = LIDA
             fh.write(buf.getvalue().encode("ascii"))
 
 
-__all__ = ["read_pcd", "write_pcd", "ORIGIN_TOLERANCE_M"]
+__all__ = ["ORIGIN_TOLERANCE_M", "read_pcd", "write_pcd"]

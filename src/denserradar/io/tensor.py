@@ -454,5 +454,14 @@ def _write_hdf5_mat(path: Path, arr: np.ndarray, *, key: str) -> None:
         os.fsync(fh.fileno())
 
 
-__all__ = ["read_tensor", "write_tensor", "read_cube", "write_cube", "tensor_mat_version", "tensor_info", "TENSOR_KEY",
-           "CUBE_KEY", "MAT_VERSIONS"]
+__all__ = [
+    "CUBE_KEY",
+    "MAT_VERSIONS",
+    "TENSOR_KEY",
+    "read_cube",
+    "read_tensor",
+    "tensor_info",
+    "tensor_mat_version",
+    "write_cube",
+    "write_tensor",
+]
