@@ -50,6 +50,7 @@ def version():
 def _register_commands() -> None:
     """Attach each part's commands (one line per part)."""
     # -- registered commands (each part adds its own line) --
+    from denserradar.cfar.commands import cfar; app.command("cfar")(cfar)  # noqa: E702
     from denserradar.pipeline.commands import demo, experiment; app.command("demo")(demo); app.command("experiment")(experiment)  # noqa: E702
     from denserradar.gt.commands import gt; app.command("gt")(gt)  # noqa: E702
     from denserradar.train.commands import detect, train; app.command("train")(train); app.command("detect")(detect)  # noqa: E702

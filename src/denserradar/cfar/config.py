@@ -1,13 +1,57 @@
-"""CFAR configuration (owned by the cfar package)."""
+"""CFAR configuration (owned by the cfar package).
+
+Defaults are the K-Radar devkit's: cube CFAR with guard [1, 2, 4] / train [4, 8, 16] (Z, Y, X),
+Pfa 0.001 (CA), OS rate 0.02; polar CFAR with guard [4, 2, 2] / train [8, 4, 4] (R, E, A),
+Pfa 0.0005, zero padding.
+"""
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, Optional
+
+from pydantic import Field, model_validator
 
 from denserradar.config import StrictModel
+
+CUBE_DEFAULT_PFA = 0.001
+POLAR_DEFAULT_PFA = 0.0005
 
 
 class CFARConfig(StrictModel):
     method: Literal["ca", "os"] = "ca"
     domain: Literal["cube", "polar"] = "polar"
-    pfa: float = 0.0005
+    pfa: Optional[float] = Field(None, gt=0, lt=1)  # CA design false-alarm rate; None = domain default
+    os_rate: float = Field(0.02, gt=0, lt=1)  # OS threshold = quantile (1 - os_rate) of the training cells
+    engine: Literal["auto", "numba", "numpy"] = "auto"  # OS-CFAR engine
+
+    # cube domain (the devkit's Cartesian arr_zyx cube, ROI 20 x 200 x 248)
+    cube_guard_cells: tuple[int, int, int] = (1, 2, 4)  # half-widths (Z, Y, X), cells
+    cube_train_cells: tuple[int, int, int] = (4, 8, 16)
+    cube_offsets: Literal["devkit", "physical"] = "devkit"  # devkit: -0.2 m (CA) / +0.2 m (OS) offsets
+    cube_source: Literal["auto", "file", "tensor"] = "auto"  # auto: radar_zyx_cube file if present
+
+    # polar domain (Doppler-reduced (R, E, A) power of the 4D tensor)
+    polar_guard_cells: tuple[int, int, int] = (4, 2, 2)  # half-widths (R, E, A), cells
+    polar_train_cells: tuple[int, int, int] = (8, 4, 4)
+    polar_mode: Literal["constant", "reflect", "mirror", "nearest", "wrap", "skip"] = "constant"
+    doppler: Literal["weighted", "argmax"] = "weighted"  # per-point radial velocity estimate
+
+    # fixed point budget: candidates for `evaluate`
+    points: Optional[int] = Field(None, gt=0)  # target mean points per frame (None: use pfa)
+    candidate_factor: float = Field(2.0, ge=1.0)  # candidates ≈ candidate_factor × points per frame
+    calib_frames: int = Field(16, ge=1)  # frames (evenly spaced) used to solve the candidate threshold
+    min_score: Optional[float] = Field(None, gt=0)  # explicit candidate threshold on score (pfa mode: 1)
+    write_pcd: bool = True
+
+    @model_validator(mode="after")
+    def _check(self):
+        if self.points is not None and self.min_score is not None:
+            raise ValueError("give points or min_score, not both")
+        return self
+
+    @property
+    def design_pfa(self) -> float:
+        """The CA design Pfa (domain default when ``pfa`` is None)."""
+        if self.pfa is not None:
+            return self.pfa
+        return CUBE_DEFAULT_PFA if self.domain == "cube" else POLAR_DEFAULT_PFA

@@ -1,0 +1,80 @@
+"""``denserradar cfar``: CA/OS-CFAR baselines (cube or polar) over a dataset."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+
+def run_cfar(dataset_path, out_dir, **kwargs):
+    """The Python API (lazy import keeps ``denserradar --help`` fast): see
+    :func:`denserradar.cfar.pipeline.run_cfar`."""
+    from denserradar.cfar.pipeline import run_cfar as _run_cfar
+
+    return _run_cfar(dataset_path, out_dir, **kwargs)
+
+
+def cfar(
+    data: Path = typer.Argument(..., help="Dataset root or sequence folder (K-Radar layout)."),
+    out: Path = typer.Argument(..., help="Output PRED_DIR (one <seq>/<RRRRR>.npy + .pcd per labelled frame)."),
+    method: Optional[str] = typer.Option(None, "--method", "-m",
+                                         help="ca (cell averaging; default) or os (ordered statistic)."),
+    domain: Optional[str] = typer.Option(None, "--domain", "-d",
+                                         help="polar (4D tensor, range x elevation x azimuth; default) or "
+                                              "cube (the devkit's arr_zyx cube)."),
+    points: Optional[int] = typer.Option(None, "--points", "-n",
+                                         help="Target mean points per frame: write candidates for "
+                                              "candidate_factor x N (solved on calib_frames frames)."),
+    pfa: Optional[float] = typer.Option(None, "--pfa", help="CA design false-alarm rate (default: devkit's, "
+                                                            "0.0005 polar / 0.001 cube)."),
+    min_score: Optional[float] = typer.Option(None, "--min-score",
+                                              help="Explicit candidate threshold on score = power/threshold."),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML with a 'cfar:' section."),
+    workers: int = typer.Option(1, "--workers", "-j", help="Frames processed in parallel (processes)."),
+    strict: bool = typer.Option(False, "--strict", help="Fail on the first bad frame instead of skipping it."),
+    max_frames: Optional[int] = typer.Option(None, "--max-frames", help="Only the first N labelled frames."),
+):
+    """Run CA- or OS-CFAR on every labelled frame and write candidate point clouds.
+
+    Columns x, y, z, power, doppler, score (radar frame; score = power / threshold, so `evaluate` can
+    pick the threshold for each point budget). Reruns resume; a changed config is refused.
+
+    Example:
+
+        denserradar cfar data/sim runs/ca_cfar --method ca --domain polar --points 5000
+
+        denserradar cfar data/kradar runs/os_cube --method os --domain cube --pfa 0.001 -j 2
+    """
+    from rich.console import Console
+    from rich.table import Table
+
+    from denserradar.config import load_project_config
+
+    cfg = load_project_config(config).cfar if config is not None else None
+    summary = run_cfar(data, out, method=method, domain=domain, points=points, pfa=pfa, min_score=min_score,
+                       config=cfg, workers=workers, strict=strict, max_frames=max_frames)
+    st = summary.stats()
+    table = Table(title=f"{summary.method} → {summary.out_dir}")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    table.add_row("frames (total / written / resumed / failed)",
+                  f"{summary.frames_total} / {summary.frames_written} / {summary.frames_resumed} / "
+                  f"{len(summary.frames_failed)}")
+    table.add_row("candidate min score", f"{summary.min_score:.4g}")
+    if st.get("frames"):
+        table.add_row("candidates per frame (mean / min / median / max)",
+                      f"{st['mean']:.0f} / {st['min']} / {st['median']:.0f} / {st['max']}")
+    if summary.budget is not None:
+        thr = summary.budget_score_threshold
+        table.add_row(f"score threshold for {summary.budget} points (calibration)",
+                      "keep all" if thr is None else f"{thr:.4g}")
+        if "mean_at_budget" in st:
+            table.add_row("mean points per frame at that threshold", f"{st['mean_at_budget']:.0f}")
+    table.add_row("seconds", f"{summary.seconds:.1f}")
+    console = Console()
+    console.print(table)
+    for key, problem in list(summary.frames_failed.items())[:10]:
+        console.print(f"[red]skipped {key}: {problem}")

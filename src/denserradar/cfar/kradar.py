@@ -1,0 +1,227 @@
+"""K-Radar-faithful cube CFAR: the devkit's ``utils/util_cfar.py`` detectors and its ``arr_zyx`` cube.
+
+What the devkit does (``docs/kradar-format.md`` of the shared material), reproduced here exactly:
+
+* Cube: the Doppler-averaged tensor trilinearly resampled at the 0.4 m cell centres (MATLAB
+  generation script; −1 outside the tensor's span), z flipped on load, cropped to the ROI
+  ``z [−2, 5.6]``, ``y [−40, 39.6]``, ``x [0, 98.8]`` → 20 × 200 × 248 (:class:`~denserradar.geometry.cube.CubeGrid`).
+* Normalisation: −1 cells set to 0, the cube divided by 1e13 (float64), then the −1 cells set to the
+  mean of that normalised cube.
+* Window (Z, Y, X): guard [1, 2, 4], train [4, 8, 16] half-widths → N = 9,336 training cells.
+* CA-CFAR: ``α · mean(training)`` with the ``"mirror"`` boundary, α = N (Pfa^(−1/N) − 1), Pfa 0.001.
+* OS-CFAR: ``np.quantile(training, 1 − 0.02, method="linear")``; cells within (5, 10, 20) of a
+  border are not tested.
+* Detection ``cell > threshold`` (strict); points ``roi_min + index · 0.4 − 0.2`` (CA) / ``+ 0.2`` (OS),
+  x, y, z, unnormalised power (+ Doppler); detected cells whose raw value is −1 are dropped.
+
+Our points add a score column ``normalised power / threshold`` (the contract's ``score``), so a
+permissive ``min_score < 1`` yields candidates for any point budget; ``min_score = 1`` gives exactly
+the devkit's detections.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from denserradar.cfar.detectors import ca_cfar, cfar_score, os_cfar
+from denserradar.geometry.cube import DEVKIT_CA_OFFSET_M, DEVKIT_OS_OFFSET_M, CubeGrid
+from denserradar.geometry.grid import RadarGrid
+
+DEVKIT_NORMALIZER = 1e13
+DEVKIT_GUARD_CELLS_ZYX = (1, 2, 4)
+DEVKIT_TRAIN_CELLS_ZYX = (4, 8, 16)
+DEVKIT_PFA = 0.001
+DEVKIT_OS_RATE = 0.02
+INVALID_VALUE = -1.0
+POINT_COLUMNS = ("x", "y", "z", "power", "doppler", "score")
+
+
+@dataclass(frozen=True)
+class CubeCFARParams:
+    """The devkit's cube CFAR settings (``DATASET.RDR_CUBE.CFAR_PARAMS``)."""
+
+    guard_cells: tuple[int, int, int] = DEVKIT_GUARD_CELLS_ZYX
+    train_cells: tuple[int, int, int] = DEVKIT_TRAIN_CELLS_ZYX
+    pfa: float = DEVKIT_PFA  # CA-CFAR
+    os_rate: float = DEVKIT_OS_RATE  # OS-CFAR: threshold = quantile 1 - os_rate
+    offsets: str = "devkit"  # "devkit": ∓0.2 m half-grid offsets; "physical": where the data really is
+
+    def __post_init__(self):
+        if self.offsets not in ("devkit", "physical"):
+            raise ValueError(f"offsets must be 'devkit' or 'physical', got {self.offsets!r}")
+        if not 0.0 < self.os_rate < 1.0:
+            raise ValueError(f"os_rate must be in (0, 1), got {self.os_rate}")
+
+
+# ---------------------------------------------------------------------------------------------- cube
+def devkit_normalize(cube: np.ndarray) -> np.ndarray:
+    """The devkit's normalisation: −1 → 0, ``/ 1e13`` (float64), then −1 cells ← mean of the result."""
+    cube = np.asarray(cube)
+    invalid = cube == INVALID_VALUE
+    norm = np.where(invalid, 0.0, cube.astype(np.float64)) / DEVKIT_NORMALIZER
+    norm[invalid] = norm.mean()
+    return norm
+
+
+class CubeResampler:
+    """Trilinear resampling of an ``(R, E, A)`` polar power array onto a :class:`CubeGrid`, following the
+    devkit's MATLAB generation rules: for the cell centre's polar position (stored angles), valid iff
+    ``arr[i] < v <= arr[i + 1]`` exists on every axis (so exactly the first bin value is invalid);
+    invalid cells get −1. Weights are precomputed once per (grid, cube) pair.
+
+    Args:
+        grid: the tensor's radar grid.
+        cube: the cube cells to fill (the loaded, z-flipped orientation; see
+            :mod:`denserradar.geometry.cube`).
+    """
+
+    def __init__(self, grid: RadarGrid, cube: CubeGrid):
+        self.grid = grid
+        self.cube = cube
+        xyz = cube.cell_centers_physical().reshape(-1, 3)
+        # Fractional (range, elevation, azimuth) indices through the grid's conventions.
+        frac = grid.cartesian_to_index(xyz)
+        shape = np.array(grid.spatial_shape)
+        i0 = np.ceil(frac).astype(np.int64) - 1  # arr[i0] < v <= arr[i0 + 1]
+        valid = np.all((i0 >= 0) & (i0 <= shape - 2), axis=1) & np.all(np.isfinite(frac), axis=1)
+        if grid.spatial_shape[0] < 2 or grid.spatial_shape[1] < 2 or grid.spatial_shape[2] < 2:
+            raise ValueError(f"trilinear resampling needs >= 2 cells per axis, grid is {grid.spatial_shape}")
+        self.valid = valid.reshape(cube.shape)
+        i0 = i0[valid]
+        t = frac[valid] - i0  # (M, 3) in (0, 1]
+        R, E, A = grid.spatial_shape
+        idx = np.empty((8, i0.shape[0]), dtype=np.int64)
+        w = np.empty((8, i0.shape[0]), dtype=np.float64)
+        for corner in range(8):
+            bits = [(corner >> 2) & 1, (corner >> 1) & 1, corner & 1]
+            ir, ie, ia = (i0[:, k] + bits[k] for k in range(3))
+            idx[corner] = (ir * E + ie) * A + ia
+            w[corner] = np.prod([t[:, k] if bits[k] else 1.0 - t[:, k] for k in range(3)], axis=0)
+        self._idx = idx.astype(np.int32 if R * E * A < 2**31 else np.int64)
+        self._w = w
+        self._flat_valid = np.flatnonzero(valid)
+
+    def __call__(self, rea: np.ndarray, *, fill: float = INVALID_VALUE) -> np.ndarray:
+        """``(R, E, A)`` → ``(Z, Y, X)`` float64 cube, ``fill`` outside the tensor's span."""
+        rea = np.asarray(rea)
+        if rea.shape != self.grid.spatial_shape:
+            raise ValueError(f"array shape {rea.shape} does not match the grid {self.grid.spatial_shape}")
+        flat = rea.reshape(-1).astype(np.float64, copy=False)
+        vals = np.einsum("km,km->m", flat[self._idx], self._w)
+        out = np.full(int(np.prod(self.cube.shape)), fill, dtype=np.float64)
+        out[self._flat_valid] = vals
+        return out.reshape(self.cube.shape)
+
+
+@lru_cache(maxsize=4)
+def _cached_resampler(grid: RadarGrid, cube: CubeGrid) -> CubeResampler:
+    return CubeResampler(grid, cube)
+
+
+def cube_resampler(grid: RadarGrid, cube: CubeGrid | None = None) -> CubeResampler:
+    """A (cached) :class:`CubeResampler`; ``cube`` defaults to the devkit's CFAR ROI."""
+    return _cached_resampler(grid, CubeGrid.kradar_roi() if cube is None else cube)
+
+
+def doppler_mean_power(power: np.ndarray) -> np.ndarray:
+    """``(D, R, E, A)`` → ``(R, E, A)`` float64 mean over Doppler (linear power), as the devkit."""
+    power = np.asarray(power)
+    if power.ndim != 4:
+        raise ValueError(f"power must be (D, R, E, A), got shape {power.shape}")
+    return np.add.reduce(power, axis=0, dtype=np.float64) / power.shape[0]
+
+
+def weighted_doppler(power: np.ndarray, grid: RadarGrid, *, mean_power: np.ndarray | None = None) -> np.ndarray:
+    """``(R, E, A)`` power-weighted mean radial velocity (m/s) of every cell (0 where power is 0)."""
+    power = np.asarray(power)
+    D = power.shape[0]
+    total = np.add.reduce(power, axis=0, dtype=np.float64) if mean_power is None else mean_power * D
+    moment = np.tensordot(grid.doppler_mps, power, axes=(0, 0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(total > 0, moment / total, 0.0)
+    return out
+
+
+def build_cube(power: np.ndarray, grid: RadarGrid, cube: CubeGrid | None = None, *,
+               with_doppler: bool = False):
+    """The devkit's ``arr_zyx`` cube (loaded orientation) of a 4D tensor.
+
+    Args:
+        power: ``(D, R, E, A)`` linear power.
+        grid: its radar grid.
+        cube: the cube cells (default: the devkit's CFAR ROI, 20 × 200 × 248).
+        with_doppler: also return the ``(Z, Y, X)`` Doppler cube (trilinear resampling of the
+            power-weighted mean radial velocity, m/s; NaN outside the span).
+
+    Returns:
+        ``(Z, Y, X)`` float64 power cube with −1 outside the span, or ``(cube, doppler_cube)``.
+    """
+    resample = cube_resampler(grid, cube)
+    rea = doppler_mean_power(power)
+    out = resample(rea)
+    if not with_doppler:
+        return out
+    return out, resample(weighted_doppler(power, grid, mean_power=rea), fill=np.nan)
+
+
+# ---------------------------------------------------------------------------------------------- CFAR
+def devkit_threshold(cube_norm: np.ndarray, *, method: str, params: CubeCFARParams = CubeCFARParams(),
+                     engine: str = "auto") -> np.ndarray:
+    """Threshold of the devkit's CA or OS cube CFAR on a *normalised* cube (:func:`devkit_normalize`)."""
+    if method == "ca":
+        return ca_cfar(cube_norm, guard_cells=params.guard_cells, train_cells=params.train_cells,
+                       pfa=params.pfa, mode="mirror")
+    if method == "os":
+        return os_cfar(cube_norm, guard_cells=params.guard_cells, train_cells=params.train_cells,
+                       quantile=1.0 - params.os_rate, mode="skip", engine=engine)
+    raise ValueError(f"method must be 'ca' or 'os', got {method!r}")
+
+
+def cube_cfar_points(cube: np.ndarray, cube_grid: CubeGrid, *, method: str,
+                     params: CubeCFARParams = CubeCFARParams(), doppler_cube: np.ndarray | None = None,
+                     min_score: float = 1.0, engine: str = "auto") -> np.ndarray:
+    """The devkit's cube CFAR as points.
+
+    Args:
+        cube: ``(Z, Y, X)`` ROI cube as loaded (z flipped), raw values (−1 = invalid).
+        cube_grid: its axes (``CubeGrid.kradar_roi()`` for the devkit).
+        method: ``"ca"`` or ``"os"``.
+        params: window / Pfa / OS rate / point offsets.
+        doppler_cube: optional ``(Z, Y, X)`` radial velocity (m/s); NaN column otherwise.
+        min_score: keep cells with ``normalised power > min_score · threshold``; 1 = the devkit's
+            detections exactly, smaller = candidates for point budgets.
+
+    Returns:
+        ``(N, 6)`` float32 ``x, y, z, power, doppler, score`` (m, linear unnormalised power, m/s,
+        normalised power / threshold), in the devkit's order (C order of the cube indices).
+    """
+    cube = np.asarray(cube)
+    if cube.shape != cube_grid.shape:
+        raise ValueError(f"cube shape {cube.shape} does not match the cube grid {cube_grid.shape}")
+    if doppler_cube is not None and np.shape(doppler_cube) != cube.shape:
+        raise ValueError(f"doppler_cube shape {np.shape(doppler_cube)} differs from the cube {cube.shape}")
+    if not np.isfinite(min_score) or min_score <= 0:
+        raise ValueError(f"min_score must be > 0, got {min_score}")
+    norm = devkit_normalize(cube)
+    thr = devkit_threshold(norm, method=method, params=params, engine=engine)
+    detected = norm > (thr if min_score == 1.0 else thr * min_score)
+    detected &= cube != INVALID_VALUE  # the devkit drops detections whose raw power is -1
+    idx = np.stack(np.nonzero(detected), axis=1)
+    if params.offsets == "devkit":
+        xyz = cube_grid.index_to_xyz(idx, offset_m=DEVKIT_CA_OFFSET_M if method == "ca" else DEVKIT_OS_OFFSET_M)
+    else:
+        xyz = cube_grid.index_to_physical_xyz(idx)
+    pts = np.empty((idx.shape[0], 6), dtype=np.float32)
+    pts[:, :3] = xyz
+    pts[:, 3] = cube[detected]
+    pts[:, 4] = np.nan if doppler_cube is None else np.asarray(doppler_cube)[detected]
+    pts[:, 5] = np.minimum(cfar_score(norm[detected], thr[detected]), np.finfo(np.float32).max)
+    return pts
+
+
+__all__ = ["CubeCFARParams", "CubeResampler", "cube_resampler", "build_cube", "devkit_normalize",
+           "devkit_threshold", "cube_cfar_points", "doppler_mean_power", "weighted_doppler", "POINT_COLUMNS",
+           "DEVKIT_NORMALIZER"]

@@ -1,0 +1,120 @@
+"""Polar CFAR on the 4D tensor: CA / OS over range × elevation × azimuth of Doppler-reduced power.
+
+Defaults follow the devkit's tensor preprocessor: guard [4, 2, 2] and train [8, 4, 4] half-widths
+in (range, azimuth, elevation) — symmetric in the two angles, so the same in our (R, E, A) order —
+i.e. a 25 × 13 × 13 window minus a 9 × 5 × 5 guard box, N = 4,000; Pfa 0.0005; zero padding.
+(The preprocessor's optional second stage, keeping per-range azimuth cells above the 95th
+percentile, is not reproduced.)
+
+Points are placed at the cell centres through :meth:`RadarGrid.index_to_cartesian` (radar frame,
+x forward, y left, z up), with the Doppler-mean power and a per-cell radial velocity
+(power-weighted mean over Doppler bins, or the strongest bin).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from denserradar.cfar.detectors import ca_cfar, cfar_score, os_cfar
+from denserradar.geometry.grid import RadarGrid
+
+POLAR_GUARD_CELLS_REA = (4, 2, 2)
+POLAR_TRAIN_CELLS_REA = (8, 4, 4)
+POLAR_PFA = 0.0005
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+@dataclass(frozen=True)
+class PolarCFARParams:
+    """Polar CFAR settings; windows are (range, elevation, azimuth) half-widths."""
+
+    guard_cells: tuple[int, int, int] = POLAR_GUARD_CELLS_REA
+    train_cells: tuple[int, int, int] = POLAR_TRAIN_CELLS_REA
+    pfa: float = POLAR_PFA  # CA
+    os_rate: float = 0.02  # OS: quantile 1 - os_rate
+    mode: str = "constant"  # zero padding, as the preprocessor
+    doppler: str = "weighted"  # "weighted" (power-weighted mean) or "argmax"
+
+    def __post_init__(self):
+        if self.doppler not in ("weighted", "argmax"):
+            raise ValueError(f"doppler must be 'weighted' or 'argmax', got {self.doppler!r}")
+        if not 0.0 < self.os_rate < 1.0:
+            raise ValueError(f"os_rate must be in (0, 1), got {self.os_rate}")
+
+
+def doppler_reduce(power: np.ndarray) -> np.ndarray:
+    """``(D, R, E, A)`` → ``(R, E, A)`` mean power over Doppler (float32 accumulation)."""
+    power = np.asarray(power)
+    if power.ndim != 4:
+        raise ValueError(f"power must be (D, R, E, A), got shape {power.shape}")
+    total = np.add.reduce(power, axis=0, dtype=np.float32 if power.dtype == np.float32 else np.float64)
+    total *= 1.0 / power.shape[0]
+    return total
+
+
+def cell_doppler(power: np.ndarray, grid: RadarGrid, cells: np.ndarray, *, how: str = "weighted") -> np.ndarray:
+    """Radial velocity (m/s) of ``cells`` ``(N, 3)`` (range, elevation, azimuth) indices from the
+    Doppler spectrum ``power[:, r, e, a]``: power-weighted mean (``"weighted"``) or argmax bin."""
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
+    spectra = np.asarray(power)[:, cells[:, 0], cells[:, 1], cells[:, 2]].astype(np.float64)  # (D, N)
+    v = grid.doppler_mps
+    if how == "argmax":
+        return v[np.argmax(spectra, axis=0)]
+    if how != "weighted":
+        raise ValueError(f"how must be 'weighted' or 'argmax', got {how!r}")
+    total = spectra.sum(axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(total > 0, (v @ spectra) / total, 0.0)
+
+
+def polar_threshold(rea: np.ndarray, *, method: str, params: PolarCFARParams = PolarCFARParams(),
+                    engine: str = "auto") -> np.ndarray:
+    """CFAR threshold of an ``(R, E, A)`` Doppler-reduced power array."""
+    if method == "ca":
+        return ca_cfar(rea, guard_cells=params.guard_cells, train_cells=params.train_cells, pfa=params.pfa,
+                       mode=params.mode)
+    if method == "os":
+        return os_cfar(rea, guard_cells=params.guard_cells, train_cells=params.train_cells,
+                       quantile=1.0 - params.os_rate, mode=params.mode, engine=engine)
+    raise ValueError(f"method must be 'ca' or 'os', got {method!r}")
+
+
+def polar_cfar_points(power: np.ndarray, grid: RadarGrid, *, method: str,
+                      params: PolarCFARParams = PolarCFARParams(), min_score: float = 1.0,
+                      engine: str = "auto", return_cells: bool = False):
+    """Polar CFAR on a 4D tensor as points.
+
+    Args:
+        power: ``(D, R, E, A)`` linear power (float32 as read).
+        grid: its radar grid (positions via :meth:`RadarGrid.index_to_cartesian`).
+        method: ``"ca"`` or ``"os"``.
+        params: windows, Pfa, OS rate, boundary mode, Doppler estimate.
+        min_score: keep cells with ``power > min_score · threshold`` (1 = detections at the design
+            setting; smaller = candidates for point budgets).
+        return_cells: also return the ``(N, 3)`` (range, elevation, azimuth) indices.
+
+    Returns:
+        ``(N, 6)`` float32 ``x, y, z, power, doppler, score`` (m, Doppler-mean linear power, m/s,
+        power / threshold), cells in C order of (range, elevation, azimuth).
+    """
+    power = np.asarray(power)
+    if power.shape != grid.shape:
+        raise ValueError(f"power shape {power.shape} does not match the grid {grid.shape}")
+    if not np.isfinite(min_score) or min_score <= 0:
+        raise ValueError(f"min_score must be > 0, got {min_score}")
+    rea = doppler_reduce(power)
+    thr = polar_threshold(rea, method=method, params=params, engine=engine)
+    detected = rea > (thr if min_score == 1.0 else thr * min_score)
+    cells = np.stack(np.nonzero(detected), axis=1)
+    pts = np.empty((cells.shape[0], 6), dtype=np.float32)
+    pts[:, :3] = grid.index_to_cartesian(cells)
+    pts[:, 3] = rea[detected]
+    pts[:, 4] = cell_doppler(power, grid, cells, how=params.doppler)
+    pts[:, 5] = np.minimum(cfar_score(rea[detected], thr[detected]), FLOAT32_MAX)
+    return (pts, cells) if return_cells else pts
+
+
+__all__ = ["PolarCFARParams", "doppler_reduce", "cell_doppler", "polar_threshold", "polar_cfar_points",
+           "POLAR_GUARD_CELLS_REA", "POLAR_TRAIN_CELLS_REA", "POLAR_PFA"]
