@@ -1,0 +1,238 @@
+"""Data pipeline, checkpoints, exact resume and detect on a tiny synthetic dataset."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_train_helpers import tiny_config, tiny_grid, write_dataset  # noqa: E402
+
+from denserradar.errors import ConfigError  # noqa: E402
+from denserradar.io.types import FrameKey  # noqa: E402
+from denserradar.train.data import (GTStore, RadarCache, RadarGTDataset, build_cache,  # noqa: E402
+                                    compute_normalisation, log_power_db, split_frames)
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ds")
+    grid = write_dataset(root / "data", root / "gt", frames=8)
+    return root, grid
+
+
+@pytest.fixture(scope="module")
+def trained(dataset, tmp_path_factory):
+    from denserradar.train.loop import train
+
+    root, _ = dataset
+    out = tmp_path_factory.mktemp("run")
+    ckpt = train(tiny_config(), data=root / "data", gt_dir=root / "gt", out_dir=out, progress=False)
+    return ckpt
+
+
+# ---------------------------------------------------------------------------------------------- splits
+def keys(seqs=("1", "2"), n=20):
+    return [FrameKey(s, i) for s in seqs for i in range(n)]
+
+
+def test_blocks_split_has_no_neighbours_across():
+    s = split_frames(keys(), method="blocks", val_fraction=0.25, block_frames=5, gap_frames=2, seed=3)
+    train, val = set(s["train"]), set(s["val"])
+    assert train and val and not train & val
+    for k in val:
+        seq, idx = k.split("/")
+        for d in range(-2, 3):  # no train frame within the gap of a val frame
+            assert f"{seq}/{int(idx) + d:05d}" not in train
+    assert len(train) + len(val) + len(s["dropped"]) == 40
+    assert s == split_frames(keys(), method="blocks", val_fraction=0.25, block_frames=5, gap_frames=2, seed=3)
+
+
+def test_sequence_and_paper_splits():
+    s = split_frames(keys(("1", "2", "3", "4", "5")), method="sequence", val_fraction=0.2)
+    val_seqs = {k.split("/")[0] for k in s["val"]}
+    assert len(val_seqs) == 1 and not val_seqs & {k.split("/")[0] for k in s["train"]}
+    p = split_frames(keys(("1", "2", "3", "4", "5", "6", "10")), method="paper", val_fraction=0.2)
+    used = {k.split("/")[0] for k in p["train"] + p["val"]}
+    assert used == {"1", "2", "3", "4", "5"}  # the first five sequences in natural order
+    assert len(p["train"]) == 80 and len(p["val"]) == 20
+    with pytest.raises(ConfigError, match="sequence"):
+        split_frames(keys(("1",)), method="sequence")
+    with pytest.raises(ConfigError, match="unknown split"):
+        split_frames(keys(), method="nope")
+
+
+# ---------------------------------------------------------------------------------------------- cache + data
+def test_cache_roundtrip_resume_and_bad_frame(dataset, tmp_path):
+    root, grid = dataset
+    cache, ks, rep = build_cache(root / "data", tmp_path / "c", progress=False)
+    assert rep.written == 16 and cache.grid == grid and len(ks) == 16
+    from denserradar.io.kradar import open_dataset
+
+    power = open_dataset(root / "data")[0].read_radar(1).power
+    np.testing.assert_allclose(cache.read(FrameKey("1", 1)).astype(np.float32), log_power_db(power), atol=0.07)
+    _, _, rep2 = build_cache(root / "data", tmp_path / "c", progress=False)
+    assert rep2.written == 0 and rep2.skipped == 16
+    # a cropped cache lives in another folder
+    c2, _, _ = build_cache(root / "data", tmp_path / "c", elevation_rows=(1, 3), progress=False)
+    assert c2.folder != cache.folder and c2.grid.spatial_shape == (16, 2, 8)
+
+
+def test_bad_frame_is_skipped_and_strict_fails(tmp_path):
+    write_dataset(tmp_path / "data", tmp_path / "gt", sequences=("1",), frames=3)
+    (tmp_path / "data" / "1" / "radar_tesseract" / "tesseract_00002.mat").write_bytes(b"garbage")
+    _, ks, rep = build_cache(tmp_path / "data", tmp_path / "c", progress=False)
+    assert [str(k) for k in ks] == ["1/00001", "1/00003"] and rep.failed[0][0] == "1/00002"
+    with pytest.raises(Exception, match="00002"):
+        build_cache(tmp_path / "data", tmp_path / "c2", strict=True, progress=False)
+
+
+def test_normalisation_matches_numpy_and_uses_train_only(dataset, tmp_path):
+    root, _ = dataset
+    cache, ks, _ = build_cache(root / "data", tmp_path / "c", progress=False)
+    train = ks[:5]
+    norm = compute_normalisation(cache, train)
+    stack = np.stack([cache.read(k).astype(np.float64) for k in train])  # (N, D, R, E, A)
+    np.testing.assert_allclose(norm["mean_db"], stack.mean(axis=(0, 2, 3, 4)), rtol=1e-6)
+    np.testing.assert_allclose(norm["std_db"], stack.std(axis=(0, 2, 3, 4)), rtol=1e-5)
+    ds = RadarGTDataset(cache, train, norm)
+    x = np.stack([ds[i]["input"].numpy() for i in range(5)])
+    np.testing.assert_allclose(x.mean(axis=(0, 2, 3, 4)), 0, atol=1e-3)  # statistical property
+
+
+def test_dataset_item_and_gt_crop(dataset, tmp_path):
+    root, grid = dataset
+    cache, ks, _ = build_cache(root / "data", tmp_path / "c", elevation_rows=(1, 3), progress=False)
+    gt = GTStore(root / "gt")
+    norm = compute_normalisation(cache, ks)
+    item = RadarGTDataset(cache, ks, norm, gt=gt)[0]
+    assert item["input"].shape == (4, 16, 2, 8) and item["log_power_max"].shape == (16, 2, 8)
+    assert item["target"].shape == (32, 4, 16) and item["mask"].dtype == torch.bool
+    full_t, _ = gt.dense(ks[0])
+    np.testing.assert_array_equal(item["target"].numpy() > 0, full_t[:, 2:6])
+    with pytest.raises(ConfigError, match="factor"):
+        RadarGTDataset(cache, ks, norm, gt=gt, output_factor=1)
+
+
+# ---------------------------------------------------------------------------------------------- checkpoints
+def test_checkpoint_round_trip_with_weights_only(trained, dataset):
+    from denserradar.train.checkpoint import load_checkpoint, task_from_checkpoint
+
+    ckpt = load_checkpoint(trained)
+    assert ckpt["step"] == 6 and ckpt["task"] == "denserradar" and ckpt["output_factor"] == 2
+    assert not any(k.startswith("module.") for k in ckpt["modules"]["model"])
+    torch.load(trained, weights_only=True)  # loadable without pickle code
+    a = task_from_checkpoint(ckpt)
+    b = task_from_checkpoint(load_checkpoint(trained))
+    a.eval_mode()
+    b.eval_mode()
+    x = {"input": torch.randn(1, 4, 16, 4, 8)}
+    torch.testing.assert_close(a.predict(x), b.predict(x), rtol=0, atol=0)
+    run = trained.parent
+    assert (run / "config.yaml").is_file() and (run / "split.json").is_file() and (run / "log.jsonl").is_file()
+    metrics = json.loads((run / "metrics.json").read_text())["metrics"]
+    assert "val_loss" in metrics and "val_rpcd" in metrics
+
+
+def test_exact_resume(dataset, tmp_path):
+    from denserradar.train.checkpoint import load_checkpoint
+    from denserradar.train.loop import train
+
+    root, _ = dataset
+    common = dict(data=root / "data", gt_dir=root / "gt", cache_dir=tmp_path / "cache", progress=False)
+    cfg = tiny_config()  # 6 steps, checkpoint every 3
+    straight = load_checkpoint(train(cfg, out_dir=tmp_path / "a", **common))
+    _truncate_run(cfg, tmp_path / "b", common)  # killed right after its step-3 checkpoint
+    assert load_checkpoint(tmp_path / "b" / "checkpoint_last.pt")["step"] == 3
+    with pytest.raises(ConfigError, match="--resume"):
+        train(cfg, out_dir=tmp_path / "b", **common)
+    with pytest.raises(ConfigError, match="another config"):
+        train(tiny_config({"train": {"lr": 1e-3}}), out_dir=tmp_path / "b", resume=True, **common)
+    resumed = load_checkpoint(train(cfg, out_dir=tmp_path / "b", resume=True, **common))
+    assert resumed["step"] == 6
+    for name, t in straight["modules"]["model"].items():  # bit-identical weights
+        torch.testing.assert_close(resumed["modules"]["model"][name], t, rtol=0, atol=0, msg=name)
+    exp_avg = straight["optimizers"]["model"]["state"][0]["exp_avg"]
+    torch.testing.assert_close(resumed["optimizers"]["model"]["state"][0]["exp_avg"], exp_avg, rtol=0, atol=0)
+
+
+def _truncate_run(cfg, out, common):
+    """A run of ``cfg`` stopped right after its step-3 checkpoint (as if killed there)."""
+    from denserradar.train import loop
+
+    class Stop(Exception):
+        pass
+
+    real = loop.save_checkpoint
+
+    def save_then_stop(path, payload):
+        real(path, payload)
+        if payload["step"] == 3:
+            raise Stop
+
+    loop.save_checkpoint = save_then_stop
+    try:
+        with pytest.raises(Stop):
+            loop.train(cfg, out_dir=out, **common)
+    finally:
+        loop.save_checkpoint = real
+
+
+# ---------------------------------------------------------------------------------------------- detect
+def test_select_candidates_hand_case():
+    from denserradar.train.detect import select_candidates
+
+    p = np.zeros((2, 2, 2))
+    p[0, 0, 0], p[1, 1, 1], p[0, 1, 0] = 0.9, 0.5, 0.05
+    cells, scores = select_candidates(p, min_score=0.01)
+    assert cells.tolist() == [[0, 0, 0], [1, 1, 1], [0, 1, 0]] and scores.tolist() == [0.9, 0.5, 0.05]
+    assert select_candidates(p, threshold=0.4)[0].tolist() == [[0, 0, 0], [1, 1, 1]]
+    assert select_candidates(p, points=1)[0].tolist() == [[0, 0, 0]]
+    assert len(select_candidates(p, min_score=0.01, max_points=2)[0]) == 2
+
+
+def test_points_power_and_doppler_of_strongest_bin():
+    from denserradar.train.detect import points_from_prediction
+
+    grid = tiny_grid(n_range=4, n_elevation=2, n_azimuth=2, n_doppler=3)
+    db = np.zeros(grid.shape, np.float32)
+    db[2, 1, 0, 1] = 30.0  # native cell (1, 0, 1): strongest in Doppler bin 2
+    prob = np.zeros(grid.upsampled(2).spatial_shape)
+    prob[3, 1, 2] = 0.8  # fine cell inside native (1, 0, 1)
+    pts = points_from_prediction(prob, db, grid, 2, min_score=0.5)
+    assert pts.shape == (1, 6) and pts.dtype == np.float32
+    np.testing.assert_allclose(pts[0, :3], grid.upsampled(2).index_to_cartesian(np.array([[3, 1, 2]]))[0], rtol=1e-6)
+    assert pts[0, 3] == pytest.approx(1000.0) and pts[0, 4] == pytest.approx(grid.doppler_mps[2])
+    assert pts[0, 5] == pytest.approx(0.8)
+
+
+def test_detect_writes_contract_files_and_resumes(trained, dataset, tmp_path):
+    from denserradar.train.checkpoint import load_checkpoint
+    from denserradar.train.detect import COLUMNS, detect
+
+    root, grid = dataset
+    out = tmp_path / "pred"
+    s = detect(trained, root / "data", out, progress=False)
+    split = load_checkpoint(trained)["split"]
+    expected = 16 - len(split["train"]) - len(split["dropped"])  # auto: frames not used for training
+    assert s["written"] == expected and not s["failed"]
+    files = sorted(out.glob("*/*.npy"))
+    assert len(files) == expected and {str(f.parent.name) + "/" + f.stem for f in files}.isdisjoint(split["train"])
+    pts = np.load(files[0])
+    assert pts.dtype == np.float32 and pts.shape[1] == 6 and len(pts) <= s["max_points"]
+    assert np.all(np.diff(pts[:, 5]) <= 0) and np.all((pts[:, 5] > 0.01) & (pts[:, 5] <= 1))
+    assert json.loads((out / "columns.json").read_text())["columns"] == COLUMNS
+    assert grid.upsampled(2).fov_mask(pts[:, :3]).all()
+    s2 = detect(trained, root / "data", out, progress=False)
+    assert s2["written"] == 0 and s2["skipped"] == expected
+    with pytest.raises(ConfigError, match="another configuration"):
+        detect(trained, root / "data", out, points=5, progress=False)
+    s3 = detect(trained, root / "data", tmp_path / "p5", points=5, frames="all", progress=False)
+    assert s3["written"] == 16 and all(len(np.load(f)) == 5 for f in (tmp_path / "p5").glob("*/*.npy"))
