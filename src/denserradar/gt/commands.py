@@ -63,9 +63,11 @@ def _print_summary(summary, out: Path) -> None:
 
     console = Console()
     table = Table(title=f"dense GT → {out} (config {summary.config_hash}{', resumed' if summary.resumed else ''})")
-    for col in ("sequence", "done", "skipped", "failed", "mean occupied", "mean ungated", "mean stitched pts",
-                "odom ATE m", "odom RPE m/frame", "precision ±1", "recall ±1"):
-        table.add_column(col, justify="left" if col == "sequence" else "right")
+    # means per frame; ATE / RPE (m per frame) of the odometry and voxel precision / recall (±1 cell)
+    # against the simulator's truth, when the data has it
+    for col in ("seq", "done", "skip", "fail", "occupied", "ungated", "stitched pts", "ATE m", "RPE m", "P±1",
+                "R±1"):
+        table.add_column(col, justify="left" if col == "seq" else "right")
     for row in summary.per_sequence():
         table.add_row(row["sequence"], str(row["done"]), str(row["skipped"]), str(row["failed"]),
                       _fmt(row["mean_occupied"]), _fmt(row["mean_occupied_ungated"]),

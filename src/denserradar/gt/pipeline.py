@@ -108,7 +108,7 @@ class _SequenceState:
         self.odometry_next = None  # next position the sequential odometry will consume
         self.ground = None
         self.labels: dict[int, object] = {}
-        self.problems: dict[int, str] = {}
+        self.problems: dict[int, DenserRadarError] = {}
 
 
 class GTPipeline:
@@ -188,13 +188,13 @@ class GTPipeline:
         pos = st.position[radar_index]
         if pos in st.scans:
             if st.scans[pos] is None:
-                raise DenserRadarError(st.problems[pos])
+                raise st.problems[pos]  # the same error again (e.g. DataFormatError naming the file)
             return st.scans[pos]
         try:
             st.scans[pos] = parts = self._prepare(sequence, st, pos)
         except DenserRadarError as exc:
             st.scans[pos] = None
-            st.problems[pos] = str(exc)
+            st.problems[pos] = exc
             raise
         return parts
 
@@ -271,7 +271,7 @@ class GTPipeline:
             parts.timings["odometry"] = time.perf_counter() - t0
             st.odometry_next += 1
         if pos not in st.poses:
-            raise DenserRadarError(st.problems.get(pos, f"no pose for {sequence.name}/{radar_index:05d}"))
+            raise st.problems.get(pos, DenserRadarError(f"no pose for {sequence.name}/{radar_index:05d}"))
         return st.poses[pos]
 
     def evict(self, sequence, radar_index: int) -> None:

@@ -1,0 +1,216 @@
+"""The GT pipeline end to end on a synthetic street written in K-Radar's layout."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from denserradar.errors import ConfigError, DataFormatError
+from denserradar.geometry.se3 import invert
+from denserradar.gt.config import GTConfig
+from denserradar.gt.pipeline import GTPipeline
+from denserradar.gt.runner import run_gt
+from denserradar.gt.split import points_in_boxes
+from denserradar.gt.store import frame_path, load_gt, read_meta
+from denserradar.gt.synthetic import raycast, street_world, toy_grid, write_world
+from denserradar.io.kradar import open_dataset
+
+N_FRAMES = 8
+
+
+@pytest.fixture(scope="module")
+def world():
+    w = street_world(n_frames=N_FRAMES, n_columns=512)
+    w.n_rings = 32
+    return w
+
+
+@pytest.fixture(scope="module")
+def data_root(tmp_path_factory, world):
+    root = tmp_path_factory.mktemp("sim")
+    write_world(world, root, "1")
+    return root
+
+
+@pytest.fixture()
+def sequence(data_root):
+    return open_dataset(data_root)[0]
+
+
+def _cfg(**kw):
+    base = dict(window=3, odometry="truth", gate="none")
+    base.update(kw)
+    return GTConfig(**base)
+
+
+def test_moving_box_is_stitched_into_one_compact_cluster(sequence):
+    pipe = GTPipeline(_cfg())
+    k = sequence.labelled_radar_indices()[4]
+    xyz, counts = pipe.stitch(sequence, k)
+    static, dynamic = xyz[:counts["stitched_static"]], xyz[counts["stitched_static"]:]
+    to_radar = pipe.lidar_to_radar(sequence)
+    box = next(b for b in sequence.read_labels(k).boxes if b.track_id == 1)  # the moving car
+    # all its stitched points (7 frames) lie in its frame-k box: one compact cluster, not a trail
+    in_box = (invert(to_radar @ box.pose) @ np.c_[dynamic, np.ones(len(dynamic))].T).T[:, :3]
+    mine = np.all(np.abs(in_box) <= box.size / 2 * 1.1 + 0.1 + 1e-3, axis=1)
+    single = pipe.prepare_scan(sequence, k).object_points[1]
+    assert mine.sum() > 2 * len(single)
+    extent = in_box[mine].max(axis=0) - in_box[mine].min(axis=0)
+    assert np.all(extent <= box.size * 1.1 + 0.2 + 1e-3)
+    # and no static point lies where the car was in any window frame (the trail is gone)
+    pose_k = pipe.pose(sequence, k)
+    for j in pipe.window(sequence, k):
+        rj = sequence.labelled_radar_indices()[j]
+        bj = next(b for b in sequence.read_labels(rj).boxes if b.track_id == 1)
+        T = to_radar @ invert(pose_k) @ pipe.pose(sequence, rj) @ bj.pose
+        q = (invert(T) @ np.c_[static, np.ones(len(static))].T).T[:, :3]
+        assert not np.any(np.all(np.abs(q) <= bj.size / 2 - 0.05, axis=1))
+
+
+def test_ground_plane_is_removed(sequence):
+    k = sequence.labelled_radar_indices()[3]
+    ground_z = -1.8 + sequence.calibration.z_offset  # ground in the radar frame (flat drive at 1.8 m)
+    near_ground = {}
+    for method in ("ransac", "none"):
+        frame = GTPipeline(_cfg(ground={"method": method})).process_frame(sequence, k)
+        near_ground[method] = np.mean(frame.stitched_xyz[:, 2] < ground_z + 0.1)
+    assert near_ground["none"] > 0.2  # the scene has plenty of ground in view ...
+    assert near_ground["ransac"] < 0.005  # ... and it is gone
+
+
+def test_loam_icp_odometry_inside_the_pipeline(sequence):
+    pipe = GTPipeline(_cfg(odometry="loam-icp"))
+    for r in sequence.labelled_radar_indices():
+        pipe.process_frame(sequence, r)
+    err = pipe.odometry_quality(sequence)
+    assert err["rpe_m"] < 0.02 and err["rpe_deg"] < 0.05
+
+
+def test_gate_keeps_only_voxels_of_bright_radar_cells(sequence):
+    pipe = GTPipeline(_cfg(gate="abs:1"))
+    grid = sequence.grid
+    power = np.ones(grid.shape, dtype=np.float32)
+    power[:, :, :, : grid.shape[3] // 2] = 100.0  # the left half of the azimuth cells is bright
+    k = sequence.labelled_radar_indices()[2]
+    frame = pipe.process_frame(sequence, k, radar_power=power)
+    assert 0 < len(frame.occupied) < len(frame.occupied_ungated)
+    assert np.all(frame.occupied[:, 2] // 2 < grid.shape[3] // 2)
+    left = frame.occupied_ungated[:, 2] // 2 < grid.shape[3] // 2
+    np.testing.assert_array_equal(frame.occupied, frame.occupied_ungated[left])
+
+
+def test_single_frame_native_grid_and_quality_against_truth(sequence, data_root, world):
+    k = sequence.labelled_radar_indices()[5]
+    pipe = GTPipeline(_cfg(window=0, factor=1))
+    # the simulator's exact surfaces: frame k's own non-ground returns, in the radar frame
+    xyz, _, hit = raycast(world, 5)
+    surf = (pipe.lidar_to_radar(sequence) @ np.c_[xyz[hit >= 0], np.ones((hit >= 0).sum())].T).T[:, :3]
+    path = data_root / "1" / "sim_truth" / f"surface_{k:05d}.npy"
+    np.save(path, surf.astype(np.float32))
+    try:
+        frame = pipe.process_frame(sequence, k)
+    finally:
+        path.unlink()
+    assert frame.counts["window_frames"] == 1
+    assert frame.visible_until.shape == sequence.grid.spatial_shape[1:]
+    assert np.all(frame.occupied.max(axis=0) < np.array(sequence.grid.spatial_shape))
+    assert frame.quality["ungated_precision_tol0"] > 0.95
+    assert frame.quality["ungated_recall_tol1"] > 0.9
+    # rays end at their first return: the nearest occupied voxel or a nearer ground return of the scan
+    from denserradar.gt.visibility import first_return
+
+    nearest = first_return(frame.occupied, sequence.grid.spatial_shape)
+    rays = nearest < sequence.grid.spatial_shape[0]
+    assert rays.any() and np.all((frame.visible_until[rays] >= 1) & (frame.visible_until[rays] <= nearest[rays] + 1))
+    assert np.all(frame.visible_until[~rays] <= sequence.grid.spatial_shape[0])
+
+
+def test_run_writes_the_contract_and_resumes_after_an_interruption(data_root, tmp_path, monkeypatch):
+    out = tmp_path / "gt"
+    cfg = _cfg(window=2)
+    calls = {"n": 0}
+    original = GTPipeline.process_frame
+
+    def interrupted(self, *a, **kw):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt  # the job is killed during frame 4
+        return original(self, *a, **kw)
+
+    monkeypatch.setattr(GTPipeline, "process_frame", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_gt(cfg, data_root, out, progress=False)
+    monkeypatch.setattr(GTPipeline, "process_frame", original)
+    done_before = sorted(p.name for p in (out / "1").glob("*.npz"))
+    assert done_before == ["00001.npz", "00002.npz", "00003.npz"]
+    mtimes = {p: os.stat(out / "1" / p).st_mtime_ns for p in done_before}
+    (out / "1" / ".00004.abc.tmp.npz").write_bytes(b"half-written")  # what a kill may leave behind
+
+    summary = run_gt(cfg, data_root, out, progress=False)
+    statuses = [f.status for f in summary.frames]
+    assert statuses.count("skipped") == 3 and statuses.count("done") == N_FRAMES - 3
+    assert summary.resumed
+    assert all(os.stat(out / "1" / p).st_mtime_ns == mtimes[p] for p in done_before)
+
+    meta = read_meta(out)
+    assert set(meta) >= {"config", "config_hash", "grid", "native_grid", "window"}
+    assert meta["window"] == 2 and meta["config"]["window"] == 2
+    occupied, visible, fmeta = load_gt(frame_path(out, "1", 4))
+    assert occupied.dtype == np.int16 and visible.dtype == np.int16
+    fine = toy_grid().upsampled(2)
+    assert visible.shape == fine.spatial_shape[1:] and fmeta["occupied"] == len(occupied)
+    # the resumed frames equal an uninterrupted run's
+    fresh = run_gt(cfg, data_root, tmp_path / "fresh", progress=False)
+    assert all(f.status == "done" for f in fresh.frames)
+    for r in range(1, N_FRAMES + 1):
+        a, _, _ = load_gt(frame_path(out, "1", r))
+        b, _, _ = load_gt(frame_path(tmp_path / "fresh", "1", r))
+        np.testing.assert_array_equal(a, b)
+    assert json.loads((out / "summary.json").read_text())["sequences"][0]["done"] == N_FRAMES - 3
+
+    # a changed config never mixes with the old output
+    with pytest.raises(ConfigError, match="another config"):
+        run_gt(_cfg(window=3), data_root, out, progress=False)
+    assert read_meta(out)["config_hash"] == meta["config_hash"]
+
+
+def test_bad_frame_is_reported_and_skipped_or_stops_a_strict_run(world, tmp_path):
+    root = tmp_path / "data"
+    write_world(world, root, "1", write_radar=False)
+    bad = root / "1" / "os2-64" / "os2-64_00003.pcd"
+    bad.write_bytes(b"garbage\n")
+    summary = run_gt(_cfg(window=1), root, tmp_path / "gt", progress=False)
+    failed = summary.failures()
+    assert [f.radar_index for f in failed] == [3] and "os2-64_00003.pcd" in failed[0].error
+    done = {f.radar_index: f for f in summary.frames if f.status == "done"}
+    assert len(done) == N_FRAMES - 1 and done[2].counts["window_frames"] == 2  # stitched without it
+    with pytest.raises(DataFormatError):
+        run_gt(_cfg(window=1), root, tmp_path / "gt_strict", strict=True, progress=False)
+
+
+def test_cli_runs_and_prints_the_summary(data_root, tmp_path):
+    from typer.testing import CliRunner
+
+    from denserradar.cli import app
+
+    out = tmp_path / "gt"
+    res = CliRunner().invoke(app, ["gt", str(data_root), str(out), "--window", "1", "--odometry", "truth",
+                                   "--gate", "none", "--factor", "1", "--no-progress", "--save-stitched"])
+    assert res.exit_code == 0, res.output
+    assert "dense GT" in res.output and (out / "summary.json").is_file()
+    assert read_meta(out)["factor"] == 1
+    assert (out / "1" / "stitched" / "00001.pcd").is_file()
+    res = CliRunner().invoke(app, ["gt", "--help"])
+    assert "Example" in res.output
+
+
+@pytest.mark.slow
+def test_parallel_run_equals_serial(data_root, tmp_path):
+    cfg = _cfg(window=2)
+    serial = run_gt(cfg, data_root, tmp_path / "a", progress=False)
+    parallel = run_gt(cfg, data_root, tmp_path / "b", workers=2, min_task_frames=3, progress=False)
+    assert [f.status for f in parallel.frames] == [f.status for f in serial.frames]
+    for r in range(1, N_FRAMES + 1):
+        np.testing.assert_array_equal(load_gt(frame_path(tmp_path / "a", "1", r))[0],
+                                      load_gt(frame_path(tmp_path / "b", "1", r))[0])
