@@ -257,3 +257,29 @@ def test_info_lists_problems_of_a_broken_dataset(tmp_path):
     empty.mkdir()
     result = run_info(empty, "--json")
     assert result.exit_code == 0 and "no K-Radar sequence folders" in json.loads(result.output)["problems"][0]
+
+
+def test_labels_from_a_separate_root_with_forced_version(tmp_path):
+    make_sequence(tmp_path / "data", radar_indices=(5, 6))
+    revised = tmp_path / "revised" / "1"
+    revised.mkdir(parents=True)
+    (revised / "00005_00003.txt").write_text("* idx(x)=00005_00003_0_0_0, timestamp=1.0\n"
+                                             "*, 4, Bicycle, 1, 2, 0, 0, 0.5, 0.2, 0.6\n")
+    seq = open_dataset(tmp_path / "data", label_root=tmp_path / "revised", label_version="v1.1")[0]
+    assert seq.labelled_radar_indices() == [5]
+    lab = seq.read_labels(5)
+    assert lab.version == "v1.1" and lab.boxes[0].class_name == "Bicycle" and list(lab.track_ids) == [0]
+    with pytest.raises(ValueError, match="label_version"):
+        open_dataset(tmp_path / "data", label_version="v9")
+
+
+def test_info_bad_options_and_missing_path(tmp_path):
+    from denserradar.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["info", str(tmp_path), "--label-version", "v9"])
+    assert exc.value.code == 2
+
+    with pytest.raises(SystemExit) as exc:
+        main(["info", str(tmp_path / "absent")])
+    assert exc.value.code == 2  # our MissingDataError -> one line, exit code 2

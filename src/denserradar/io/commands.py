@@ -102,14 +102,15 @@ def summarize_sequence(seq, *, check_frames: bool = True) -> dict:
     return out
 
 
-def summarize_dataset(path: str | Path, *, z_offset: float = 0.7) -> dict:
+def summarize_dataset(path: str | Path, *, z_offset: float = 0.7, label_root: str | Path | None = None,
+                      label_version: str | None = None) -> dict:
     """``{"path", "sequences": [summarize_sequence(...), ...], "problems": [...]}``; never raises on bad data
     inside a sequence (a missing or empty ``path`` is reported as a problem too)."""
     from denserradar.io.kradar import open_dataset
 
     result: dict = {"path": str(path), "sequences": [], "problems": []}
     try:
-        sequences = open_dataset(path, z_offset=z_offset)
+        sequences = open_dataset(path, z_offset=z_offset, label_root=label_root, label_version=label_version)
     except DenserRadarError as exc:
         result["problems"].append(str(exc))
         return result
@@ -125,6 +126,10 @@ def info(
     path: Path = typer.Argument(..., help="A dataset root (folder of sequences) or one sequence folder."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of tables."),
     z_offset: float = typer.Option(0.7, "--z-offset", help="Vertical LiDAR→radar offset (m) for the calibration."),
+    label_root: Path | None = typer.Option(None, "--label-root",
+                                           help="Read labels from LABEL_ROOT/<seq>/ (revised K-Radar labels)."),
+    label_version: str | None = typer.Option(None, "--label-version",
+                                             help="Force the label version: v1.0, v1.1, v2.0 or v2.1."),
 ):
     """Summarise a K-Radar-layout dataset: frames per sensor, index offset, tensor shape / dtype / MAT
     version, LiDAR points of the first scan, boxes per class, tracks, and the problems found.
@@ -139,9 +144,15 @@ def info(
     """
     from denserradar.errors import MissingDataError
 
+    from denserradar.io.labels import LABEL_VERSIONS
+
+    if label_version is not None and label_version not in LABEL_VERSIONS:
+        from denserradar.errors import ConfigError
+
+        raise ConfigError(f"--label-version must be one of {', '.join(LABEL_VERSIONS)}, got {label_version!r}")
     if not path.exists():
         raise MissingDataError(path, "dataset path not found")
-    summary = summarize_dataset(path, z_offset=z_offset)
+    summary = summarize_dataset(path, z_offset=z_offset, label_root=label_root, label_version=label_version)
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
         return

@@ -143,11 +143,17 @@ class KRadarSequence:
         description: ``{"road", "time", "weather"}`` (read on first use; raises if missing).
     """
 
-    def __init__(self, root: str | Path, *, z_offset: float = 0.7, grid: RadarGrid | None = None):
+    def __init__(self, root: str | Path, *, z_offset: float = 0.7, grid: RadarGrid | None = None,
+                 label_dir: str | Path | None = None, label_version: str | None = None):
         self.root = Path(root)
         if not self.root.is_dir():
             raise MissingDataError(self.root, "sequence folder not found")
+        if label_version is not None and label_version not in label_io.LABEL_VERSIONS:
+            raise ValueError(f"label_version must be one of {label_io.LABEL_VERSIONS} or None, got {label_version!r}")
         self.name = self.root.name
+        # Revised labels (v1.1/v2.x) ship outside the sequence folders; default: <seq>/info_label.
+        self.label_dir = Path(label_dir) if label_dir is not None else self.root / LABEL_DIR
+        self.label_version = label_version
         self.z_offset = float(z_offset)
         self.grid = grid if grid is not None else RadarGrid.find(self.root)
         self._calibration: Calibration | None = None
@@ -187,7 +193,7 @@ class KRadarSequence:
         files = self._label_index()
         if int(radar_index) in files:
             return files[int(radar_index)]
-        return self.root / LABEL_DIR / label_io.label_file_name(radar_index, self.calibration.lidar_index(radar_index))
+        return self.label_dir / label_io.label_file_name(radar_index, self.calibration.lidar_index(radar_index))
 
     def radar_indices(self) -> list[int]:
         """Radar indices with a tensor file."""
@@ -206,7 +212,7 @@ class KRadarSequence:
     def _label_index(self) -> dict[int, Path]:
         if self._label_files is None:
             files: dict[int, Path] = {}
-            folder = self.root / LABEL_DIR
+            folder = self.label_dir
             if folder.is_dir():
                 for p in folder.iterdir():
                     parsed = label_io.parse_label_name(p.name)
@@ -253,7 +259,7 @@ class KRadarSequence:
             parsed, problems = [], {}
             for r, path in sorted(self._label_index().items()):
                 try:
-                    parsed.append(label_io.read_labels(path, sequence=self.name))
+                    parsed.append(label_io.read_labels(path, sequence=self.name, version=self.label_version))
                 except DenserRadarError as exc:
                     problems[r] = exc
             self._labels = {lab.radar_index: lab for lab in label_io.resolve_track_chains(parsed)}
@@ -274,20 +280,23 @@ class KRadarSequence:
             return labels[radar_index]
         if radar_index in self.label_problems:
             raise self.label_problems[radar_index]
-        raise MissingDataError(self.root / LABEL_DIR, f"no label file for radar index {radar_index:05d}")
+        raise MissingDataError(self.label_dir, f"no label file for radar index {radar_index:05d}")
 
     def read_time_info(self, sensor: str = LIDAR_DIR) -> dict[int, float]:
         return read_time_info(self.root / TIME_DIR / f"{sensor}.txt")
 
 
-def open_dataset(path: str | Path, *, z_offset: float = 0.7,
-                 sequences: Sequence[str] | None = None) -> list[KRadarSequence]:
+def open_dataset(path: str | Path, *, z_offset: float = 0.7, sequences: Sequence[str] | None = None,
+                 label_root: str | Path | None = None, label_version: str | None = None) -> list[KRadarSequence]:
     """Open a dataset root (a folder of sequence folders) or a single sequence folder.
 
     Args:
         path: dataset root or sequence folder.
         z_offset: vertical LiDAR → radar offset for every sequence's calibration (m).
         sequences: keep only these sequence names (error if one is absent).
+        label_root: read labels from ``label_root/<seq>/RRRRR_LLLLL.txt`` instead of
+            ``<seq>/info_label/`` (K-Radar's revised v1.1 / v2.0 / v2.1 labels ship that way).
+        label_version: force the label version (needed for v1.1 and the 10-field v1.0 variant).
 
     Returns:
         Sequences sorted naturally by name (``"2"`` before ``"10"``).
@@ -311,7 +320,8 @@ def open_dataset(path: str | Path, *, z_offset: float = 0.7,
         if missing:
             raise MissingDataError(path, f"sequences {missing} not found (have {sorted(by_name, key=natural_key)})")
         folders = [by_name[s] for s in wanted]
-    return [KRadarSequence(f, z_offset=z_offset) for f in folders]
+    return [KRadarSequence(f, z_offset=z_offset, label_version=label_version,
+                           label_dir=None if label_root is None else Path(label_root) / f.name) for f in folders]
 
 
 class KRadarWriter:
