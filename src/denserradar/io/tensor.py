@@ -97,7 +97,8 @@ def read_tensor(path: str | Path, *, grid: RadarGrid | None = None,
         check_values: validate that all values are finite and ``>= 0`` (linear power).
 
     Returns:
-        ``(D, R, E, A)`` float32 linear power (``(D, R, e1 - e0, A)`` with ``elevation_rows``).
+        ``(D, R, E, A)`` float32 linear power (``(D, R, e1 - e0, A)`` with ``elevation_rows``),
+        usually Fortran-ordered like ``scipy.io.loadmat``'s result (``np.ascontiguousarray`` if needed).
 
     Raises:
         MissingDataError: no such file.
