@@ -283,3 +283,19 @@ def test_info_bad_options_and_missing_path(tmp_path):
     with pytest.raises(SystemExit) as exc:
         main(["info", str(tmp_path / "absent")])
     assert exc.value.code == 2  # our MissingDataError -> one line, exit code 2
+
+
+def test_ten_field_and_empty_files_in_a_v10_folder_are_v10(tmp_path):
+    make_sequence(tmp_path, radar_indices=(5, 6, 7, 8))
+    folder = tmp_path / "1" / "info_label"
+    for p in folder.iterdir():
+        p.unlink()
+    head = "* idx(tesseract_os2-64_cam-front_os1-128_cam-lrr)={:05d}_{:05d}_0_0_0, timestamp=1.0\n"
+    (folder / "00005_00003.txt").write_text(head.format(5, 3) + "*, 0, -1, Sedan, 1, 2, 0, 0, 2, 1, 0.8\n")
+    (folder / "00006_00004.txt").write_text(head.format(6, 4) + "*, 0, 0, Sedan, 1, 2, 0, 0, 2, 1, 0.8\n")
+    (folder / "00007_00005.txt").write_text(head.format(7, 5))  # nobody in view: chains break
+    (folder / "00008_00006.txt").write_text(head.format(8, 6) + "*, 0, Sedan, 1, 2, 0, 0, 2, 1, 0.8\n")
+    seq = open_dataset(tmp_path)[0]
+    labels = seq.all_labels()
+    assert {lab.version for lab in labels.values()} == {"v1.0"}
+    assert [list(labels[r].track_ids) for r in (5, 6, 7, 8)] == [[0], [0], [], [1]]

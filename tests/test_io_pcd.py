@@ -200,3 +200,10 @@ def test_points_are_writeable(tmp_path):
     write_pcd(tmp_path / "w.pcd", random_points(5), binary=True)
     scan = read_pcd(tmp_path / "w.pcd")
     scan.points[0, 0] = 1.0  # must not raise (no read-only view of the file bytes)
+
+
+def test_crlf_tabs_trailing_blanks_and_blank_lines(tmp_path):
+    header = ("VERSION 0.7\r\nFIELDS x y z i\r\nSIZE 4 4 4 4\r\nTYPE F F F F\r\nCOUNT 1 1 1 1\r\nWIDTH 2\r\n"
+              "HEIGHT 1\r\nPOINTS 2\r\nDATA ascii\r\n")
+    (tmp_path / "crlf.pcd").write_bytes((header + "1 2 3 4 \r\n5\t6 7 8\r\n\r\n").encode())
+    np.testing.assert_array_equal(read_pcd(tmp_path / "crlf.pcd").points, [[1, 2, 3, 4], [5, 6, 7, 8]])

@@ -254,14 +254,28 @@ class KRadarSequence:
 
         Cached. Files that fail to parse are left out and recorded in :attr:`label_problems`
         (``strict=True`` raises the first such error instead).
+
+        Version detection is per sequence when ``label_version`` is not forced: a 10-field file
+        cannot be told apart from v2.0 on its own, but when the same folder holds 11-field v1.0
+        files (K-Radar's original ``info_label``), its 10-field and empty files are read as v1.0 too.
         """
         if self._labels is None:
-            parsed, problems = [], {}
+            parsed, problems = {}, {}
             for r, path in sorted(self._label_index().items()):
                 try:
-                    parsed.append(label_io.read_labels(path, sequence=self.name, version=self.label_version))
+                    parsed[r] = label_io.read_labels(path, sequence=self.name, version=self.label_version)
                 except DenserRadarError as exc:
                     problems[r] = exc
+            if self.label_version is None and any(lab.version == "v1.0" for lab in parsed.values()):
+                for r, lab in parsed.items():
+                    if lab.version == "v2.0":
+                        try:
+                            parsed[r] = label_io.read_labels(self._label_index()[r], sequence=self.name,
+                                                             version="v1.0")
+                        except DenserRadarError as exc:
+                            problems[r] = exc
+                parsed = {r: lab for r, lab in parsed.items() if r not in problems}
+            parsed = [parsed[r] for r in sorted(parsed)]
             self._labels = {lab.radar_index: lab for lab in label_io.resolve_track_chains(parsed)}
             self.label_problems = problems
         if strict and self.label_problems:
