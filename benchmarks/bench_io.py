@@ -71,19 +71,39 @@ def bench_tensor(folder: Path, repeats: int) -> None:
     assert ours_arr.dtype == np.float32 and np.array_equal(ours_arr, ref), "read_tensor differs from scipy"
     del ours_arr
 
-    side_by_side("v5 float64 -> float32, read_tensor (validated)", lambda: read_tensor(path, grid=grid), baseline,
-                 repeats)
-    side_by_side("v5 float64 -> float32, read_tensor (no value check)",
-                 lambda: read_tensor(path, grid=grid, check_values=False), baseline, repeats)
-    side_by_side("v5 elevation rows 9:28 of 37 vs full loadmat",
-                 lambda: read_tensor(path, grid=grid, elevation_rows=(9, 28)), baseline, repeats)
+    side_by_side(
+        "v5 float64 -> float32, read_tensor (validated)",
+        lambda: read_tensor(path, grid=grid),
+        baseline,
+        repeats,
+    )
+    side_by_side(
+        "v5 float64 -> float32, read_tensor (no value check)",
+        lambda: read_tensor(path, grid=grid, check_values=False),
+        baseline,
+        repeats,
+    )
+    side_by_side(
+        "v5 elevation rows 9:28 of 37 vs full loadmat",
+        lambda: read_tensor(path, grid=grid, elevation_rows=(9, 28)),
+        baseline,
+        repeats,
+    )
     path73 = folder / "tesseract_00001_v73.mat"
     write_tensor(path73, ref.astype(np.float64), mat_version="v7.3", dtype=np.float64)
     del ref
-    side_by_side("v7.3 float64 -> float32 (h5py) vs v5 loadmat", lambda: read_tensor(path73, grid=grid), baseline,
-                 repeats)
-    side_by_side("v7.3 elevation rows 9:28 vs v5 loadmat",
-                 lambda: read_tensor(path73, grid=grid, elevation_rows=(9, 28)), baseline, repeats)
+    side_by_side(
+        "v7.3 float64 -> float32 (h5py) vs v5 loadmat",
+        lambda: read_tensor(path73, grid=grid),
+        baseline,
+        repeats,
+    )
+    side_by_side(
+        "v7.3 elevation rows 9:28 vs v5 loadmat",
+        lambda: read_tensor(path73, grid=grid, elevation_rows=(9, 28)),
+        baseline,
+        repeats,
+    )
     path.unlink()
     path73.unlink()
 
@@ -103,7 +123,9 @@ def bench_pcd(folder: Path, repeats: int) -> None:
         encoding = pypcd4.Encoding.BINARY if binary else pypcd4.Encoding.ASCII
 
         def ref_write(ref_path=ref_path, encoding=encoding):
-            pypcd4.PointCloud.from_points(pts, LIDAR_FIELDS, [np.float32] * 9).save(str(ref_path), encoding=encoding)
+            pypcd4.PointCloud.from_points(pts, LIDAR_FIELDS, [np.float32] * 9).save(
+                str(ref_path), encoding=encoding
+            )
 
         def our_write(ours_path=ours_path, binary=binary):
             write_pcd(ours_path, pts, binary=binary)
@@ -112,12 +134,18 @@ def bench_pcd(folder: Path, repeats: int) -> None:
         ours = read_pcd(ours_path, drop_origin=False).points
         ref = pypcd4.PointCloud.from_path(str(ref_path)).numpy().astype(np.float32)
         print(f"  exact round trip: ours {np.array_equal(ours, pts)}, pypcd4 {np.array_equal(ref, pts)}")
-        side_by_side(f"PCD {kind} read {n} x 9 (ours vs pypcd4)", lambda p=ref_path: read_pcd(p),
-                     lambda p=ref_path: pypcd4.PointCloud.from_path(str(p)).numpy(), repeats)
+        side_by_side(
+            f"PCD {kind} read {n} x 9 (ours vs pypcd4)",
+            lambda p=ref_path: read_pcd(p),
+            lambda p=ref_path: pypcd4.PointCloud.from_path(str(p)).numpy(),
+            repeats,
+        )
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--dir", type=Path, default=None, help="scratch folder (default: a temp dir)")
     parser.add_argument("--only", choices=["tensor", "pcd"], default=None)

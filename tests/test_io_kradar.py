@@ -26,18 +26,42 @@ from denserradar.io.types import Box3D, Calibration, Labels, LidarScan, RadarFra
 
 
 def tiny_grid() -> RadarGrid:
-    return RadarGrid.uniform(n_range=6, range_step_m=0.5, n_elevation=4, elevation_step_deg=2.0, n_azimuth=5,
-                             azimuth_step_deg=3.0, n_doppler=3, doppler_step_mps=0.2)
+    return RadarGrid.uniform(
+        n_range=6,
+        range_step_m=0.5,
+        n_elevation=4,
+        elevation_step_deg=2.0,
+        n_azimuth=5,
+        azimuth_step_deg=3.0,
+        n_doppler=3,
+        doppler_step_mps=0.2,
+    )
 
 
-def make_sequence(root, name="1", *, frame_diff=2, radar_indices=(5, 6, 7), mat_version="v5",
-                  lidar_binary=False, label_version="v2.0", seed=0):
+def make_sequence(
+    root,
+    name="1",
+    *,
+    frame_diff=2,
+    radar_indices=(5, 6, 7),
+    mat_version="v5",
+    lidar_binary=False,
+    label_version="v2.0",
+    seed=0,
+):
     """Write a small sequence; returns (writer, {radar_index: power}, {lidar_index: points}, [Labels])."""
     grid = tiny_grid()
     rng = np.random.default_rng(seed)
     calib = Calibration(frame_diff=frame_diff, dx=-2.54, dy=0.3, z_offset=0.7)
-    writer = KRadarWriter(root, name, grid=grid, calibration=calib, description="urban,night,rain",
-                          mat_version=mat_version, lidar_binary=lidar_binary)
+    writer = KRadarWriter(
+        root,
+        name,
+        grid=grid,
+        calibration=calib,
+        description="urban,night,rain",
+        mat_version=mat_version,
+        lidar_binary=lidar_binary,
+    )
     powers, scans, labels = {}, {}, []
     for i, r in enumerate(radar_indices):
         powers[r] = rng.exponential(1.0, grid.shape).astype(np.float32)
@@ -97,7 +121,9 @@ def test_cube_and_time_info(tmp_path):
     assert seq.cube_indices() == [5]
     np.testing.assert_array_equal(seq.read_cube(5), cube)
     assert seq.read_time_info("os2-64") == {3: 1.5, 4: 1.6}
-    assert (tmp_path / "1" / "time_info" / "os2-64.txt").read_text().splitlines()[0] == "os2-64_00003.pcd, 1.5"
+    assert (tmp_path / "1" / "time_info" / "os2-64.txt").read_text().splitlines()[
+        0
+    ] == "os2-64_00003.pcd, 1.5"
 
 
 def test_discovery_natural_order_and_filter(tmp_path):
@@ -130,7 +156,9 @@ def test_writer_refuses_a_different_grid_and_bad_frames(tmp_path):
     writer = KRadarWriter(tmp_path, "3", grid=tiny_grid(), calibration=Calibration())
     cropped = tiny_grid().crop_elevation(0, 2)
     with pytest.raises(ValueError, match="grid"):
-        writer.write_radar(RadarFrame(np.ones(cropped.shape, np.float32), cropped, "3", 1, elevation_rows=(0, 2)))
+        writer.write_radar(
+            RadarFrame(np.ones(cropped.shape, np.float32), cropped, "3", 1, elevation_rows=(0, 2))
+        )
     with pytest.raises(ValueError, match="description"):
         KRadarWriter(tmp_path, "4", grid=tiny_grid(), calibration=Calibration(), description="urban")
 
@@ -174,11 +202,17 @@ def test_calibration_round_trip_and_errors(tmp_path):
     path = tmp_path / "calib_radar_lidar.txt"
     write_calibration(path, Calibration(frame_diff=-1, dx=-2.64, dy=0.5))
     assert path.read_text() == "frame difference,x,y\n-1,-2.64,0.5\n"
-    assert read_calibration(path, z_offset=1.25) == Calibration(frame_diff=-1, dx=-2.64, dy=0.5, z_offset=1.25)
+    assert read_calibration(path, z_offset=1.25) == Calibration(
+        frame_diff=-1, dx=-2.64, dy=0.5, z_offset=1.25
+    )
     path.write_text("frame difference,x,y\r\n32.0,-2.54,0.3")  # CRLF, float frame difference
     assert read_calibration(path).frame_diff == 32
-    for text, problem in [("frame difference,x,y\n", "found 1 lines"), ("h\n6,-2.6\n", "must be 'frame_diff,dx,dy'"),
-                          ("h\n6,a,0.5\n", "not numeric"), ("h\n6.5,1,0.5\n", "not an integer")]:
+    for text, problem in [
+        ("frame difference,x,y\n", "found 1 lines"),
+        ("h\n6,-2.6\n", "must be 'frame_diff,dx,dy'"),
+        ("h\n6,a,0.5\n", "not numeric"),
+        ("h\n6.5,1,0.5\n", "not an integer"),
+    ]:
         path.write_text(text)
         with pytest.raises(DataFormatError, match=f"calib_radar_lidar.txt: .*{problem}"):
             read_calibration(path)
@@ -222,12 +256,28 @@ def test_info_json_and_text(tmp_path):
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output)
     s1, s2 = summary["sequences"]
-    for key in ("name", "radar_frames", "lidar_frames", "labelled_frames", "frame_diff", "tensor_shape",
-                "num_tracks", "classes", "problems"):
+    for key in (
+        "name",
+        "radar_frames",
+        "lidar_frames",
+        "labelled_frames",
+        "frame_diff",
+        "tensor_shape",
+        "num_tracks",
+        "classes",
+        "problems",
+    ):
         assert key in s1
-    assert (s1["name"], s1["radar_frames"], s1["lidar_frames"], s1["labelled_frames"], s1["frame_diff"]) == \
-        ("1", 3, 3, 3, 2)
-    assert s1["tensor_shape"] == [3, 6, 4, 5] and s1["mat_version"] == "v5" and s1["tensor_dtype"] == "float32"
+    assert (s1["name"], s1["radar_frames"], s1["lidar_frames"], s1["labelled_frames"], s1["frame_diff"]) == (
+        "1",
+        3,
+        3,
+        3,
+        2,
+    )
+    assert (
+        s1["tensor_shape"] == [3, 6, 4, 5] and s1["mat_version"] == "v5" and s1["tensor_dtype"] == "float32"
+    )
     assert s1["num_tracks"] == 2 and s1["classes"] == {"Pedestrian": 2, "Sedan": 3}
     assert s1["lidar_points_first"] == 20 and s1["problems"] == []
     assert s2["mat_version"] == "v7.3" and s2["num_tracks"] == 2 and s2["label_versions"] == {"v1.0": 2}
@@ -239,17 +289,24 @@ def test_info_lists_problems_of_a_broken_dataset(tmp_path):
     make_sequence(tmp_path, "1")
     seq = tmp_path / "1"
     (seq / "info_calib" / "calib_radar_lidar.txt").unlink()
-    (seq / "radar_tesseract" / "tesseract_00005.mat").write_bytes(b"MATLAB 5.0 MAT-file")  # truncated first tensor
-    (seq / "os2-64" / "os2-64_00003.pcd").write_text("")                                 # empty first scan
+    (seq / "radar_tesseract" / "tesseract_00005.mat").write_bytes(
+        b"MATLAB 5.0 MAT-file"
+    )  # truncated first tensor
+    (seq / "os2-64" / "os2-64_00003.pcd").write_text("")  # empty first scan
     (seq / "info_label" / "00006_00004.txt").write_text("* idx(x)=00006_00004\n*, 1, Sedan\n")
-    (seq / "info_label" / "00009_00007.txt").write_text("* idx(x)=00009_00007\n")        # no tensor, no scan
+    (seq / "info_label" / "00009_00007.txt").write_text("* idx(x)=00009_00007\n")  # no tensor, no scan
     result = run_info(tmp_path, "--json")
     assert result.exit_code == 0, result.output
     problems = json.loads(result.output)["sequences"][0]["problems"]
     joined = "\n".join(problems)
-    for fragment in ("calib_radar_lidar.txt", "tesseract_00005.mat: truncated", "os2-64_00003.pcd: empty",
-                     "00006_00004.txt: line 2", "1 labelled frames without a radar tensor (first 00009)",
-                     "1 labelled frames without their LiDAR scan (first 00009)"):
+    for fragment in (
+        "calib_radar_lidar.txt",
+        "tesseract_00005.mat: truncated",
+        "os2-64_00003.pcd: empty",
+        "00006_00004.txt: line 2",
+        "1 labelled frames without a radar tensor (first 00009)",
+        "1 labelled frames without their LiDAR scan (first 00009)",
+    ):
         assert fragment in joined, (fragment, problems)
     text = run_info(tmp_path)
     assert text.exit_code == 0 and "problem(s)" in text.output and "calib_radar_lidar.txt" in text.output
@@ -263,8 +320,9 @@ def test_labels_from_a_separate_root_with_forced_version(tmp_path):
     make_sequence(tmp_path / "data", radar_indices=(5, 6))
     revised = tmp_path / "revised" / "1"
     revised.mkdir(parents=True)
-    (revised / "00005_00003.txt").write_text("* idx(x)=00005_00003_0_0_0, timestamp=1.0\n"
-                                             "*, 4, Bicycle, 1, 2, 0, 0, 0.5, 0.2, 0.6\n")
+    (revised / "00005_00003.txt").write_text(
+        "* idx(x)=00005_00003_0_0_0, timestamp=1.0\n*, 4, Bicycle, 1, 2, 0, 0, 0.5, 0.2, 0.6\n"
+    )
     seq = open_dataset(tmp_path / "data", label_root=tmp_path / "revised", label_version="v1.1")[0]
     assert seq.labelled_radar_indices() == [5]
     lab = seq.read_labels(5)

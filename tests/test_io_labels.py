@@ -17,9 +17,13 @@ from denserradar.io.labels import (
 )
 from denserradar.io.types import Box3D, Labels
 
-NEW_HEADER = "* idx(tesseract_os2-64_cam-front_os1-128_cam-lrr)=00857_00834_02499_00830_02501, timestamp=1630000123.25"
-OLD_HEADER = ("* radar idx: 00857, lidar idx: 00834, camera idx: 02499, time: 1630000123.25, prev lidar idx: -1, "
-              "sequence: 9")
+NEW_HEADER = (
+    "* idx(tesseract_os2-64_cam-front_os1-128_cam-lrr)=00857_00834_02499_00830_02501, timestamp=1630000123.25"
+)
+OLD_HEADER = (
+    "* radar idx: 00857, lidar idx: 00834, camera idx: 02499, time: 1630000123.25, prev lidar idx: -1, "
+    "sequence: 9"
+)
 
 
 def write(tmp_path, text, name="00857_00834.txt", newline="\n"):
@@ -38,8 +42,11 @@ def check_sedan(box, track_id):
 
 # ------------------------------------------------------------------------------ hand-written files
 def test_v20_new_header(tmp_path):
-    path = write(tmp_path, NEW_HEADER + "\n*, 4, Sedan, 3.8, 5.535, -1.0, -93.1155, 2.112, 1.0347, 0.95\n"
-                 "*, 9, Bus or Truck, 20.0, -3.5, 0.2, 180.4, 6.0, 1.25, 1.5\n")
+    path = write(
+        tmp_path,
+        NEW_HEADER + "\n*, 4, Sedan, 3.8, 5.535, -1.0, -93.1155, 2.112, 1.0347, 0.95\n"
+        "*, 9, Bus or Truck, 20.0, -3.5, 0.2, 180.4, 6.0, 1.25, 1.5\n",
+    )
     labels = read_labels(path, sequence="9")
     assert (labels.sequence, labels.radar_index, labels.lidar_index) == ("9", 857, 834)
     assert labels.version == "v2.0" and not labels.provisional_ids
@@ -51,8 +58,10 @@ def test_v20_new_header(tmp_path):
 
 
 def test_v10_eleven_fields_old_header_crlf_no_final_newline(tmp_path):
-    text = (OLD_HEADER + "\n*, 0, -1, Sedan, 3.8, 5.535, -1.0, -93.1155, 2.112, 1.0347, 0.95\n"
-            "# 2D box, skipped: 10, 20, 30, 40\n*, 1, 3, Pedestrian, 1, 2, 0, 0, 0.3, 0.3, 0.9")
+    text = (
+        OLD_HEADER + "\n*, 0, -1, Sedan, 3.8, 5.535, -1.0, -93.1155, 2.112, 1.0347, 0.95\n"
+        "# 2D box, skipped: 10, 20, 30, 40\n*, 1, 3, Pedestrian, 1, 2, 0, 0, 0.3, 0.3, 0.9"
+    )
     labels = read_labels(write(tmp_path, text, newline="\r\n"))
     assert labels.version == "v1.0" and labels.provisional_ids
     assert (labels.radar_index, labels.lidar_index) == (857, 834)
@@ -72,8 +81,11 @@ def test_v10_ten_fields_and_v11_need_the_version(tmp_path):
 
 
 def test_v21_visibility(tmp_path):
-    path = write(tmp_path, NEW_HEADER + "\n*, R, 4, Sedan, 3.8, 5.535, -1.0, -93.1155, 2.112, 1.0347, 0.95\n"
-                 "*, L1, 5, Bicycle, 1, 1, 0, 0, 0.5, 0.2, 0.6\n")
+    path = write(
+        tmp_path,
+        NEW_HEADER + "\n*, R, 4, Sedan, 3.8, 5.535, -1.0, -93.1155, 2.112, 1.0347, 0.95\n"
+        "*, L1, 5, Bicycle, 1, 1, 0, 0, 0.5, 0.2, 0.6\n",
+    )
     labels = read_labels(path)
     assert labels.version == "v2.1"
     check_sedan(labels.boxes[0], 4)
@@ -90,15 +102,22 @@ def test_glued_header_and_hash_lines(tmp_path):
 def test_header_only_and_indices_from_header(tmp_path):
     labels = read_labels(write(tmp_path, NEW_HEADER, name="frame.txt"))
     assert (labels.radar_index, labels.lidar_index, len(labels)) == (857, 834, 0)
-    assert parse_label_header(OLD_HEADER) == {"radar_index": 857, "lidar_index": 834, "prev_lidar_index": -1,
-                                              "sequence": 9, "timestamp": pytest.approx(1630000123.25)}
+    assert parse_label_header(OLD_HEADER) == {
+        "radar_index": 857,
+        "lidar_index": 834,
+        "prev_lidar_index": -1,
+        "sequence": 9,
+        "timestamp": pytest.approx(1630000123.25),
+    }
 
 
 # ------------------------------------------------------------------------------ round trips
 def sample_labels(**kw) -> Labels:
-    boxes = [Box3D(3, "Sedan", [10.5, -2.25, 0.1], 0.3, [4.5, 1.9, 1.6], visibility="R"),
-             Box3D(8, "Bus or Truck", [30, 4, 1], -2.9, [12, 2.5, 3.4], visibility="L"),
-             Box3D(11, "Pedestrian Group", [5, 5, 0], 3.2, [1.2, 1.1, 1.8], visibility="L1")]
+    boxes = [
+        Box3D(3, "Sedan", [10.5, -2.25, 0.1], 0.3, [4.5, 1.9, 1.6], visibility="R"),
+        Box3D(8, "Bus or Truck", [30, 4, 1], -2.9, [12, 2.5, 3.4], visibility="L"),
+        Box3D(11, "Pedestrian Group", [5, 5, 0], 3.2, [1.2, 1.1, 1.8], visibility="L1"),
+    ]
     return Labels("1", 120, 118, boxes, timestamp=17.125, **kw)
 
 
@@ -108,7 +127,9 @@ def sample_labels(**kw) -> Labels:
 def test_round_trip_every_version(tmp_path, version, header_form, newline):
     labels = sample_labels()
     path = tmp_path / "00120_00118.txt"
-    path.write_bytes(format_labels(labels, version=version, header_form=header_form, newline=newline).encode())
+    path.write_bytes(
+        format_labels(labels, version=version, header_form=header_form, newline=newline).encode()
+    )
     back = read_labels(path, sequence="1", version=version if version == "v1.1" else None)
     assert back.version == version
     assert (back.radar_index, back.lidar_index, back.timestamp) == (120, 118, 17.125)
@@ -131,14 +152,22 @@ def test_write_labels_v20_refuses_provisional_ids(tmp_path):
 # ------------------------------------------------------------------------------ track chains
 def frame(idx, boxes):
     """boxes: (idx_obj, idx_prev) pairs."""
-    return Labels("1", idx, idx, [Box3D(o, "Sedan", [0, 0, 0], 0.0, [1, 1, 1], prev_index=p) for o, p in boxes],
-                  version="v1.0", provisional_ids=True)
+    return Labels(
+        "1",
+        idx,
+        idx,
+        [Box3D(o, "Sedan", [0, 0, 0], 0.0, [1, 1, 1], prev_index=p) for o, p in boxes],
+        version="v1.0",
+        provisional_ids=True,
+    )
 
 
 def test_resolve_chains_hand_case():
-    frames = [frame(1, [(0, -1), (1, -1)]),
-              frame(2, [(0, 1), (1, -1), (2, 0)]),   # obj 1 of frame 1 is now 0; a newcomer; obj 0 is now 2
-              frame(3, [(0, 2), (1, 7)])]            # idx_prev 7 dangles -> new track
+    frames = [
+        frame(1, [(0, -1), (1, -1)]),
+        frame(2, [(0, 1), (1, -1), (2, 0)]),  # obj 1 of frame 1 is now 0; a newcomer; obj 0 is now 2
+        frame(3, [(0, 2), (1, 7)]),
+    ]  # idx_prev 7 dangles -> new track
     out = resolve_track_chains(frames)
     assert [list(f.track_ids) for f in out] == [[0, 1], [1, 2, 0], [0, 3]]
     assert not any(f.provisional_ids for f in out)
@@ -181,7 +210,9 @@ def random_tracks(rng, n_frames=30):
             alive.append(next_id)
             next_id += 1
         order = list(rng.permutation(alive)) if alive else []
-        frames.append(Labels("1", i + 1, i + 1, [Box3D(int(t), "Sedan", [t, 0, 0], 0.0, [1, 1, 1]) for t in order]))
+        frames.append(
+            Labels("1", i + 1, i + 1, [Box3D(int(t), "Sedan", [t, 0, 0], 0.0, [1, 1, 1]) for t in order])
+        )
     return frames
 
 
@@ -210,16 +241,19 @@ def test_resolve_ten_field_variant_and_mixed_versions():
 
 
 # ------------------------------------------------------------------------------ malformed
-@pytest.mark.parametrize("line, problem", [
-    ("*, 4, Sedan, 3.8, 5.535, -1.0, -93.1", "7 comma-separated fields, expected 10 or 11"),
-    ("*, 4, Sedan, 3.8, abc, -1.0, -93.1155, 2.112, 1.0347, 0.95", "non-numeric"),
-    ("*, X, 4, Sedan, 3.8, 5.5, -1.0, -93.1155, 2.112, 1.0347, 0.95", "visibility flag 'X'"),
-    ("*, 4.5, Sedan, 3.8, 5.5, -1.0, -93.1155, 2.112, 1.0347, 0.95", "object id '4.5'"),
-    ("*, 4, 7, 3.8, 5.5, -1.0, -93.1155, 2.112, 1.0347, 0.95", "class name missing"),
-    ("*, 4, Sedan, 3.8, 5.5, -1.0, -93.1155, -2.112, 1.0347, 0.95", "negative box size"),
-    ("*, 4, Sedan, 3.8, 5.5, nan, -93.1155, 2.112, 1.0347, 0.95", "non-finite"),
-    ("4, Sedan, 3.8, 5.5, -1.0, -93.1155, 2.112, 1.0347, 0.95", "expected '\\*' or '#'"),
-])
+@pytest.mark.parametrize(
+    "line, problem",
+    [
+        ("*, 4, Sedan, 3.8, 5.535, -1.0, -93.1", "7 comma-separated fields, expected 10 or 11"),
+        ("*, 4, Sedan, 3.8, abc, -1.0, -93.1155, 2.112, 1.0347, 0.95", "non-numeric"),
+        ("*, X, 4, Sedan, 3.8, 5.5, -1.0, -93.1155, 2.112, 1.0347, 0.95", "visibility flag 'X'"),
+        ("*, 4.5, Sedan, 3.8, 5.5, -1.0, -93.1155, 2.112, 1.0347, 0.95", "object id '4.5'"),
+        ("*, 4, 7, 3.8, 5.5, -1.0, -93.1155, 2.112, 1.0347, 0.95", "class name missing"),
+        ("*, 4, Sedan, 3.8, 5.5, -1.0, -93.1155, -2.112, 1.0347, 0.95", "negative box size"),
+        ("*, 4, Sedan, 3.8, 5.5, nan, -93.1155, 2.112, 1.0347, 0.95", "non-finite"),
+        ("4, Sedan, 3.8, 5.5, -1.0, -93.1155, 2.112, 1.0347, 0.95", "expected '\\*' or '#'"),
+    ],
+)
 def test_malformed_lines(tmp_path, line, problem):
     path = write(tmp_path, NEW_HEADER + "\n" + line + "\n")
     with pytest.raises(DataFormatError, match=f"00857_00834.txt: line 2: .*{problem}"):
@@ -233,8 +267,10 @@ def test_malformed_files(tmp_path):
         read_labels(write(tmp_path, NEW_HEADER + "\n", name="00858_00834.txt"))
     with pytest.raises(DataFormatError, match="no radar/LiDAR indices"):
         read_labels(write(tmp_path, "*, 4, Sedan, 3.8, 5.5, -1.0, -93.1, 2.1, 1.0, 0.9\n", name="x.txt"))
-    mixed = (NEW_HEADER + "\n*, 4, Sedan, 3.8, 5.5, -1.0, -93.1, 2.1, 1.0, 0.9\n"
-             "*, R, 4, Sedan, 3.8, 5.5, -1.0, -93.1, 2.1, 1.0, 0.9\n")
+    mixed = (
+        NEW_HEADER + "\n*, 4, Sedan, 3.8, 5.5, -1.0, -93.1, 2.1, 1.0, 0.9\n"
+        "*, R, 4, Sedan, 3.8, 5.5, -1.0, -93.1, 2.1, 1.0, 0.9\n"
+    )
     with pytest.raises(DataFormatError, match="mix label versions"):
         read_labels(write(tmp_path, mixed))
     with pytest.raises(DataFormatError, match="unrecognised header"):

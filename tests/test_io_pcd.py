@@ -34,15 +34,19 @@ def random_points(n=50, seed=0) -> np.ndarray:
 
 
 def test_hand_written_ascii_file_with_origin_points(tmp_path):
-    body = ("1.5 -2.25 0.5 10 100 7 3 12 1500\n"
-            "0 0 0 0 0 0 0 0 0\n"            # no return: dropped
-            "0.005 -0.01 3.0 1 2 3 4 5 6\n"  # |x|,|y| <= 0.01: dropped (like the devkit)
-            "0.02 0 1 1 2 3 4 5 6")           # no final newline; |x| > 0.01: kept
+    body = (
+        "1.5 -2.25 0.5 10 100 7 3 12 1500\n"
+        "0 0 0 0 0 0 0 0 0\n"  # no return: dropped
+        "0.005 -0.01 3.0 1 2 3 4 5 6\n"  # |x|,|y| <= 0.01: dropped (like the devkit)
+        "0.02 0 1 1 2 3 4 5 6"
+    )  # no final newline; |x| > 0.01: kept
     path = tmp_path / "os2-64_00001.pcd"
     path.write_text(KRADAR_LIKE_HEADER.format(n=4) + body)
     scan = read_pcd(path)
     assert scan.fields == LIDAR_FIELDS
-    expected = np.array([[1.5, -2.25, 0.5, 10, 100, 7, 3, 12, 1500], [0.02, 0, 1, 1, 2, 3, 4, 5, 6]], np.float32)
+    expected = np.array(
+        [[1.5, -2.25, 0.5, 10, 100, 7, 3, 12, 1500], [0.02, 0, 1, 1, 2, 3, 4, 5, 6]], np.float32
+    )
     np.testing.assert_array_equal(scan.points, expected)
     np.testing.assert_array_equal(scan.field("ring"), [3, 4])
     assert len(read_pcd(path, drop_origin=False)) == 4
@@ -87,11 +91,13 @@ def write_binary_compressed(path, columns, types, sizes, names, *, truncate=0):
     raw = b"".join(np.ascontiguousarray(c).tobytes() for c in columns)
     packed = lzf.compress(raw, len(raw) + 64)
     n = len(columns[0])
-    header = (f"VERSION 0.7\nFIELDS {' '.join(names)}\nSIZE {' '.join(map(str, sizes))}\n"
-              f"TYPE {' '.join(types)}\nCOUNT {' '.join(['1'] * len(names))}\nWIDTH {n}\nHEIGHT 1\n"
-              f"POINTS {n}\nDATA binary_compressed\n")
+    header = (
+        f"VERSION 0.7\nFIELDS {' '.join(names)}\nSIZE {' '.join(map(str, sizes))}\n"
+        f"TYPE {' '.join(types)}\nCOUNT {' '.join(['1'] * len(names))}\nWIDTH {n}\nHEIGHT 1\n"
+        f"POINTS {n}\nDATA binary_compressed\n"
+    )
     blob = header.encode() + struct.pack("<II", len(packed), len(raw)) + packed
-    path.write_bytes(blob[:len(blob) - truncate])
+    path.write_bytes(blob[: len(blob) - truncate])
 
 
 def test_binary_compressed_and_mixed_types(tmp_path):
@@ -99,8 +105,13 @@ def test_binary_compressed_and_mixed_types(tmp_path):
     n = 40
     xyz = rng.normal(0, 10, (n, 3)).astype(np.float32)
     ring = rng.integers(0, 64, n).astype(np.uint16)
-    write_binary_compressed(tmp_path / "bc.pcd", [xyz[:, 0], xyz[:, 1], xyz[:, 2], ring], "FFFU", (4, 4, 4, 2),
-                            ("x", "y", "z", "ring"))
+    write_binary_compressed(
+        tmp_path / "bc.pcd",
+        [xyz[:, 0], xyz[:, 1], xyz[:, 2], ring],
+        "FFFU",
+        (4, 4, 4, 2),
+        ("x", "y", "z", "ring"),
+    )
     scan = read_pcd(tmp_path / "bc.pcd")
     assert scan.fields == ("x", "y", "z", "ring")
     np.testing.assert_array_equal(scan.xyz, xyz)
@@ -113,8 +124,11 @@ def test_we_read_pypcd4_files_with_mixed_types(tmp_path):
     n = 40
     xyz = rng.normal(0, 10, (n, 3)).astype(np.float32)
     ring = rng.integers(0, 64, n).astype(np.uint16)
-    cloud = pypcd4.PointCloud.from_points([xyz[:, 0], xyz[:, 1], xyz[:, 2], ring], ("x", "y", "z", "ring"),
-                                          (np.float32, np.float32, np.float32, np.uint16))
+    cloud = pypcd4.PointCloud.from_points(
+        [xyz[:, 0], xyz[:, 1], xyz[:, 2], ring],
+        ("x", "y", "z", "ring"),
+        (np.float32, np.float32, np.float32, np.uint16),
+    )
     for kind in (pypcd4.Encoding.BINARY, pypcd4.Encoding.ASCII):
         path = tmp_path / f"{kind.value}.pcd"
         cloud.save(str(path), encoding=kind)
@@ -125,8 +139,10 @@ def test_we_read_pypcd4_files_with_mixed_types(tmp_path):
 
 
 def test_count_and_padding_fields_binary(tmp_path):
-    header = ("VERSION 0.7\nFIELDS x y z normal _\nSIZE 4 4 4 4 1\nTYPE F F F F U\nCOUNT 1 1 1 2 1\n"
-              "WIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA binary\n")
+    header = (
+        "VERSION 0.7\nFIELDS x y z normal _\nSIZE 4 4 4 4 1\nTYPE F F F F U\nCOUNT 1 1 1 2 1\n"
+        "WIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA binary\n"
+    )
     rows = [(1.0, 2.0, 3.0, 0.5, -0.5, 9), (4.0, 5.0, 6.0, 1.5, -1.5, 9)]
     body = b"".join(struct.pack("<5fB", *r) for r in rows)
     (tmp_path / "c.pcd").write_bytes(header.encode() + body)
@@ -151,20 +167,40 @@ def test_missing_and_empty(tmp_path):
         read_pcd(tmp_path / "empty.pcd")
 
 
-@pytest.mark.parametrize("text, problem", [
-    ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 1\n", "no DATA line"),
-    ("VERSION 0.7\nFIELDS x y z\nhello world\nDATA ascii\n1 2 3\n", "garbled PCD header"),
-    ("VERSION 0.7\nFIELDS y x z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 1\nDATA ascii\n1 2 3\n",
-     "must start with x y z"),
-    ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 1\nDATA ascii\n1 2 3\n", "3 FIELDS but 2 SIZE"),
-    ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 3\nDATA ascii\n1 2 3\n4 5 6\n",
-     "holds 6 values, header says 3 points"),
-    ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 2\nDATA ascii\n1 2 3\n4 oops 6\n",
-     "non-numeric value"),
-    ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 1\nDATA xml\n1 2 3\n", "DATA kind"),
-    ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 3\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 1\nDATA ascii\n1 2 3\n", "SIZE 3"),
-    ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nDATA ascii\n1 2 3\n", "POINTS"),
-])
+@pytest.mark.parametrize(
+    "text, problem",
+    [
+        ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 1\n", "no DATA line"),
+        ("VERSION 0.7\nFIELDS x y z\nhello world\nDATA ascii\n1 2 3\n", "garbled PCD header"),
+        (
+            "VERSION 0.7\nFIELDS y x z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 1\nDATA ascii\n1 2 3\n",
+            "must start with x y z",
+        ),
+        (
+            "VERSION 0.7\nFIELDS x y z\nSIZE 4 4\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 1\nDATA ascii\n1 2 3\n",
+            "3 FIELDS but 2 SIZE",
+        ),
+        (
+            "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 3\nDATA ascii\n"
+            "1 2 3\n4 5 6\n",
+            "holds 6 values, header says 3 points",
+        ),
+        (
+            "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 2\nDATA ascii\n"
+            "1 2 3\n4 oops 6\n",
+            "non-numeric value",
+        ),
+        (
+            "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 1\nDATA xml\n1 2 3\n",
+            "DATA kind",
+        ),
+        (
+            "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 3\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 1\nDATA ascii\n1 2 3\n",
+            "SIZE 3",
+        ),
+        ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nDATA ascii\n1 2 3\n", "POINTS"),
+    ],
+)
 def test_garbled_ascii(tmp_path, text, problem):
     path = tmp_path / "bad.pcd"
     path.write_text(text)
@@ -203,7 +239,9 @@ def test_points_are_writeable(tmp_path):
 
 
 def test_crlf_tabs_trailing_blanks_and_blank_lines(tmp_path):
-    header = ("VERSION 0.7\r\nFIELDS x y z i\r\nSIZE 4 4 4 4\r\nTYPE F F F F\r\nCOUNT 1 1 1 1\r\nWIDTH 2\r\n"
-              "HEIGHT 1\r\nPOINTS 2\r\nDATA ascii\r\n")
+    header = (
+        "VERSION 0.7\r\nFIELDS x y z i\r\nSIZE 4 4 4 4\r\nTYPE F F F F\r\nCOUNT 1 1 1 1\r\nWIDTH 2\r\n"
+        "HEIGHT 1\r\nPOINTS 2\r\nDATA ascii\r\n"
+    )
     (tmp_path / "crlf.pcd").write_bytes((header + "1 2 3 4 \r\n5\t6 7 8\r\n\r\n").encode())
     np.testing.assert_array_equal(read_pcd(tmp_path / "crlf.pcd").points, [[1, 2, 3, 4], [5, 6, 7, 8]])

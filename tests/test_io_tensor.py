@@ -22,8 +22,16 @@ VERSIONS = ("v5", "v7", "v7.3")
 
 
 def small_grid() -> RadarGrid:
-    return RadarGrid.uniform(n_range=7, range_step_m=0.5, n_elevation=5, elevation_step_deg=2.0, n_azimuth=6,
-                             azimuth_step_deg=3.0, n_doppler=4, doppler_step_mps=0.1)
+    return RadarGrid.uniform(
+        n_range=7,
+        range_step_m=0.5,
+        n_elevation=5,
+        elevation_step_deg=2.0,
+        n_azimuth=6,
+        azimuth_step_deg=3.0,
+        n_doppler=4,
+        doppler_step_mps=0.1,
+    )
 
 
 def random_power(shape, seed=0) -> np.ndarray:
@@ -91,7 +99,9 @@ def test_fast_v5_parser_matches_scipy(tmp_path, extra_first):
     path = tmp_path / "multi.mat"
     scipy.io.savemat(path, content)
     np.testing.assert_array_equal(read_tensor(path), naive_loadmat_float32(path))
-    np.testing.assert_array_equal(read_tensor(path, elevation_rows=(2, 5)), naive_loadmat_float32(path)[:, :, 2:5])
+    np.testing.assert_array_equal(
+        read_tensor(path, elevation_rows=(2, 5)), naive_loadmat_float32(path)[:, :, 2:5]
+    )
     # An integer-typed payload goes through the same path.
     scipy.io.savemat(path, {"x": np.arange(24, dtype=np.uint16).reshape(2, 3, 2, 2)})
     np.testing.assert_array_equal(read_tensor(path, key="x"), naive_loadmat_float32(path, "x"))
@@ -174,7 +184,9 @@ def test_wrong_shape_and_dimensions(tmp_path, version):
     grid = small_grid()
     path = tmp_path / "shape.mat"
     write_tensor(path, np.ones((4, 7, 5, 5)), mat_version=version)
-    with pytest.raises(DataFormatError, match=r"shape.mat.*\(4, 7, 5, 5\) does not match the grid \(4, 7, 5, 6\)"):
+    with pytest.raises(
+        DataFormatError, match=r"shape.mat.*\(4, 7, 5, 5\) does not match the grid \(4, 7, 5, 6\)"
+    ):
         read_tensor(path, grid=grid)
     other = tmp_path / "three.mat"
     if version == "v7.3":
@@ -201,7 +213,9 @@ def test_nan_inf_counts_and_negative(tmp_path, version):
     power[1, 2, 0, 1] = np.inf
     path = tmp_path / "nan.mat"
     write_tensor(path, power, mat_version=version)
-    with pytest.raises(DataFormatError, match=r"nan.mat: 'arrDREA' holds 3 non-finite values \(2 NaN, 1 Inf\)"):
+    with pytest.raises(
+        DataFormatError, match=r"nan.mat: 'arrDREA' holds 3 non-finite values \(2 NaN, 1 Inf\)"
+    ):
         read_tensor(path)
     assert np.isnan(read_tensor(path, check_values=False)).sum() == 2
     power = np.ones((2, 3, 2, 2))
@@ -219,8 +233,16 @@ def test_bad_arguments(tmp_path):
     write_tensor(tmp_path / "a.mat", np.ones((1, 2, 3, 1)))
     with pytest.raises(ValueError, match="elevation_rows"):
         read_tensor(tmp_path / "a.mat", elevation_rows=(2, 1))
-    grid = RadarGrid.uniform(n_range=2, range_step_m=1, n_elevation=3, elevation_step_deg=1, n_azimuth=1,
-                             azimuth_step_deg=1, n_doppler=1, doppler_step_mps=1)
+    grid = RadarGrid.uniform(
+        n_range=2,
+        range_step_m=1,
+        n_elevation=3,
+        elevation_step_deg=1,
+        n_azimuth=1,
+        azimuth_step_deg=1,
+        n_doppler=1,
+        doppler_step_mps=1,
+    )
     with pytest.raises(ValueError, match="E = 3"):
         read_tensor(tmp_path / "a.mat", grid=grid, elevation_rows=(0, 4))
     assert not list(tmp_path.glob(".*tmp*"))  # failed writes leave no temporary files
@@ -254,9 +276,9 @@ def hand_built_v5(values_f_order: np.ndarray, dims, *, name=b"arrDREA", big_endi
         pad = -len(payload) % 8
         return st.pack(e + "II", dtype_code, len(payload)) + payload + b"\0" * pad
 
-    flags = element(6, st.pack(e + "II", 6, 0))                       # miUINT32: class 6 = double
-    dim_el = element(5, st.pack(e + f"{len(dims)}i", *dims))           # miINT32 dims
-    name_el = element(1, name)                                         # miINT8 name
+    flags = element(6, st.pack(e + "II", 6, 0))  # miUINT32: class 6 = double
+    dim_el = element(5, st.pack(e + f"{len(dims)}i", *dims))  # miINT32 dims
+    name_el = element(1, name)  # miINT8 name
     data_el = element(9, np.asarray(values_f_order, dtype=e + "f8").tobytes())  # miDOUBLE
     body = flags + dim_el + name_el + data_el
     header = b"MATLAB 5.0 MAT-file, hand built".ljust(116, b" ") + b"\0" * 8

@@ -37,7 +37,9 @@ def read_calibration(path: str | Path, *, z_offset: float = 0.7) -> Calibration:
         raise MissingDataError(path, "calibration file not found")
     lines = [ln.strip() for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
     if len(lines) < 2:
-        raise DataFormatError(path, f"calibration needs a header and a 'frame_diff,dx,dy' line, found {len(lines)} lines")
+        raise DataFormatError(
+            path, f"calibration needs a header and a 'frame_diff,dx,dy' line, found {len(lines)} lines"
+        )
     parts = [p.strip() for p in lines[1].split(",")]
     if len(parts) < 3:
         raise DataFormatError(path, f"line 2 {lines[1]!r} must be 'frame_diff,dx,dy'")

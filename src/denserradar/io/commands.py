@@ -25,12 +25,27 @@ def summarize_sequence(seq, *, check_frames: bool = True) -> dict:
     radar = seq.radar_indices()
     lidar = seq.lidar_indices()
     labelled = seq.labelled_radar_indices()
-    out: dict = {"name": seq.name, "path": str(seq.root), "description": None,
-                 "radar_frames": len(radar), "lidar_frames": len(lidar), "labelled_frames": len(labelled),
-                 "cube_frames": len(seq.cube_indices()), "frame_diff": None, "calibration": None,
-                 "tensor_shape": None, "tensor_dtype": None, "mat_version": None,
-                 "grid_shape": list(seq.grid.shape), "lidar_points_first": None, "lidar_fields": None,
-                 "num_tracks": 0, "classes": {}, "label_versions": {}, "problems": problems}
+    out: dict = {
+        "name": seq.name,
+        "path": str(seq.root),
+        "description": None,
+        "radar_frames": len(radar),
+        "lidar_frames": len(lidar),
+        "labelled_frames": len(labelled),
+        "cube_frames": len(seq.cube_indices()),
+        "frame_diff": None,
+        "calibration": None,
+        "tensor_shape": None,
+        "tensor_dtype": None,
+        "mat_version": None,
+        "grid_shape": list(seq.grid.shape),
+        "lidar_points_first": None,
+        "lidar_fields": None,
+        "num_tracks": 0,
+        "classes": {},
+        "label_versions": {},
+        "problems": problems,
+    }
     try:
         out["description"] = seq.description
     except DenserRadarError as exc:
@@ -38,8 +53,12 @@ def summarize_sequence(seq, *, check_frames: bool = True) -> dict:
     try:
         calib = seq.calibration
         out["frame_diff"] = calib.frame_diff
-        out["calibration"] = {"frame_diff": calib.frame_diff, "dx": calib.dx, "dy": calib.dy,
-                              "z_offset": calib.z_offset}
+        out["calibration"] = {
+            "frame_diff": calib.frame_diff,
+            "dx": calib.dx,
+            "dy": calib.dy,
+            "z_offset": calib.z_offset,
+        }
     except DenserRadarError as exc:
         problems.append(str(exc))
     if not radar:
@@ -47,10 +66,14 @@ def summarize_sequence(seq, *, check_frames: bool = True) -> dict:
     else:
         try:
             info = tensor_info(seq.tensor_path(radar[0]))
-            out.update(tensor_shape=list(info["shape"]), tensor_dtype=info["dtype"], mat_version=info["mat_version"])
+            out.update(
+                tensor_shape=list(info["shape"]), tensor_dtype=info["dtype"], mat_version=info["mat_version"]
+            )
             if tuple(info["shape"]) != seq.grid.shape:
-                problems.append(f"{seq.tensor_path(radar[0])}: tensor shape {tuple(info['shape'])} does not match "
-                                f"the grid {seq.grid.shape}")
+                problems.append(
+                    f"{seq.tensor_path(radar[0])}: tensor shape {tuple(info['shape'])} does not match "
+                    f"the grid {seq.grid.shape}"
+                )
         except DenserRadarError as exc:
             problems.append(str(exc))
     if not lidar:
@@ -82,8 +105,10 @@ def summarize_sequence(seq, *, check_frames: bool = True) -> dict:
         radar_set, lidar_set = set(radar), set(lidar)
         no_tensor = [r for r in labelled if r not in radar_set]
         if no_tensor:
-            problems.append(f"{seq.root}: {len(no_tensor)} labelled frames without a radar tensor "
-                            f"(first {no_tensor[0]:05d})")
+            problems.append(
+                f"{seq.root}: {len(no_tensor)} labelled frames without a radar tensor "
+                f"(first {no_tensor[0]:05d})"
+            )
         no_scan = []
         for r in labelled:
             try:
@@ -92,18 +117,27 @@ def summarize_sequence(seq, *, check_frames: bool = True) -> dict:
             except DenserRadarError:
                 break  # calibration problem already reported
         if no_scan:
-            problems.append(f"{seq.root}: {len(no_scan)} labelled frames without their LiDAR scan "
-                            f"(first {no_scan[0]:05d})")
+            problems.append(
+                f"{seq.root}: {len(no_scan)} labelled frames without their LiDAR scan "
+                f"(first {no_scan[0]:05d})"
+            )
         if out["frame_diff"] is not None:
             inconsistent = [r for r in labelled if seq.lidar_index_for(r) != r - out["frame_diff"]]
             if inconsistent:
-                problems.append(f"{seq.root}: {len(inconsistent)} label file names disagree with calib frame_diff "
-                                f"{out['frame_diff']} (first {inconsistent[0]:05d})")
+                problems.append(
+                    f"{seq.root}: {len(inconsistent)} label file names disagree with calib frame_diff "
+                    f"{out['frame_diff']} (first {inconsistent[0]:05d})"
+                )
     return out
 
 
-def summarize_dataset(path: str | Path, *, z_offset: float = 0.7, label_root: str | Path | None = None,
-                      label_version: str | None = None) -> dict:
+def summarize_dataset(
+    path: str | Path,
+    *,
+    z_offset: float = 0.7,
+    label_root: str | Path | None = None,
+    label_version: str | None = None,
+) -> dict:
     """``{"path", "sequences": [summarize_sequence(...), ...], "problems": [...]}``; never raises on bad data
     inside a sequence (a missing or empty ``path`` is reported as a problem too)."""
     from denserradar.io.kradar import open_dataset
@@ -125,11 +159,15 @@ def summarize_dataset(path: str | Path, *, z_offset: float = 0.7, label_root: st
 def info(
     path: Path = typer.Argument(..., help="A dataset root (folder of sequences) or one sequence folder."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of tables."),
-    z_offset: float = typer.Option(0.7, "--z-offset", help="Vertical LiDAR→radar offset (m) for the calibration."),
-    label_root: Path | None = typer.Option(None, "--label-root",
-                                           help="Read labels from LABEL_ROOT/<seq>/ (revised K-Radar labels)."),
-    label_version: str | None = typer.Option(None, "--label-version",
-                                             help="Force the label version: v1.0, v1.1, v2.0 or v2.1."),
+    z_offset: float = typer.Option(
+        0.7, "--z-offset", help="Vertical LiDAR→radar offset (m) for the calibration."
+    ),
+    label_root: Path | None = typer.Option(
+        None, "--label-root", help="Read labels from LABEL_ROOT/<seq>/ (revised K-Radar labels)."
+    ),
+    label_version: str | None = typer.Option(
+        None, "--label-version", help="Force the label version: v1.0, v1.1, v2.0 or v2.1."
+    ),
 ):
     """Summarise a K-Radar-layout dataset: frames per sensor, index offset, tensor shape / dtype / MAT
     version, LiDAR points of the first scan, boxes per class, tracks, and the problems found.
@@ -149,7 +187,9 @@ def info(
     if label_version is not None and label_version not in LABEL_VERSIONS:
         from denserradar.errors import ConfigError
 
-        raise ConfigError(f"--label-version must be one of {', '.join(LABEL_VERSIONS)}, got {label_version!r}")
+        raise ConfigError(
+            f"--label-version must be one of {', '.join(LABEL_VERSIONS)}, got {label_version!r}"
+        )
     if not path.exists():
         raise MissingDataError(path, "dataset path not found")
     summary = summarize_dataset(path, z_offset=z_offset, label_root=label_root, label_version=label_version)
@@ -161,17 +201,36 @@ def info(
 
     console = Console(width=max(Console().width, 120))
     table = Table(title=f"K-Radar dataset {path}")
-    for col in ("sequence", "radar", "lidar", "labelled", "frame_diff", "tensor (D,R,E,A)", "MAT / dtype",
-                "lidar pts", "tracks", "boxes", "problems"):
+    for col in (
+        "sequence",
+        "radar",
+        "lidar",
+        "labelled",
+        "frame_diff",
+        "tensor (D,R,E,A)",
+        "MAT / dtype",
+        "lidar pts",
+        "tracks",
+        "boxes",
+        "problems",
+    ):
         table.add_column(col, overflow="fold")
     for s in summary["sequences"]:
         shape = s.get("tensor_shape")
         dtype = f"{s.get('mat_version')} / {s.get('tensor_dtype')}" if s.get("mat_version") else "-"
-        table.add_row(s["name"], str(s.get("radar_frames", "-")), str(s.get("lidar_frames", "-")),
-                      str(s.get("labelled_frames", "-")), str(s.get("frame_diff")),
-                      "×".join(map(str, shape)) if shape else "-", dtype, str(s.get("lidar_points_first") or "-"),
-                      str(s.get("num_tracks", 0)), str(sum(s.get("classes", {}).values())),
-                      str(len(s.get("problems", []))))
+        table.add_row(
+            s["name"],
+            str(s.get("radar_frames", "-")),
+            str(s.get("lidar_frames", "-")),
+            str(s.get("labelled_frames", "-")),
+            str(s.get("frame_diff")),
+            "×".join(map(str, shape)) if shape else "-",
+            dtype,
+            str(s.get("lidar_points_first") or "-"),
+            str(s.get("num_tracks", 0)),
+            str(sum(s.get("classes", {}).values())),
+            str(len(s.get("problems", []))),
+        )
     console.print(table)
     for s in summary["sequences"]:
         if s.get("classes"):

@@ -58,7 +58,9 @@ _TIME_EXT = {"os2-64": "pcd", "os1-128": "pcd", "radar": "mat", "tesseract": "ma
 
 def natural_key(text: str):
     """Sort key ordering ``"2"`` before ``"10"`` (digit runs compare as numbers)."""
-    return [(0, int(tok), "") if tok.isdigit() else (1, 0, tok.lower()) for tok in re.split(r"(\d+)", text) if tok]
+    return [
+        (0, int(tok), "") if tok.isdigit() else (1, 0, tok.lower()) for tok in re.split(r"(\d+)", text) if tok
+    ]
 
 
 def _indices(folder: Path, prefix: str, suffix: str) -> list[int]:
@@ -102,7 +104,9 @@ def read_split_file(path: str | Path) -> list[tuple[str, int, int]]:
         parts = [p.strip() for p in line.split(",")]
         parsed = label_io.parse_label_name(parts[1]) if len(parts) == 2 and parts[0] else None
         if parsed is None:
-            raise DataFormatError(path, f"line {number}: expected '<seq>,<RRRRR>_<LLLLL>.txt', got {line[:60]!r}")
+            raise DataFormatError(
+                path, f"line {number}: expected '<seq>,<RRRRR>_<LLLLL>.txt', got {line[:60]!r}"
+            )
         out.append((parts[0], parsed[0], parsed[1]))
     return out
 
@@ -124,7 +128,9 @@ def read_time_info(path: str | Path) -> dict[int, float]:
                 raise ValueError
             out[int(m.group(1))] = float(parts[-1])
         except ValueError as exc:
-            raise DataFormatError(path, f"line {number}: expected '<name>_<idx>.<ext>, <time>', got {line[:60]!r}") from exc
+            raise DataFormatError(
+                path, f"line {number}: expected '<name>_<idx>.<ext>, <time>', got {line[:60]!r}"
+            ) from exc
     return out
 
 
@@ -143,13 +149,22 @@ class KRadarSequence:
         description: ``{"road", "time", "weather"}`` (read on first use; raises if missing).
     """
 
-    def __init__(self, root: str | Path, *, z_offset: float = 0.7, grid: RadarGrid | None = None,
-                 label_dir: str | Path | None = None, label_version: str | None = None):
+    def __init__(
+        self,
+        root: str | Path,
+        *,
+        z_offset: float = 0.7,
+        grid: RadarGrid | None = None,
+        label_dir: str | Path | None = None,
+        label_version: str | None = None,
+    ):
         self.root = Path(root)
         if not self.root.is_dir():
             raise MissingDataError(self.root, "sequence folder not found")
         if label_version is not None and label_version not in label_io.LABEL_VERSIONS:
-            raise ValueError(f"label_version must be one of {label_io.LABEL_VERSIONS} or None, got {label_version!r}")
+            raise ValueError(
+                f"label_version must be one of {label_io.LABEL_VERSIONS} or None, got {label_version!r}"
+            )
         self.name = self.root.name
         # Revised labels (v1.1/v2.x) ship outside the sequence folders; default: <seq>/info_label.
         self.label_dir = Path(label_dir) if label_dir is not None else self.root / LABEL_DIR
@@ -193,7 +208,9 @@ class KRadarSequence:
         files = self._label_index()
         if int(radar_index) in files:
             return files[int(radar_index)]
-        return self.label_dir / label_io.label_file_name(radar_index, self.calibration.lidar_index(radar_index))
+        return self.label_dir / label_io.label_file_name(
+            radar_index, self.calibration.lidar_index(radar_index)
+        )
 
     def radar_indices(self) -> list[int]:
         """Radar indices with a tensor file."""
@@ -233,8 +250,13 @@ class KRadarSequence:
         """The 4D tensor of a radar index as a :class:`RadarFrame` (grid cropped with ``elevation_rows``)."""
         power = read_tensor(self.tensor_path(radar_index), grid=self.grid, elevation_rows=elevation_rows)
         grid = self.grid if elevation_rows is None else self.grid.crop_elevation(*elevation_rows)
-        return RadarFrame(power=power, grid=grid, sequence=self.name, radar_index=int(radar_index),
-                          elevation_rows=None if elevation_rows is None else tuple(int(v) for v in elevation_rows))
+        return RadarFrame(
+            power=power,
+            grid=grid,
+            sequence=self.name,
+            radar_index=int(radar_index),
+            elevation_rows=None if elevation_rows is None else tuple(int(v) for v in elevation_rows),
+        )
 
     def read_lidar(self, lidar_index: int) -> LidarScan:
         scan = read_pcd(self.lidar_path(lidar_index))
@@ -270,8 +292,9 @@ class KRadarSequence:
                 for r, lab in parsed.items():
                     if lab.version == "v2.0":
                         try:
-                            parsed[r] = label_io.read_labels(self._label_index()[r], sequence=self.name,
-                                                             version="v1.0")
+                            parsed[r] = label_io.read_labels(
+                                self._label_index()[r], sequence=self.name, version="v1.0"
+                            )
                         except DenserRadarError as exc:
                             problems[r] = exc
                 parsed = {r: lab for r, lab in parsed.items() if r not in problems}
@@ -300,8 +323,14 @@ class KRadarSequence:
         return read_time_info(self.root / TIME_DIR / f"{sensor}.txt")
 
 
-def open_dataset(path: str | Path, *, z_offset: float = 0.7, sequences: Sequence[str] | None = None,
-                 label_root: str | Path | None = None, label_version: str | None = None) -> list[KRadarSequence]:
+def open_dataset(
+    path: str | Path,
+    *,
+    z_offset: float = 0.7,
+    sequences: Sequence[str] | None = None,
+    label_root: str | Path | None = None,
+    label_version: str | None = None,
+) -> list[KRadarSequence]:
     """Open a dataset root (a folder of sequence folders) or a single sequence folder.
 
     Args:
@@ -324,18 +353,31 @@ def open_dataset(path: str | Path, *, z_offset: float = 0.7, sequences: Sequence
     if is_sequence_folder(path):
         folders = [path]
     else:
-        folders = sorted((p for p in path.iterdir() if is_sequence_folder(p)), key=lambda p: natural_key(p.name))
+        folders = sorted(
+            (p for p in path.iterdir() if is_sequence_folder(p)), key=lambda p: natural_key(p.name)
+        )
     if not folders:
-        raise MissingDataError(path, f"no K-Radar sequence folders (a sequence holds one of {list(SEQUENCE_MARKERS)})")
+        raise MissingDataError(
+            path, f"no K-Radar sequence folders (a sequence holds one of {list(SEQUENCE_MARKERS)})"
+        )
     if sequences is not None:
         wanted = [str(s) for s in sequences]
         by_name = {f.name: f for f in folders}
         missing = [s for s in wanted if s not in by_name]
         if missing:
-            raise MissingDataError(path, f"sequences {missing} not found (have {sorted(by_name, key=natural_key)})")
+            raise MissingDataError(
+                path, f"sequences {missing} not found (have {sorted(by_name, key=natural_key)})"
+            )
         folders = [by_name[s] for s in wanted]
-    return [KRadarSequence(f, z_offset=z_offset, label_version=label_version,
-                           label_dir=None if label_root is None else Path(label_root) / f.name) for f in folders]
+    return [
+        KRadarSequence(
+            f,
+            z_offset=z_offset,
+            label_version=label_version,
+            label_dir=None if label_root is None else Path(label_root) / f.name,
+        )
+        for f in folders
+    ]
 
 
 class KRadarWriter:
@@ -350,9 +392,18 @@ class KRadarWriter:
         w.write_radar(RadarFrame(power, w.grid, "1", 5)); w.write_lidar(scan); w.write_labels(labels)
     """
 
-    def __init__(self, root: str | Path, sequence: str, *, grid: RadarGrid, calibration: Calibration,
-                 description: str = "urban,day,normal", mat_version: str = "v5", tensor_dtype=np.float32,
-                 lidar_binary: bool = False):
+    def __init__(
+        self,
+        root: str | Path,
+        sequence: str,
+        *,
+        grid: RadarGrid,
+        calibration: Calibration,
+        description: str = "urban,day,normal",
+        mat_version: str = "v5",
+        tensor_dtype=np.float32,
+        lidar_binary: bool = False,
+    ):
         if not sequence or "/" in str(sequence):
             raise ValueError(f"sequence must be a plain folder name, got {sequence!r}")
         parts = [p.strip() for p in description.split(",")]
@@ -370,7 +421,9 @@ class KRadarWriter:
         if (self.root / INFO_ARR_FILE).is_file():
             existing = RadarGrid.from_mat(self.root / INFO_ARR_FILE, self.root / ARR_DOPPLER_FILE)
             if existing != grid:
-                raise ValueError(f"{self.root / INFO_ARR_FILE} holds a different grid ({existing!r}) than {grid!r}")
+                raise ValueError(
+                    f"{self.root / INFO_ARR_FILE} holds a different grid ({existing!r}) than {grid!r}"
+                )
         else:
             grid.save_mat(self.root)
         write_calibration(self.seq_root / CALIB_DIR / CALIB_FILE, calibration)

@@ -64,8 +64,12 @@ def parse_label_header(line: str) -> dict:
             out["timestamp"] = float(m.group(3))
         return out
     pairs = {k.strip(): v for k, v in _OLD_HEADER_RE.findall(line.lower())}
-    keys = {"radar idx": "radar_index", "lidar idx": "lidar_index", "prev lidar idx": "prev_lidar_index",
-            "sequence": "sequence"}
+    keys = {
+        "radar idx": "radar_index",
+        "lidar idx": "lidar_index",
+        "prev lidar idx": "prev_lidar_index",
+        "sequence": "sequence",
+    }
     for src, dst in keys.items():
         if src in pairs:
             out[dst] = int(float(pairs[src]))
@@ -129,8 +133,11 @@ def read_labels(path: str | Path, *, sequence: str = "", version: str | None = N
     lidar_index = header.get("lidar_index")
     if from_name is not None:
         if radar_index is not None and (radar_index, lidar_index) != from_name:
-            raise DataFormatError(path, f"header indices radar {radar_index}, lidar {lidar_index} contradict "
-                                        f"the file name ({from_name[0]:05d}_{from_name[1]:05d})")
+            raise DataFormatError(
+                path,
+                f"header indices radar {radar_index}, lidar {lidar_index} contradict "
+                f"the file name ({from_name[0]:05d}_{from_name[1]:05d})",
+            )
         radar_index, lidar_index = from_name
     if radar_index is None or lidar_index is None:
         raise DataFormatError(path, "no radar/LiDAR indices: neither RRRRR_LLLLL.txt file name nor header")
@@ -144,9 +151,15 @@ def read_labels(path: str | Path, *, sequence: str = "", version: str | None = N
     if len(found_versions) > 1:
         raise DataFormatError(path, f"object lines mix label versions {sorted(found_versions)}")
     found = version or (found_versions.pop() if found_versions else "v2.0")
-    return Labels(sequence=sequence, radar_index=int(radar_index), lidar_index=int(lidar_index), boxes=boxes,
-                  version=found, timestamp=header.get("timestamp"),
-                  provisional_ids=found in ("v1.0", "v1.1"))
+    return Labels(
+        sequence=sequence,
+        radar_index=int(radar_index),
+        lidar_index=int(lidar_index),
+        boxes=boxes,
+        version=found,
+        timestamp=header.get("timestamp"),
+        provisional_ids=found in ("v1.0", "v1.1"),
+    )
 
 
 def _looks_like_header(line: str) -> bool:
@@ -179,9 +192,13 @@ def _parse_object(path: Path, number: int, line: str, version: str | None) -> tu
             visibility, id_tok, cls, nums = values[0], values[1], values[2], values[3:]
             prev_tok = None
             if visibility not in ("R", "L", "L1"):
-                raise DataFormatError(path, f"line {number}: unknown visibility flag {visibility!r} (R, L, L1)")
+                raise DataFormatError(
+                    path, f"line {number}: unknown visibility flag {visibility!r} (R, L, L1)"
+                )
         else:
-            raise DataFormatError(path, f"line {number}: 10 values but version {version} expects 9: {line[:80]!r}")
+            raise DataFormatError(
+                path, f"line {number}: 10 values but version {version} expects 9: {line[:80]!r}"
+            )
         if prev_tok is not None:
             if not _is_int(prev_tok):
                 raise DataFormatError(path, f"line {number}: idx_prev {prev_tok!r} is not an integer")
@@ -192,7 +209,9 @@ def _parse_object(path: Path, number: int, line: str, version: str | None) -> tu
         ver = version or "v2.0"
         id_tok, cls, nums = values[0], values[1], values[2:]
     else:
-        raise DataFormatError(path, f"line {number}: {n + 1} comma-separated fields, expected 10 or 11: {line[:80]!r}")
+        raise DataFormatError(
+            path, f"line {number}: {n + 1} comma-separated fields, expected 10 or 11: {line[:80]!r}"
+        )
     if not _is_int(id_tok):
         raise DataFormatError(path, f"line {number}: object id {id_tok!r} is not an integer")
     if not cls or _is_number(cls):
@@ -206,9 +225,15 @@ def _parse_object(path: Path, number: int, line: str, version: str | None) -> tu
         raise DataFormatError(path, f"line {number}: non-finite box values {nums}")
     if min(hl, hw, hh) < 0:
         raise DataFormatError(path, f"line {number}: negative box size {nums[4:]}")
-    box = Box3D(track_id=int(id_tok), class_name=cls, center=np.array([x, y, z]),
-                heading_rad=float(np.deg2rad(heading_deg)), size=2.0 * np.array([hl, hw, hh]),
-                visibility=visibility, prev_index=prev_index if ver in ("v1.0", "v1.1") else None)
+    box = Box3D(
+        track_id=int(id_tok),
+        class_name=cls,
+        center=np.array([x, y, z]),
+        heading_rad=float(np.deg2rad(heading_deg)),
+        size=2.0 * np.array([hl, hw, hh]),
+        visibility=visibility,
+        prev_index=prev_index if ver in ("v1.0", "v1.1") else None,
+    )
     return box, ver
 
 
@@ -259,13 +284,29 @@ def resolve_track_chains(labels_in_order: list[Labels]) -> list[Labels]:
                 stable = next_id
                 next_id += 1
             cur_map[box.track_id] = stable
-            boxes.append(Box3D(track_id=stable, class_name=box.class_name, center=box.center.copy(),
-                               heading_rad=box.heading_rad, size=box.size.copy(), visibility=box.visibility,
-                               prev_index=box.prev_index))
+            boxes.append(
+                Box3D(
+                    track_id=stable,
+                    class_name=box.class_name,
+                    center=box.center.copy(),
+                    heading_rad=box.heading_rad,
+                    size=box.size.copy(),
+                    visibility=box.visibility,
+                    prev_index=box.prev_index,
+                )
+            )
         prev_map = cur_map
-        out.append(Labels(sequence=labels.sequence, radar_index=labels.radar_index,
-                          lidar_index=labels.lidar_index, boxes=boxes, version=labels.version,
-                          timestamp=labels.timestamp, provisional_ids=False))
+        out.append(
+            Labels(
+                sequence=labels.sequence,
+                radar_index=labels.radar_index,
+                lidar_index=labels.lidar_index,
+                boxes=boxes,
+                version=labels.version,
+                timestamp=labels.timestamp,
+                provisional_ids=False,
+            )
+        )
     return out
 
 
@@ -280,22 +321,39 @@ def chain_track_ids(labels_in_order: list[Labels]) -> list[Labels]:
     for labels in labels_in_order:
         boxes, cur_pos = [], {}
         for i, box in enumerate(labels.boxes):
-            boxes.append(Box3D(track_id=i, class_name=box.class_name, center=box.center.copy(),
-                               heading_rad=box.heading_rad, size=box.size.copy(), visibility=box.visibility,
-                               prev_index=prev_pos.get(box.track_id, -1)))
+            boxes.append(
+                Box3D(
+                    track_id=i,
+                    class_name=box.class_name,
+                    center=box.center.copy(),
+                    heading_rad=box.heading_rad,
+                    size=box.size.copy(),
+                    visibility=box.visibility,
+                    prev_index=prev_pos.get(box.track_id, -1),
+                )
+            )
             cur_pos[box.track_id] = i
         prev_pos = cur_pos
-        out.append(Labels(sequence=labels.sequence, radar_index=labels.radar_index,
-                          lidar_index=labels.lidar_index, boxes=boxes, version="v1.0",
-                          timestamp=labels.timestamp, provisional_ids=True))
+        out.append(
+            Labels(
+                sequence=labels.sequence,
+                radar_index=labels.radar_index,
+                lidar_index=labels.lidar_index,
+                boxes=boxes,
+                version="v1.0",
+                timestamp=labels.timestamp,
+                provisional_ids=True,
+            )
+        )
     return out
 
 
 # ---------------------------------------------------------------------------------------------
 # writing
 # ---------------------------------------------------------------------------------------------
-def format_labels(labels: Labels, *, version: str = "v2.0", header_form: str = "new",
-                  newline: str = "\n") -> str:
+def format_labels(
+    labels: Labels, *, version: str = "v2.0", header_form: str = "new", newline: str = "\n"
+) -> str:
     """Text of a label file.
 
     Args:
@@ -312,11 +370,15 @@ def format_labels(labels: Labels, *, version: str = "v2.0", header_form: str = "
         raise ValueError(f"header_form must be 'new' or 'old', got {header_form!r}")
     t = labels.timestamp if labels.timestamp is not None else 0.0
     if header_form == "new":
-        head = (f"* idx({_NEW_HEADER_SENSORS})={labels.radar_index:05d}_{labels.lidar_index:05d}_00000_00000_00000, "
-                f"timestamp={t!r}")
+        head = (
+            f"* idx({_NEW_HEADER_SENSORS})={labels.radar_index:05d}_{labels.lidar_index:05d}"
+            f"_00000_00000_00000, timestamp={t!r}"
+        )
     else:
-        head = (f"* radar idx: {labels.radar_index:05d}, lidar idx: {labels.lidar_index:05d}, camera idx: 00000, "
-                f"time: {t!r}, prev lidar idx: -1, sequence: {labels.sequence or 0}")
+        head = (
+            f"* radar idx: {labels.radar_index:05d}, lidar idx: {labels.lidar_index:05d}, camera idx: 00000, "
+            f"time: {t!r}, prev lidar idx: -1, sequence: {labels.sequence or 0}"
+        )
     rows = [head]
     for box in labels.boxes:
         if "," in box.class_name:
@@ -334,10 +396,14 @@ def format_labels(labels: Labels, *, version: str = "v2.0", header_form: str = "
     return newline.join(rows) + newline
 
 
-def write_labels(path: str | Path, labels: Labels, *, version: str = "v2.0", header_form: str = "new") -> None:
+def write_labels(
+    path: str | Path, labels: Labels, *, version: str = "v2.0", header_form: str = "new"
+) -> None:
     """Write a label file atomically (v2.0 with track ids and the newer header by default)."""
     if version == "v2.0" and labels.provisional_ids:
-        raise ValueError("labels hold provisional v1.0 ids; resolve_track_chains() first or write version='v1.0'")
+        raise ValueError(
+            "labels hold provisional v1.0 ids; resolve_track_chains() first or write version='v1.0'"
+        )
     write_text(path, format_labels(labels, version=version, header_form=header_form))
 
 

@@ -21,9 +21,30 @@ from denserradar.io.atomic import atomic_path
 from denserradar.io.types import LIDAR_FIELDS, LidarScan
 
 ORIGIN_TOLERANCE_M = 0.01
-_TYPE_CODES = {("F", 4): "f4", ("F", 8): "f8", ("I", 1): "i1", ("I", 2): "i2", ("I", 4): "i4", ("I", 8): "i8",
-               ("U", 1): "u1", ("U", 2): "u2", ("U", 4): "u4", ("U", 8): "u8"}
-_HEADER_KEYS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS", "DATA")
+_TYPE_CODES = {
+    ("F", 4): "f4",
+    ("F", 8): "f8",
+    ("I", 1): "i1",
+    ("I", 2): "i2",
+    ("I", 4): "i4",
+    ("I", 8): "i8",
+    ("U", 1): "u1",
+    ("U", 2): "u2",
+    ("U", 4): "u4",
+    ("U", 8): "u8",
+}
+_HEADER_KEYS = (
+    "VERSION",
+    "FIELDS",
+    "SIZE",
+    "TYPE",
+    "COUNT",
+    "WIDTH",
+    "HEIGHT",
+    "VIEWPOINT",
+    "POINTS",
+    "DATA",
+)
 _MAX_HEADER_LINES = 64
 
 
@@ -58,8 +79,11 @@ def _columns(path: Path, header: dict) -> tuple[list[str], list[str], list[int]]
     except (KeyError, ValueError) as exc:
         raise DataFormatError(path, f"PCD header lacks or garbles FIELDS/SIZE/TYPE/COUNT ({exc})") from exc
     if not (len(fields) == len(sizes) == len(types) == len(counts)):
-        raise DataFormatError(path, f"PCD header: {len(fields)} FIELDS but {len(sizes)} SIZE, {len(types)} TYPE, "
-                                    f"{len(counts)} COUNT entries")
+        raise DataFormatError(
+            path,
+            f"PCD header: {len(fields)} FIELDS but {len(sizes)} SIZE, {len(types)} TYPE, "
+            f"{len(counts)} COUNT entries",
+        )
     dtypes = []
     for name, size, typ in zip(fields, sizes, types):
         code = _TYPE_CODES.get((typ, size))
@@ -113,15 +137,19 @@ def read_pcd(path: str | Path, *, drop_origin: bool = True) -> LidarScan:
     if data_kind == "ascii":
         table = _read_ascii(path, body, n_points, len(names))
     elif data_kind in ("binary", "binary_compressed"):
-        struct_dtype = np.dtype([(f"c{i}", d, (c,)) if c > 1 else (f"c{i}", d)
-                                 for i, (d, c) in enumerate(zip(dtypes, counts))])
+        struct_dtype = np.dtype(
+            [(f"c{i}", d, (c,)) if c > 1 else (f"c{i}", d) for i, (d, c) in enumerate(zip(dtypes, counts))]
+        )
         if data_kind == "binary":
             need = n_points * struct_dtype.itemsize
             if len(body) < need:
-                raise DataFormatError(path, f"truncated binary PCD: {len(body)} data bytes, {n_points} points "
-                                            f"need {need}")
+                raise DataFormatError(
+                    path, f"truncated binary PCD: {len(body)} data bytes, {n_points} points need {need}"
+                )
             if all(d == "f4" for d in dtypes):  # all float32 (what write_pcd writes): a plain view
-                table = np.frombuffer(body, dtype="<f4", count=n_points * len(names)).reshape(n_points, len(names))
+                table = np.frombuffer(body, dtype="<f4", count=n_points * len(names)).reshape(
+                    n_points, len(names)
+                )
             else:
                 rec = np.frombuffer(body, dtype=struct_dtype, count=n_points)
                 table = _records_to_table(rec, struct_dtype)
@@ -162,8 +190,11 @@ def _read_ascii(path: Path, body: bytes, n_points: int, n_cols: int) -> np.ndarr
     except ValueError as exc:
         raise DataFormatError(path, "non-numeric value in ASCII PCD data") from exc
     if len(tokens) != n_points * n_cols:
-        raise DataFormatError(path, f"ASCII PCD holds {len(tokens)} values, header says {n_points} points × "
-                                    f"{n_cols} fields = {n_points * n_cols} (truncated or garbled)")
+        raise DataFormatError(
+            path,
+            f"ASCII PCD holds {len(tokens)} values, header says {n_points} points × "
+            f"{n_cols} fields = {n_points * n_cols} (truncated or garbled)",
+        )
     raise DataFormatError(path, f"ASCII PCD rows do not have {n_cols} values each")
 
 
@@ -180,12 +211,16 @@ def _read_binary_compressed(path: Path, body: bytes, n_points: int, dtypes, coun
         raise DataFormatError(path, "truncated binary_compressed PCD (no size words)")
     compressed_size, uncompressed_size = struct.unpack("<II", body[:8])
     if len(body) < 8 + compressed_size:
-        raise DataFormatError(path, f"truncated binary_compressed PCD: {len(body) - 8} of {compressed_size} bytes")
+        raise DataFormatError(
+            path, f"truncated binary_compressed PCD: {len(body) - 8} of {compressed_size} bytes"
+        )
     try:
         import lzf
     except ImportError as exc:
-        raise DataFormatError(path, "binary_compressed PCD needs the 'lzf' module (pip install python-lzf)") from exc
-    data = lzf.decompress(body[8:8 + compressed_size], uncompressed_size)
+        raise DataFormatError(
+            path, "binary_compressed PCD needs the 'lzf' module (pip install python-lzf)"
+        ) from exc
+    data = lzf.decompress(body[8 : 8 + compressed_size], uncompressed_size)
     if data is None or len(data) != uncompressed_size:
         raise DataFormatError(path, "binary_compressed PCD: LZF data does not decompress to the stated size")
     # Column-major layout: all values of field 0, then field 1, ...
@@ -194,14 +229,18 @@ def _read_binary_compressed(path: Path, body: bytes, n_points: int, dtypes, coun
         nbytes = n_points * c * np.dtype(d).itemsize
         if pos + nbytes > len(data):
             raise DataFormatError(path, "binary_compressed PCD: fewer bytes than the fields need")
-        cols.append(np.frombuffer(data, dtype=d, count=n_points * c, offset=pos).reshape(n_points, c)
-                    .astype(np.float32))
+        cols.append(
+            np.frombuffer(data, dtype=d, count=n_points * c, offset=pos)
+            .reshape(n_points, c)
+            .astype(np.float32)
+        )
         pos += nbytes
     return np.concatenate(cols, axis=1)
 
 
-def write_pcd(path: str | Path, points: np.ndarray, fields: Sequence[str] = LIDAR_FIELDS, *,
-              binary: bool = False) -> None:
+def write_pcd(
+    path: str | Path, points: np.ndarray, fields: Sequence[str] = LIDAR_FIELDS, *, binary: bool = False
+) -> None:
     """Write ``(N, F)`` points as a PCD file (atomically); every field stored as float32 (``F 4``).
 
     ASCII values are written with 9 significant digits, enough to read back the same float32.
@@ -220,10 +259,12 @@ def write_pcd(path: str | Path, points: np.ndarray, fields: Sequence[str] = LIDA
     if any(not f or any(ch.isspace() for ch in f) for f in fields):
         raise ValueError(f"field names must be non-empty without spaces, got {fields}")
     n, f = points.shape
-    header = ("# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\n"
-              f"FIELDS {' '.join(fields)}\nSIZE {' '.join(['4'] * f)}\nTYPE {' '.join(['F'] * f)}\n"
-              f"COUNT {' '.join(['1'] * f)}\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\n"
-              f"DATA {'binary' if binary else 'ascii'}\n")
+    header = (
+        "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\n"
+        f"FIELDS {' '.join(fields)}\nSIZE {' '.join(['4'] * f)}\nTYPE {' '.join(['F'] * f)}\n"
+        f"COUNT {' '.join(['1'] * f)}\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\n"
+        f"DATA {'binary' if binary else 'ascii'}\n"
+    )
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         fh.write(header.encode("ascii"))
         if binary:

@@ -62,7 +62,9 @@ def tensor_mat_version(path: str | Path) -> str:
         if head[:8] == _HDF5_SIGNATURE:
             return "v7.3"
         if len(head) < _MAT_HEADER_BYTES:
-            raise DataFormatError(path, f"truncated MAT file: {len(head)} bytes, shorter than the 128-byte header")
+            raise DataFormatError(
+                path, f"truncated MAT file: {len(head)} bytes, shorter than the 128-byte header"
+            )
         if head[:10] == b"MATLAB 7.3":
             return "v7.3"
         endian = head[126:128]
@@ -83,9 +85,14 @@ def tensor_mat_version(path: str | Path) -> str:
 # ---------------------------------------------------------------------------------------------
 # reading
 # ---------------------------------------------------------------------------------------------
-def read_tensor(path: str | Path, *, grid: RadarGrid | None = None,
-                elevation_rows: tuple[int, int] | None = None, key: str = TENSOR_KEY,
-                check_values: bool = True) -> np.ndarray:
+def read_tensor(
+    path: str | Path,
+    *,
+    grid: RadarGrid | None = None,
+    elevation_rows: tuple[int, int] | None = None,
+    key: str = TENSOR_KEY,
+    check_values: bool = True,
+) -> np.ndarray:
     """Read a 4D radar tensor.
 
     Args:
@@ -112,13 +119,23 @@ def read_tensor(path: str | Path, *, grid: RadarGrid | None = None,
         e0, e1 = (int(v) for v in elevation_rows)
         n_elev = expected[2] if expected is not None else None
         if e0 < 0 or e1 <= e0 or (n_elev is not None and e1 > n_elev):
-            raise ValueError(f"elevation_rows {elevation_rows} must satisfy 0 <= e0 < e1 <= E"
-                             + (f" (E = {n_elev})" if n_elev is not None else ""))
+            raise ValueError(
+                f"elevation_rows {elevation_rows} must satisfy 0 <= e0 < e1 <= E"
+                + (f" (E = {n_elev})" if n_elev is not None else "")
+            )
         rows: tuple[int, int] | None = (e0, e1)
     else:
         rows = None
-    arr, extrema = _read_array(path, version, key=key, ndim=4, expected_shape=expected, slice_axis=2, rows=rows,
-                               want_extrema=check_values)
+    arr, extrema = _read_array(
+        path,
+        version,
+        key=key,
+        ndim=4,
+        expected_shape=expected,
+        slice_axis=2,
+        rows=rows,
+        want_extrema=check_values,
+    )
     if check_values:
         _check_values(path, arr, key=key, nonnegative=True, extrema=extrema)
     return arr
@@ -134,36 +151,65 @@ def read_cube(path: str | Path, *, key: str = CUBE_KEY) -> np.ndarray:
         ``(Z, Y, X)`` float32 (K-Radar: 150 × 400 × 250, 0.4 m cells).
     """
     path = Path(path)
-    arr, extrema = _read_array(path, tensor_mat_version(path), key=key, ndim=3, expected_shape=None,
-                               slice_axis=None, rows=None, want_extrema=True)
+    arr, extrema = _read_array(
+        path,
+        tensor_mat_version(path),
+        key=key,
+        ndim=3,
+        expected_shape=None,
+        slice_axis=None,
+        rows=None,
+        want_extrema=True,
+    )
     _check_values(path, arr, key=key, nonnegative=False, extrema=extrema)
     return np.ascontiguousarray(arr[::-1])
 
 
-def _read_array(path: Path, version: str, *, key: str, ndim: int, expected_shape, slice_axis, rows,
-                want_extrema: bool = False):
+def _read_array(
+    path: Path,
+    version: str,
+    *,
+    key: str,
+    ndim: int,
+    expected_shape,
+    slice_axis,
+    rows,
+    want_extrema: bool = False,
+):
     """``(float32 array, (min, max) or None)``; the v5 fast path computes the extrema chunk by chunk
     while the data is in cache (NaN propagates into them), other paths leave it to :func:`_check_values`."""
     # float64 beyond float32's range becomes inf on the cast; _check_values reports it.
     with np.errstate(over="ignore", invalid="ignore"):
         if version == "v7.3":
-            return _read_hdf5(path, key=key, ndim=ndim, expected_shape=expected_shape, slice_axis=slice_axis,
-                              rows=rows), None
+            return _read_hdf5(
+                path, key=key, ndim=ndim, expected_shape=expected_shape, slice_axis=slice_axis, rows=rows
+            ), None
         if version == "v5":
             located = _locate_v5_variable(path, key)
             if located is not None:
-                return _read_v5_located(path, located, key=key, ndim=ndim, expected_shape=expected_shape,
-                                        slice_axis=slice_axis, rows=rows, want_extrema=want_extrema)
+                return _read_v5_located(
+                    path,
+                    located,
+                    key=key,
+                    ndim=ndim,
+                    expected_shape=expected_shape,
+                    slice_axis=slice_axis,
+                    rows=rows,
+                    want_extrema=want_extrema,
+                )
             # Not a plain numeric variable in an uncompressed element: let scipy decide.
-        return _read_scipy(path, key=key, ndim=ndim, expected_shape=expected_shape, slice_axis=slice_axis,
-                           rows=rows), None
+        return _read_scipy(
+            path, key=key, ndim=ndim, expected_shape=expected_shape, slice_axis=slice_axis, rows=rows
+        ), None
 
 
 def _check_shape(path: Path, shape: tuple[int, ...], *, key: str, ndim: int, expected_shape) -> None:
     if len(shape) != ndim:
         raise DataFormatError(path, f"'{key}' has {len(shape)} dimensions {tuple(shape)}, expected {ndim}")
     if expected_shape is not None and tuple(shape) != tuple(expected_shape):
-        raise DataFormatError(path, f"'{key}' shape {tuple(shape)} does not match the grid {tuple(expected_shape)}")
+        raise DataFormatError(
+            path, f"'{key}' shape {tuple(shape)} does not match the grid {tuple(expected_shape)}"
+        )
 
 
 def _slice_rows(arr: np.ndarray, slice_axis, rows) -> np.ndarray:
@@ -187,10 +233,15 @@ def _check_values(path: Path, arr: np.ndarray, *, key: str, nonnegative: bool, e
     n_bad = int(arr.size - np.count_nonzero(finite))
     if n_bad:
         n_nan = int(np.count_nonzero(np.isnan(arr)))
-        raise DataFormatError(path, f"'{key}' holds {n_bad} non-finite values ({n_nan} NaN, {n_bad - n_nan} Inf) "
-                                    f"of {arr.size} (Inf may come from float64 values beyond float32 range)")
+        raise DataFormatError(
+            path,
+            f"'{key}' holds {n_bad} non-finite values ({n_nan} NaN, {n_bad - n_nan} Inf) "
+            f"of {arr.size} (Inf may come from float64 values beyond float32 range)",
+        )
     n_neg = int(np.count_nonzero(arr < 0))
-    raise DataFormatError(path, f"'{key}' holds {n_neg} negative values (min {lo:g}); linear power must be >= 0")
+    raise DataFormatError(
+        path, f"'{key}' holds {n_neg} negative values (min {lo:g}); linear power must be >= 0"
+    )
 
 
 # ----------------------------------------------------------------------------- scipy (v5/v7)
@@ -200,12 +251,16 @@ def _read_scipy(path: Path, *, key: str, ndim: int, expected_shape, slice_axis, 
     try:
         data = scipy.io.loadmat(path, variable_names=[key])
     except Exception as exc:  # scipy raises ValueError/TypeError/zlib.error/OSError on damage
-        raise DataFormatError(path, f"cannot read MAT file ({type(exc).__name__}: {exc}); truncated or corrupt?") from exc
+        raise DataFormatError(
+            path, f"cannot read MAT file ({type(exc).__name__}: {exc}); truncated or corrupt?"
+        ) from exc
     if key not in data:
         raise DataFormatError(path, f"variable '{key}' not found")
     arr = data[key]
     if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "fiu":
-        raise DataFormatError(path, f"'{key}' is not a real numeric array (dtype {getattr(arr, 'dtype', type(arr))})")
+        raise DataFormatError(
+            path, f"'{key}' is not a real numeric array (dtype {getattr(arr, 'dtype', type(arr))})"
+        )
     _check_shape(path, arr.shape, key=key, ndim=ndim, expected_shape=expected_shape)
     return _slice_rows(arr, slice_axis, rows).astype(np.float32, copy=False)
 
@@ -239,11 +294,17 @@ def _locate_v5_variable(path: Path, key: str):
                     data_offset = pos + 8 + rel_data
                     count = int(np.prod(dims, dtype=np.int64))
                     if data_nbytes != count * dtype.itemsize:
-                        raise DataFormatError(path, f"'{key}' payload is {data_nbytes} bytes, dims {tuple(dims)} "
-                                                    f"need {count * dtype.itemsize}")
+                        raise DataFormatError(
+                            path,
+                            f"'{key}' payload is {data_nbytes} bytes, dims {tuple(dims)} "
+                            f"need {count * dtype.itemsize}",
+                        )
                     if data_offset + data_nbytes > size:
-                        raise DataFormatError(path, f"truncated MAT file: '{key}' needs {data_offset + data_nbytes} "
-                                                    f"bytes, the file has {size}")
+                        raise DataFormatError(
+                            path,
+                            f"truncated MAT file: '{key}' needs {data_offset + data_nbytes} "
+                            f"bytes, the file has {size}",
+                        )
                     return tuple(dims), dtype, data_offset, data_nbytes
             pos = next_pos
     return None
@@ -255,19 +316,19 @@ def _parse_matrix_header(buf: bytes, end: str):
     def tag(offset):
         if offset + 8 > len(buf):
             raise IndexError
-        first, second = struct.unpack(end + "II", buf[offset:offset + 8])
+        first, second = struct.unpack(end + "II", buf[offset : offset + 8])
         if first >> 16:  # small data element: size in the upper half, data in the next 4 bytes
             return first & 0xFFFF, first >> 16, offset + 4, offset + 8
         return first, second, offset + 8, offset + 8 + second + (-second % 8)
 
     try:
         _, _, flags_at, pos = tag(0)
-        flags = struct.unpack(end + "I", buf[flags_at:flags_at + 4])[0]
+        flags = struct.unpack(end + "I", buf[flags_at : flags_at + 4])[0]
         klass = flags & 0xFF
         _, dims_nbytes, dims_at, pos = tag(pos)
-        dims = struct.unpack(end + f"{dims_nbytes // 4}i", buf[dims_at:dims_at + dims_nbytes])
+        dims = struct.unpack(end + f"{dims_nbytes // 4}i", buf[dims_at : dims_at + dims_nbytes])
         _, name_nbytes, name_at, pos = tag(pos)
-        name = buf[name_at:name_at + name_nbytes].decode("ascii", "replace")
+        name = buf[name_at : name_at + name_nbytes].decode("ascii", "replace")
         if klass not in _NUMERIC_CLASSES:
             return name, dims, klass, flags, 0, 0, 0
         data_type, data_nbytes, data_at, _ = tag(pos)
@@ -276,8 +337,9 @@ def _parse_matrix_header(buf: bytes, end: str):
     return name, dims, klass, flags, data_at, data_type, data_nbytes
 
 
-def _read_v5_located(path: Path, located, *, key: str, ndim: int, expected_shape, slice_axis, rows,
-                     want_extrema: bool = False):
+def _read_v5_located(
+    path: Path, located, *, key: str, ndim: int, expected_shape, slice_axis, rows, want_extrema: bool = False
+):
     dims, dtype, offset, _ = located
     _check_shape(path, dims, key=key, ndim=ndim, expected_shape=expected_shape)
     # Column-major payload == a C-ordered array with the axes reversed.
@@ -301,7 +363,7 @@ def _read_v5_located(path: Path, located, *, key: str, ndim: int, expected_shape
                 got = fh.readinto(memoryview(view).cast("B"))
                 if got != n * dtype.itemsize:
                     raise DataFormatError(path, f"truncated MAT file while reading '{key}'")
-                part = flat[done:done + n]
+                part = flat[done : done + n]
                 part[...] = view  # cast to float32 chunk by chunk
                 if want_extrema:  # while the chunk is in cache
                     mins.append(part.min())
@@ -325,7 +387,9 @@ def _read_hdf5(path: Path, *, key: str, ndim: int, expected_shape, slice_axis, r
     try:
         fh = h5py.File(path, "r")
     except OSError as exc:
-        raise DataFormatError(path, f"cannot open MAT v7.3 (HDF5) file ({exc}); truncated or corrupt?") from exc
+        raise DataFormatError(
+            path, f"cannot open MAT v7.3 (HDF5) file ({exc}); truncated or corrupt?"
+        ) from exc
     with fh:
         if key not in fh:
             raise DataFormatError(path, f"variable '{key}' not found (v7.3 file holds {sorted(fh.keys())})")
@@ -336,7 +400,11 @@ def _read_hdf5(path: Path, *, key: str, ndim: int, expected_shape, slice_axis, r
         # MATLAB writes column-major: HDF5 shows the MATLAB shape reversed. An array written by a
         # non-MATLAB tool in C order shows the shape as is; the grid disambiguates.
         transposed = True
-        if expected_shape is not None and stored[::-1] != tuple(expected_shape) and stored == tuple(expected_shape):
+        if (
+            expected_shape is not None
+            and stored[::-1] != tuple(expected_shape)
+            and stored == tuple(expected_shape)
+        ):
             transposed = False
         shape = stored[::-1] if transposed else stored
         _check_shape(path, shape, key=key, ndim=ndim, expected_shape=expected_shape)
@@ -376,7 +444,11 @@ def tensor_info(path: str | Path, *, key: str = TENSOR_KEY) -> dict:
     if version == "v5":
         located = _locate_v5_variable(path, key)
         if located is not None:
-            return {"mat_version": version, "shape": tuple(located[0]), "dtype": str(located[1].newbyteorder("="))}
+            return {
+                "mat_version": version,
+                "shape": tuple(located[0]),
+                "dtype": str(located[1].newbyteorder("=")),
+            }
     import scipy.io
 
     try:
@@ -393,8 +465,9 @@ def tensor_info(path: str | Path, *, key: str = TENSOR_KEY) -> dict:
 # ---------------------------------------------------------------------------------------------
 # writing
 # ---------------------------------------------------------------------------------------------
-def write_tensor(path: str | Path, power: np.ndarray, *, mat_version: str = "v5", dtype=np.float32,
-                 key: str = TENSOR_KEY) -> None:
+def write_tensor(
+    path: str | Path, power: np.ndarray, *, mat_version: str = "v5", dtype=np.float32, key: str = TENSOR_KEY
+) -> None:
     """Write a 4D tensor ``(D, R, E, A)`` as a MAT file (atomically).
 
     Args:
@@ -409,8 +482,9 @@ def write_tensor(path: str | Path, power: np.ndarray, *, mat_version: str = "v5"
     _write_array(path, power, key=key, mat_version=mat_version, dtype=dtype)
 
 
-def write_cube(path: str | Path, cube_zyx: np.ndarray, *, mat_version: str = "v5", dtype=np.float32,
-               key: str = CUBE_KEY) -> None:
+def write_cube(
+    path: str | Path, cube_zyx: np.ndarray, *, mat_version: str = "v5", dtype=np.float32, key: str = CUBE_KEY
+) -> None:
     """Write a ``(Z, Y, X)`` cube (z ascending, as :func:`read_cube` returns it); stored z-flipped like
     K-Radar's files."""
     cube_zyx = np.asarray(cube_zyx)
@@ -439,8 +513,11 @@ def _write_array(path, arr: np.ndarray, *, key: str, mat_version: str, dtype) ->
 def _write_hdf5_mat(path: Path, arr: np.ndarray, *, key: str) -> None:
     import h5py
 
-    matlab_class = {np.dtype(np.float64): "double", np.dtype(np.float32): "single",
-                    np.dtype(np.float16): "single"}[arr.dtype]
+    matlab_class = {
+        np.dtype(np.float64): "double",
+        np.dtype(np.float32): "single",
+        np.dtype(np.float16): "single",
+    }[arr.dtype]
     if arr.dtype == np.float16:
         arr = arr.astype(np.float32)
     with h5py.File(path, "w", userblock_size=512, libver="earliest") as fh:
