@@ -50,6 +50,7 @@ def version():
 def _register_commands() -> None:
     """Attach each part's commands (one line per part)."""
     # -- registered commands (each part adds its own line) --
+    from denserradar.synth.commands import synth; app.command("synth")(synth)  # noqa: E702
     from denserradar.cfar.commands import cfar; app.command("cfar")(cfar)  # noqa: E702
     from denserradar.pipeline.commands import demo, experiment; app.command("demo")(demo); app.command("experiment")(experiment)  # noqa: E702
     from denserradar.gt.commands import gt; app.command("gt")(gt)  # noqa: E702

@@ -107,11 +107,12 @@ class RadarConfig(StrictModel):
     element_pattern_exponent: float = Field(1.0, ge=0)  # one-way element gain cos(angle)^n (power)
     # --- sampling of the scene
     angular_subgrid_deg: float = Field(1.0, gt=0)  # scatterer angle quantisation (deg, ≤ half a beam)
-    rays_per_subcell: int = Field(2, ge=1)  # rays per sub-cell and angular axis (jittered)
+    rays_per_bin: int = Field(2, ge=1)  # scene-sampling rays per grid bin and angular axis (jittered)
     fov_margin_deg: float = Field(4.0, ge=0)  # scatterers this far outside the FOV still leak in
     max_footprint_scatterers: int = Field(24, ge=1)  # sub-scatterers spreading a grazing footprint
+    min_scatterer_snr_db: float = -30.0  # patches this far below the noise floor are dropped (dB)
     range_kernel_half_width_bins: int = Field(16, ge=1)  # sinc truncation (sinc² at 16 bins: -34 dB)
-    range_chunk_bins: int = Field(32, ge=1)  # range bins rendered at once (memory vs speed)
+    range_chunk_bins: int = Field(16, ge=1)  # range bins rendered at once (memory vs speed)
     # --- clutter and multipath
     leakage_power_db: float = 45.0  # Tx→Rx coupling at range ≈ 0, zero Doppler, over noise (dB)
     volume_clutter_density_per_m: float = Field(4.0, ge=0)  # diffuse clutter points per metre of range

@@ -1,0 +1,566 @@
+"""A simulated K-Radar sequence: one frame at a time (:meth:`SequenceSimulator.simulate_frame`), or a
+whole dataset written in K-Radar's layout (:func:`synthesize_dataset`).
+
+Randomness: every draw comes from ``np.random.default_rng([seed, sequence_index, stream])``
+(stream 0 = the scene, ``1 + i`` = frame ``i``), so a frame is the same whatever order, process or
+rerun produced it.
+
+Example (notebook)::
+
+    from denserradar.synth import SequenceSimulator, SynthConfig
+    sim = SequenceSimulator(SynthConfig(preset="mini"), sequence_index=0)
+    frame = sim.simulate_frame(3)          # SimFrame: radar, lidar, labels, surface, pose
+    frame.radar.power.shape                # (16, 128, 16, 48)
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from denserradar.geometry.grid import RadarGrid, polar_to_cartesian
+from denserradar.geometry.se3 import Calibration, invert, make_pose, yaw_of
+from denserradar.io.types import Box3D, Labels, LidarScan, RadarFrame
+from denserradar.synth.config import WEATHER_CONDITIONS, SynthConfig
+from denserradar.synth.lidar import simulate_lidar
+from denserradar.synth.radar import (
+    ArrayResponse,
+    Scatterers,
+    backscatter_coefficient,
+    footprint_spread,
+    radar_constant,
+    render_power,
+)
+from denserradar.synth.raycast import cast_rays
+from denserradar.synth.scene import ASPHALT, CONCRETE, MATERIALS, Scene, generate_scene
+
+TRUTH_DIR = "sim_truth"
+EGO_POSES_FILE = "ego_poses.npz"
+KIND_SURFACE, KIND_GROUND_GHOST, KIND_WALL_GHOST, KIND_DOUBLE_BOUNCE, KIND_CLUTTER, KIND_LEAKAGE = range(6)
+
+
+@dataclass
+class SimFrame:
+    """Everything simulated for one frame (LiDAR frame = label frame; radar frame = tensor frame).
+
+    Attributes:
+        radar: the 4D tensor ``(D, R, E, A)`` float32.
+        lidar: the scan ``(N, 9)`` in the LiDAR frame.
+        labels: boxes in the LiDAR frame with stable track ids.
+        surface: ``(M, 3)`` float32 true radar-visible surface samples, radar frame, inside the grid.
+        pose: 4 × 4 LiDAR frame → world.
+        scatterers: the scatterers that made the tensor (diagnostics).
+        timings: seconds per stage.
+    """
+
+    sequence: str
+    lidar_index: int
+    radar_index: int
+    time_s: float
+    radar: RadarFrame
+    lidar: LidarScan
+    labels: Labels
+    surface: np.ndarray
+    pose: np.ndarray
+    scatterers: Scatterers
+    timings: dict = field(default_factory=dict)
+
+
+class SequenceSimulator:
+    """The world of one sequence (scene, calibration, weather) and its frames.
+
+    Args:
+        cfg: simulator configuration (preset, physics).
+        sequence_index: 0-based index; the sequence folder is ``str(sequence_index + 1)``.
+        weather: condition for this sequence (default: ``cfg.weather``; ``"mixed"`` draws one).
+    """
+
+    def __init__(self, cfg: SynthConfig, *, sequence_index: int = 0, weather: str | None = None):
+        if sequence_index < 0:
+            raise ValueError(f"sequence_index must be >= 0, got {sequence_index}")
+        self.cfg = cfg
+        self.sequence_index = sequence_index
+        self.sequence = str(sequence_index + 1)
+        rng = np.random.default_rng([cfg.seed, sequence_index, 0])
+        weather = weather or cfg.weather
+        if weather == "mixed":
+            weather = str(rng.choice(WEATHER_CONDITIONS))
+        self.weather_name = weather
+        self.weather = cfg.weather_for(weather)
+        self.grid = RadarGrid.preset(cfg.preset)
+        self.columns = cfg.lidar.columns_mini if cfg.preset == "mini" else cfg.lidar.columns_kradar
+        self.num_frames = cfg.frames
+        duration = cfg.frames / cfg.scene.frame_rate_hz
+        self.scene: Scene = generate_scene(rng, cfg.scene, duration_s=duration)
+        # Calibration like K-Radar's: radar ~2.5 m ahead of and 0.7 m below the LiDAR, a small dy.
+        self.calibration = Calibration(frame_diff=int(rng.choice([-1, 2, 3, 5, 6])),
+                                       dx=round(float(-2.5 + rng.uniform(-0.15, 0.15)), 3),
+                                       dy=round(float(rng.uniform(0.1, 0.4)), 3), z_offset=0.7)
+        self.first_lidar_index = 1 + max(0, -self.calibration.frame_diff)
+        rc = cfg.radar
+        self.response = ArrayResponse.build(
+            self.grid, azimuth_elements=rc.azimuth_elements, elevation_elements=rc.elevation_elements,
+            azimuth_sidelobe_db=rc.azimuth_sidelobe_db, elevation_sidelobe_db=rc.elevation_sidelobe_db,
+            element_pattern_exponent=rc.element_pattern_exponent, subgrid_deg=rc.angular_subgrid_deg,
+            margin_deg=rc.fov_margin_deg)
+        self.radar_k = radar_constant(noise_power=rc.noise_power, anchor_rcs_dbsm=rc.anchor_rcs_dbsm,
+                                      anchor_range_m=rc.anchor_range_m, anchor_snr_db=rc.anchor_snr_db)
+        mats = [cfg.materials[m] for m in MATERIALS]
+        self._mat = {k: np.array([getattr(m, k) for m in mats]) for k in
+                     ("radar_diffuse", "radar_diffuse_exponent", "radar_specular", "radar_specular_width_deg")}
+        self._mat["radar_diffuse"][ASPHALT] *= self.weather.ground_radar_factor
+
+    # ------------------------------------------------------------------ indices and poses
+    @property
+    def description(self) -> str:
+        return f"{self.cfg.road},{self.cfg.time_of_day},{self.weather_name}"
+
+    def lidar_index(self, frame: int) -> int:
+        return self.first_lidar_index + frame
+
+    def radar_index(self, frame: int) -> int:
+        return self.calibration.radar_index(self.lidar_index(frame))
+
+    def frame_time(self, frame: int) -> float:
+        return frame / self.cfg.scene.frame_rate_hz
+
+    def ego_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lidar_index (N,) int64, poses (N, 4, 4))``: LiDAR frame → world of every frame."""
+        idx = np.array([self.lidar_index(i) for i in range(self.num_frames)], dtype=np.int64)
+        return idx, np.stack([self.scene.lidar_pose(self.frame_time(i)) for i in range(self.num_frames)])
+
+    def radar_pose(self, lidar_pose: np.ndarray) -> np.ndarray:
+        """4 × 4 radar frame → world (radar axes are parallel to the LiDAR's)."""
+        return lidar_pose @ self.calibration.radar_to_lidar
+
+    # ------------------------------------------------------------------ one frame
+    def simulate_frame(self, frame: int) -> SimFrame:
+        """Simulate frame ``frame`` (0-based) of this sequence."""
+        if not 0 <= frame < self.num_frames:
+            raise ValueError(f"frame must be in [0, {self.num_frames}), got {frame}")
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        rng = np.random.default_rng([self.cfg.seed, self.sequence_index, 1 + frame])
+        t = self.frame_time(frame)
+        prims = self.scene.primitives_at(t)
+        T_lidar = self.scene.lidar_pose(t)
+        li, ri = self.lidar_index(frame), self.radar_index(frame)
+        timings["scene"] = time.perf_counter() - t0
+
+        t1 = time.perf_counter()
+        points = simulate_lidar(T_lidar, ground=self.scene.ground, prims=prims, cfg=self.cfg.lidar,
+                                columns=self.columns, materials=self.cfg.materials, weather=self.weather, rng=rng,
+                                night=self.cfg.time_of_day == "night")
+        scan = LidarScan(points, sequence=self.sequence, lidar_index=li)
+        timings["lidar"] = time.perf_counter() - t1
+
+        t2 = time.perf_counter()
+        scatterers, surface = self.radar_scatterers(T_lidar, prims, t, rng)
+        timings["scatterers"] = time.perf_counter() - t2
+        t3 = time.perf_counter()
+        rc = self.cfg.radar
+        power = render_power(scatterers, self.grid, self.response, noise_power=rc.noise_power, rng=rng,
+                             range_half_width_bins=rc.range_kernel_half_width_bins,
+                             range_chunk_bins=rc.range_chunk_bins)
+        radar = RadarFrame(power, self.grid, self.sequence, ri)
+        timings["render"] = time.perf_counter() - t3
+
+        labels = Labels(self.sequence, ri, li, self.labels_at(T_lidar, t), version="v2.0", timestamp=t)
+        timings["total"] = time.perf_counter() - t0
+        return SimFrame(self.sequence, li, ri, t, radar, scan, labels, surface, T_lidar, scatterers, timings)
+
+    def labels_at(self, T_lidar: np.ndarray, t: float) -> list[Box3D]:
+        """Boxes (LiDAR frame) of the objects near the radar's field of view at time ``t``."""
+        inv = invert(T_lidar)
+        yaw = yaw_of(T_lidar)
+        to_radar = self.calibration.lidar_to_radar
+        max_az = float(np.abs(self.grid.azimuth_deg).max()) + 10.0
+        boxes = []
+        for obj in self.scene.objects:
+            x, y, h = obj.pose2d(self.scene.road, t)
+            z = float(self.scene.ground.plane_height(x, y)) + obj.size[2] / 2
+            c = (inv @ np.array([x, y, z, 1.0]))[:3]
+            c_r = (to_radar @ np.append(c, 1.0))[:3]
+            r = float(np.linalg.norm(c_r[:2]))
+            az = float(np.degrees(np.arctan2(c_r[1], c_r[0])))
+            if r > self.grid.max_range_m + 5.0 or abs(az) > max_az or c_r[0] < -2.0:
+                continue
+            heading = float(np.angle(np.exp(1j * (float(h) - yaw))))
+            boxes.append(Box3D(obj.track_id, obj.class_name, c, heading, np.array(obj.size)))
+        return boxes
+
+    # ------------------------------------------------------------------ radar scatterers
+    def _radar_rays(self, rng: np.random.Generator):
+        """Jittered rays over the angular sub-grid: radar-frame dirs, sub-cells, angular width (rad)."""
+        g, se, sa = self.grid, self.response.sub_elevation, self.response.sub_azimuth
+        ne = max(1, -(-self.cfg.radar.rays_per_bin // se.oversampling))  # rays per sub-cell, elevation
+        na = max(1, -(-self.cfg.radar.rays_per_bin // sa.oversampling))
+        me, ma, je, ja = np.meshgrid(np.arange(se.size), np.arange(sa.size), np.arange(ne), np.arange(na),
+                                     indexing="ij")
+        me, ma, je, ja = me.ravel(), ma.ravel(), je.ravel(), ja.ravel()
+        e_idx = se.positions[me] + ((je + rng.random(me.size)) / ne - 0.5) / se.oversampling
+        a_idx = sa.positions[ma] + ((ja + rng.random(ma.size)) / na - 0.5) / sa.oversampling
+        _, el, az = g.index_to_polar(0, e_idx, a_idx)
+        dirs = polar_to_cartesian(1.0, el, az)
+        d_el = np.deg2rad(abs(g.elevation_step_deg)) / (se.oversampling * ne)
+        d_az = np.deg2rad(abs(g.azimuth_step_deg)) / (sa.oversampling * na)
+        return dirs, me, ma, el, d_el, d_az
+
+    def radar_scatterers(self, T_lidar: np.ndarray, prims, t: float,
+                         rng: np.random.Generator) -> tuple[Scatterers, np.ndarray]:
+        """Scatterers of the frame (surfaces, ghosts, clutter, leakage) and the truth surface samples."""
+        rc, g = self.cfg.radar, self.grid
+        T_radar = self.radar_pose(T_lidar)
+        Rw, o = T_radar[:3, :3], T_radar[:3, 3]
+        dirs_r, me, ma, el_deg, d_el, d_az = self._radar_rays(rng)
+        dirs_w = dirs_r @ Rw.T
+        max_r = g.max_range_m + rc.range_kernel_half_width_bins * g.range_step_m
+        hits = cast_rays(o, dirs_w, ground=self.scene.ground, prims=prims, max_range_m=max_r)
+        h = hits.hit
+        rng_m = hits.t[h]
+        u_w = dirs_w[h]
+        p_w = o + u_w * rng_m[:, None]
+        p_r = dirs_r[h] * rng_m[:, None]
+        cos_i = np.abs(np.einsum("ij,ij->i", hits.normal[h], u_w))
+        mat = hits.material[h]
+        surface = p_r[g.fov_mask(p_r)].astype(np.float32)
+
+        # velocity of each hit point (rigid motion of its primitive), and of the radar
+        v_w = np.zeros_like(p_w)
+        prim = hits.prim[h]
+        moving = hits.obj[h] >= 0
+        if moving.any():
+            B = prims.num_boxes
+            pid = prim[moving]
+            is_box = pid < B
+            centre = np.where(is_box[:, None], prims.box_center[np.minimum(pid, B - 1)] if B else 0.0,
+                              prims.cyl_base[np.clip(pid - B, 0, max(prims.num_cylinders - 1, 0))])
+            vel = np.where(is_box[:, None], prims.box_velocity[np.minimum(pid, B - 1)] if B else 0.0,
+                           prims.cyl_velocity[np.clip(pid - B, 0, max(prims.num_cylinders - 1, 0))])
+            wz = np.where(is_box, prims.box_yaw_rate[np.minimum(pid, B - 1)] if B else 0.0,
+                          prims.cyl_yaw_rate[np.clip(pid - B, 0, max(prims.num_cylinders - 1, 0))])
+            rel = p_w[moving] - centre
+            v_w[moving] = vel + wz[:, None] * np.stack([-rel[:, 1], rel[:, 0], np.zeros(len(rel))], 1)
+        v_radar = self.scene.ego_velocity(t, -self.calibration.translation)
+        v_rad = np.einsum("ij,ij->i", v_w - v_radar, u_w)
+
+        # radar cross-section of each ray's patch and the received power
+        sigma0 = backscatter_coefficient(cos_i, diffuse=self._mat["radar_diffuse"][mat],
+                                         diffuse_exponent=self._mat["radar_diffuse_exponent"][mat],
+                                         specular=self._mat["radar_specular"][mat],
+                                         specular_width_deg=self._mat["radar_specular_width_deg"][mat])
+        solid_angle = d_el * d_az * np.cos(np.deg2rad(el_deg[h]))
+        area = rng_m ** 2 * solid_angle / np.maximum(cos_i, 0.05)
+        power = self._received_power(sigma0 * area, rng_m)
+
+        # Patches far below the noise floor are invisible: drop them (and never split a patch into
+        # sub-scatterers weaker than that floor). Sub-scatterers share the patch power.
+        floor = rc.noise_power * 10 ** (rc.min_scatterer_snr_db / 10)
+        keep = power >= floor
+        rng_m, v_rad, cos_i, power, mat = rng_m[keep], v_rad[keep], cos_i[keep], power[keep], mat[keep]
+        p_w, v_w, prim, me_h, ma_h = p_w[keep], v_w[keep], prim[keep], me[h][keep], ma[h][keep]
+        n_max = np.clip(np.floor(power / floor), 1, rc.max_footprint_scatterers)
+        src, r_sub = footprint_spread(rng_m, cos_i, max(d_el, d_az), g.range_step_m, n_max, rng)
+        counts = np.bincount(src, minlength=len(rng_m))
+        primary = Scatterers(r_sub, v_rad[src], me_h[src], ma_h[src], power[src] / counts[src],
+                             np.full(len(src), KIND_SURFACE, np.int8))
+        parts = [primary]
+        strong = (power > rc.noise_power * 10 ** (rc.ghost_min_snr_db / 10)) & (mat != ASPHALT)
+        parts.append(self._ground_ghosts(p_w[strong], v_w[strong], power[strong], o, Rw, v_radar))
+        parts.append(self._wall_ghosts(p_w[strong], v_w[strong], power[strong], prim[strong], prims, o, Rw, v_radar))
+        db = strong & (power > rc.noise_power * 10 ** ((rc.ghost_min_snr_db - rc.double_bounce_gain_db) / 10))
+        parts.append(Scatterers(2 * rng_m[db], 2 * v_rad[db], me_h[db], ma_h[db],
+                                power[db] * 10 ** (rc.double_bounce_gain_db / 10),
+                                np.full(int(db.sum()), KIND_DOUBLE_BOUNCE, np.int8)))
+        parts.append(self._clutter(rng, Rw, v_radar))
+        return Scatterers.concat(parts), surface
+
+    def _received_power(self, sigma: np.ndarray, range_m: np.ndarray) -> np.ndarray:
+        """``K σ / R⁴`` with the weather's two-way attenuation."""
+        att_db = 2 * self.weather.radar_attenuation_db_per_km * range_m / 1000.0
+        return self.radar_k * sigma / np.maximum(range_m, 0.5) ** 4 * 10 ** (-att_db / 10)
+
+    def _image_scatterers(self, p_img: np.ndarray, v_img: np.ndarray, power: np.ndarray, o: np.ndarray,
+                          Rw: np.ndarray, v_radar: np.ndarray, kind: int) -> Scatterers:
+        """Scatterers at mirror-image positions (world) seen by the real radar."""
+        rel = p_img - o
+        r = np.linalg.norm(rel, axis=1)
+        u = rel / np.maximum(r, 1e-6)[:, None]
+        idx = self.grid.cartesian_to_index(rel @ Rw)  # world → radar frame (rows · R = R^T p)
+        se = self.response.sub_elevation.cell_of(idx[:, 1])
+        sa = self.response.sub_azimuth.cell_of(idx[:, 2])
+        keep = (se >= 0) & (sa >= 0)
+        v_rad = np.einsum("ij,ij->i", v_img - v_radar, u)
+        return Scatterers(r[keep], v_rad[keep], se[keep], sa[keep], power[keep],
+                          np.full(int(keep.sum()), kind, np.int8))
+
+    def _ground_ghosts(self, p_w, v_w, power, o, Rw, v_radar) -> Scatterers:
+        """Mirror images through the mean ground plane (target → ground → radar paths)."""
+        gnd = self.scene.ground
+        n = gnd.normal
+        d = gnd.z0 * n[2]
+        p_img = p_w - 2 * ((p_w @ n) - d)[:, None] * n
+        v_img = v_w - 2 * (v_w @ n)[:, None] * n
+        r = np.linalg.norm(p_w - o, axis=1)
+        r_img = np.linalg.norm(p_img - o, axis=1)
+        gain = 10 ** (self.cfg.radar.ground_bounce_gain_db / 10) * (r / np.maximum(r_img, 1e-6)) ** 4
+        return self._image_scatterers(p_img, v_img, power * gain, o, Rw, v_radar, KIND_GROUND_GHOST)
+
+    def _wall_ghosts(self, p_w, v_w, power, prim_id, prims, o, Rw, v_radar) -> Scatterers:
+        """Mirror images behind the largest nearby building walls (specular point must lie on the wall)."""
+        rc = self.cfg.radar
+        out = []
+        if rc.max_wall_mirrors == 0 or prims.num_boxes == 0 or len(p_w) == 0:
+            return Scatterers.concat([_empty_scatterers()])
+        big = np.flatnonzero((prims.box_material == CONCRETE) & (prims.box_size[:, 0] > 6.0) &
+                             (prims.box_size[:, 2] > 2.0) & (prims.box_object < 0))
+        if big.size:
+            dist = np.linalg.norm(prims.box_center[big, :2] - o[:2], axis=1)
+            big = big[np.argsort(dist)][: rc.max_wall_mirrors]
+            big = big[np.linalg.norm(prims.box_center[big, :2] - o[:2], axis=1) < 60.0]
+        for b in big:
+            c, sz, yaw = prims.box_center[b], prims.box_size[b], float(prims.box_yaw[b])
+            ex = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+            ey = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
+            side = 1.0 if (o - c) @ ey > 0 else -1.0
+            n = side * ey
+            q0 = c + n * sz[1] / 2
+            dist = (p_w - q0) @ n
+            ok = (dist > 0.05) & (prim_id != b)
+            p_img = p_w - 2 * dist[:, None] * n
+            denom = (p_img - o) @ n
+            lam = ((q0 - o) @ n) / np.where(np.abs(denom) < 1e-9, np.nan, denom)
+            spec = o + lam[:, None] * (p_img - o)
+            along = (spec - c) @ ex
+            z = spec[:, 2]
+            ok &= (np.abs(along) <= sz[0] / 2) & (z >= c[2] - sz[2] / 2) & (z <= c[2] + sz[2] / 2)
+            ok &= (lam > 0) & (lam < 1)
+            if ok.any():
+                v_img = v_w[ok] - 2 * (v_w[ok] @ n)[:, None] * n
+                r = np.linalg.norm(p_w[ok] - o, axis=1)
+                r_img = np.linalg.norm(p_img[ok] - o, axis=1)
+                gain = 10 ** (rc.wall_mirror_gain_db / 10) * (r / r_img) ** 4
+                out.append(self._image_scatterers(p_img[ok], v_img, power[ok] * gain, o, Rw, v_radar,
+                                                  KIND_WALL_GHOST))
+        return Scatterers.concat(out or [_empty_scatterers()])
+
+    def _clutter(self, rng: np.random.Generator, Rw: np.ndarray, v_radar: np.ndarray) -> Scatterers:
+        """Diffuse point clutter (exponential RCS, uniform in range and field of view) and Tx→Rx leakage."""
+        rc, g = self.cfg.radar, self.grid
+        se, sa = self.response.sub_elevation, self.response.sub_azimuth
+        _, _, E, A = g.shape
+        n = int(rng.poisson(rc.volume_clutter_density_per_m * g.max_range_m * self.weather.radar_clutter_factor))
+        r = rng.uniform(2.0, g.max_range_m, n)
+        e_idx = rng.uniform(-0.5, E - 0.5, n)
+        a_idx = rng.uniform(-0.5, A - 0.5, n)
+        _, el, az = g.index_to_polar(0, e_idx, a_idx)
+        u_w = polar_to_cartesian(1.0, el, az) @ Rw.T
+        sigma = rng.exponential(10 ** (rc.volume_clutter_rcs_dbsm / 10), n)
+        clutter = Scatterers(r, -(u_w @ v_radar), se.cell_of(e_idx), sa.cell_of(a_idx),
+                             self._received_power(sigma, r), np.full(n, KIND_CLUTTER, np.int8))
+        leak = Scatterers(np.array([0.05]), np.array([0.0]), se.cell_of(np.array([(E - 1) / 2])),
+                          sa.cell_of(np.array([(A - 1) / 2])),
+                          np.array([rc.noise_power * 10 ** (rc.leakage_power_db / 10)]),
+                          np.array([KIND_LEAKAGE], np.int8))
+        return Scatterers.concat([clutter, leak])
+
+
+def _empty_scatterers() -> Scatterers:
+    z = np.zeros(0)
+    zi = np.zeros(0, np.int64)
+    return Scatterers(z, z, zi, zi, z, np.zeros(0, np.int8))
+
+
+# ---------------------------------------------------------------------------------------- writing
+def frame_paths(root: str | Path, sim: SequenceSimulator, frame: int) -> dict[str, Path]:
+    """The files that make frame ``frame`` complete (written in this order; labels last, so a
+    half-written frame is never a *labelled* frame for readers)."""
+    from denserradar.io.kradar import KRadarSequence
+    from denserradar.io.labels import label_file_name
+
+    seq_root = Path(root) / sim.sequence
+    view = KRadarSequence.__new__(KRadarSequence)  # path helpers only; the folder may not exist yet
+    view.root = seq_root
+    ri, li = sim.radar_index(frame), sim.lidar_index(frame)
+    return {"surface": seq_root / TRUTH_DIR / f"surface_{ri:05d}.npy",
+            "lidar": view.lidar_path(li),
+            "radar": view.tensor_path(ri),
+            "labels": seq_root / "info_label" / label_file_name(ri, li)}
+
+
+def frame_complete(root: str | Path, sim: SequenceSimulator, frame: int) -> bool:
+    return all(p.is_file() for p in frame_paths(root, sim, frame).values())
+
+
+def open_writer(root: str | Path, sim: SequenceSimulator):
+    """The K-Radar writer of ``sim``'s sequence; also writes the ego poses and time stamps."""
+    from denserradar.io.atomic import save_npz
+    from denserradar.io.kradar import KRadarWriter
+
+    cfg = sim.cfg
+    writer = KRadarWriter(root, sim.sequence, grid=sim.grid, calibration=sim.calibration,
+                          description=sim.description, mat_version="v5",
+                          tensor_dtype=np.dtype(cfg.tensor_dtype), lidar_binary=cfg.lidar_binary)
+    lidar_index, poses = sim.ego_poses()
+    save_npz(Path(root) / sim.sequence / TRUTH_DIR / EGO_POSES_FILE, compressed=False, lidar_index=lidar_index,
+             poses=poses)
+    times = [(sim.lidar_index(i), sim.frame_time(i)) for i in range(sim.num_frames)]
+    writer.write_time_info("os2-64", times)
+    writer.write_time_info("radar", [(sim.radar_index(i), t) for i, (_, t) in enumerate(times)])
+    return writer
+
+
+def write_frame(writer, root: str | Path, frame: SimFrame) -> None:
+    """Write one simulated frame (each file atomically; labels last)."""
+    from denserradar.io.atomic import save_npy
+
+    save_npy(Path(root) / frame.sequence / TRUTH_DIR / f"surface_{frame.radar_index:05d}.npy", frame.surface)
+    writer.write_lidar(frame.lidar)
+    writer.write_radar(frame.radar)
+    writer.write_labels(frame.labels)
+
+
+@dataclass
+class FrameResult:
+    sequence: str
+    frame: int
+    status: str  # "written", "skipped" (already complete) or "failed"
+    seconds: float = 0.0
+    error: str = ""
+
+
+_SIM_CACHE: dict = {}
+
+
+def _simulator(cfg_json: str, sequence_index: int) -> SequenceSimulator:
+    key = (cfg_json, sequence_index)
+    if key not in _SIM_CACHE:
+        _SIM_CACHE.clear()
+        _SIM_CACHE[key] = SequenceSimulator(SynthConfig.model_validate_json(cfg_json), sequence_index=sequence_index)
+    return _SIM_CACHE[key]
+
+
+def synthesize_frames(root: str | Path, cfg_json: str, sequence_index: int, frames: list[int], *,
+                      strict: bool = False, torch_threads: int | None = None) -> list[FrameResult]:
+    """Simulate and write ``frames`` of one sequence, skipping complete ones (a worker task)."""
+    if torch_threads is not None:
+        import torch
+
+        torch.set_num_threads(torch_threads)
+    sim = _simulator(cfg_json, sequence_index)
+    writer = None
+    results = []
+    for i in frames:
+        if frame_complete(root, sim, i):
+            results.append(FrameResult(sim.sequence, i, "skipped"))
+            continue
+        t0 = time.perf_counter()
+        try:
+            if writer is None:
+                from denserradar.io.kradar import KRadarWriter
+
+                writer = KRadarWriter(root, sim.sequence, grid=sim.grid, calibration=sim.calibration,
+                                      description=sim.description, mat_version="v5",
+                                      tensor_dtype=np.dtype(sim.cfg.tensor_dtype), lidar_binary=sim.cfg.lidar_binary)
+            write_frame(writer, root, sim.simulate_frame(i))
+            results.append(FrameResult(sim.sequence, i, "written", time.perf_counter() - t0))
+        except Exception as exc:  # a bad frame is reported, the batch goes on (unless strict)
+            if strict:
+                raise
+            results.append(FrameResult(sim.sequence, i, "failed", time.perf_counter() - t0, f"{type(exc).__name__}: {exc}"))
+    return results
+
+
+META_FILE = "meta.json"
+
+
+def prepare_dataset(out: str | Path, cfg: SynthConfig) -> list[SequenceSimulator]:
+    """Create ``out`` (axis files, ``meta.json`` with config + hash, each sequence's calibration,
+    description, ego poses and time stamps). Refuses an ``out`` made with a different config."""
+    from denserradar.config import config_hash
+    from denserradar.errors import ConfigError
+    from denserradar.io.atomic import write_json
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg_dict = cfg.model_dump(mode="json")
+    # The number of frames/sequences may grow on a rerun; everything else must match.
+    physics = {k: v for k, v in cfg_dict.items() if k not in ("sequences", "frames")}
+    h = config_hash(physics)
+    meta_path = out / META_FILE
+    if meta_path.is_file():
+        try:
+            old = json.loads(meta_path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"{meta_path}: unreadable ({exc})") from exc
+        if old.get("config_hash") != h:
+            raise ConfigError(f"{out} was simulated with another config (hash {old.get('config_hash')} ≠ {h}); "
+                              "use a new output folder")
+    sims = [SequenceSimulator(cfg, sequence_index=i) for i in range(cfg.sequences)]
+    sims[0].grid.save_mat(out) if not (out / "info_arr.mat").is_file() else None
+    for sim in sims:
+        open_writer(out, sim)
+    write_json(meta_path, {"generator": "denserradar synth", "config": cfg_dict, "config_hash": h,
+                           "grid": sims[0].grid.to_dict(),
+                           "sequences": {s.sequence: {"weather": s.weather_name, "frames": s.num_frames,
+                                                      "first_radar_index": s.radar_index(0),
+                                                      "calibration": {"frame_diff": s.calibration.frame_diff,
+                                                                      "dx": s.calibration.dx,
+                                                                      "dy": s.calibration.dy}}
+                                         for s in sims}})
+    return sims
+
+
+def synthesize_dataset(out: str | Path, *, sequences: int = 2, frames: int = 40, preset: str = "mini",
+                       seed: int = 0, weather: str = "normal", workers: int = 1, strict: bool = False,
+                       config: SynthConfig | None = None, progress=None) -> list[FrameResult]:
+    """Simulate a dataset in K-Radar's layout under ``out`` (resumable, deterministic).
+
+    Args:
+        out: dataset root (created); sequences go to ``out/1``, ``out/2``, …
+        sequences, frames, preset, seed, weather: override these fields of ``config``.
+        config: physics and scene parameters (default: :class:`SynthConfig` defaults).
+        workers: processes (frames of different sequences and chunks run in parallel).
+        strict: stop at the first failing frame instead of reporting it.
+        progress: optional callable ``progress(results_of_a_chunk)`` (the CLI's progress bar).
+
+    Returns:
+        One :class:`FrameResult` per frame (written / skipped / failed).
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    base = config or SynthConfig()
+    cfg = base.model_copy(update={"sequences": sequences, "frames": frames, "preset": preset, "seed": seed,
+                                  "weather": weather})
+    cfg = SynthConfig.model_validate(cfg.model_dump())  # re-validate the overrides
+    if weather != "mixed":
+        cfg.weather_for(weather)
+    prepare_dataset(out, cfg)
+    cfg_json = cfg.model_dump_json()
+    chunk = max(1, min(10, frames // max(1, workers) or 1))
+    tasks = [(s, list(range(f, min(frames, f + chunk)))) for s in range(sequences) for f in range(0, frames, chunk)]
+    results: list[FrameResult] = []
+    if workers == 1:
+        for s, fr in tasks:
+            res = synthesize_frames(out, cfg_json, s, fr, strict=strict)
+            results.extend(res)
+            if progress:
+                progress(res)
+        return results
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = [pool.submit(synthesize_frames, str(out), cfg_json, s, fr, strict=strict, torch_threads=1)
+                   for s, fr in tasks]
+        for fut in as_completed(futures):
+            res = fut.result()
+            results.extend(res)
+            if progress:
+                progress(res)
+    results.sort(key=lambda r: (int(r.sequence), r.frame))
+    return results
