@@ -357,3 +357,17 @@ def test_ten_field_and_empty_files_in_a_v10_folder_are_v10(tmp_path):
     labels = seq.all_labels()
     assert {lab.version for lab in labels.values()} == {"v1.0"}
     assert [list(labels[r].track_ids) for r in (5, 6, 7, 8)] == [[0], [0], [], [1]]
+
+
+def test_sequence_pickles_for_worker_processes(tmp_path):
+    import pickle
+
+    make_sequence(tmp_path)
+    (tmp_path / "1" / "info_label" / "00006_00004.txt").write_text("* idx(x)=00006_00004\n*, 1, 2\n")
+    seq = open_dataset(tmp_path)[0]
+    seq.all_labels()  # caches labels and a DataFormatError
+    clone = pickle.loads(pickle.dumps(seq))
+    assert clone.grid == seq.grid and clone.calibration == seq.calibration
+    assert list(clone.read_labels(5).track_ids) == [10, 20]
+    with pytest.raises(DataFormatError, match="00006_00004.txt"):
+        clone.read_labels(6)

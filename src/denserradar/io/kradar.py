@@ -177,6 +177,13 @@ class KRadarSequence:
         self._labels: dict[int, Labels] | None = None
         self.label_problems: dict[int, DenserRadarError] = {}
 
+    def __getstate__(self) -> dict:
+        # Sent to worker processes without the label cache: it is rebuilt lazily there, and the
+        # recorded exceptions need not survive pickling.
+        state = dict(self.__dict__)
+        state.update(_labels=None, label_problems={})
+        return state
+
     def __repr__(self) -> str:
         return f"KRadarSequence({self.name!r}, root={str(self.root)!r})"
 
