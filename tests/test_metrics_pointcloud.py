@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from denserradar.metrics.occupancy import CartesianGrid, occupancy_iou
-from denserradar.metrics.pointcloud import (band_index, chamfer_distance, coverage_levels, f_score,
-                                            match_points, range_band_scores, rpcd_rpca)
+from denserradar.metrics.pointcloud import (band_index, build_tree, chamfer_distance, coverage_levels, f_score,
+                                            match_points, max_score_within, range_band_scores, rpcd_rpca)
 
 
 # ---------------------------------------------------------------- naive references (O(N·M))
@@ -89,6 +89,26 @@ def test_matches_naive_reference(seed):
     got = rpcd_rpca(pred, gt, delta_density_m=dd, delta_accuracy_m=da)
     assert got == pytest.approx(naive_rpcd_rpca(pred, gt, dd, da), abs=0)
     assert chamfer_distance(pred, gt) == pytest.approx(naive_chamfer(pred, gt), rel=1e-12)
+
+
+def test_dense_balls_use_the_fallback_and_match_naive():
+    """Balls holding far more GT points than the k neighbours fetched per query."""
+    rng = np.random.default_rng(9)
+    gt = rng.uniform(0, 1, (3000, 3))  # ~340 GT points per 0.3 m ball
+    pred = rng.uniform(-0.5, 1.5, (80, 3))
+    assert rpcd_rpca(pred, gt) == pytest.approx(naive_rpcd_rpca(pred, gt, 0.3, 0.5), abs=0)
+
+
+def test_max_score_within_matches_naive():
+    rng = np.random.default_rng(4)
+    gt = rng.uniform(0, 2, (1500, 3))
+    pred = rng.uniform(0, 2, (300, 3))
+    score = rng.normal(size=300)
+    got = max_score_within(build_tree(gt), len(gt), pred, score, 0.3)
+    d = np.sqrt(((gt[:, None, :] - pred[None, :, :]) ** 2).sum(-1))  # (M, N)
+    ref = np.where(d <= 0.3, score[None, :], -np.inf).max(1)
+    assert np.array_equal(got, ref)
+    assert np.all(max_score_within(None, 0, pred, score, 0.3) == np.zeros(0))
 
 
 def test_spatially_sorted_queries_same_answer():

@@ -50,7 +50,7 @@ from denserradar.metrics.budget import mean_points_above, scale_budgets, thresho
 from denserradar.metrics.config import EvalConfig
 from denserradar.metrics.occupancy import CartesianGrid, occupancy_iou
 from denserradar.metrics.pointcloud import (band_index, band_label, build_tree, coverage_levels,
-                                            f_score_from, has_neighbour, nearest_distance)
+                                            f_score_from, nearest_distance)
 
 CACHE_VERSION = 1
 
@@ -332,8 +332,11 @@ def score_frame(gt_xyz: np.ndarray, pred_xyz: np.ndarray, pred_score: np.ndarray
     gt_band = band_index(gt_xyz, bands)
     pred_band = band_index(pred_xyz, bands)
     # accuracy of a candidate does not depend on the threshold: one query for the whole sweep
-    accurate = has_neighbour(pred_xyz, gt_tree, delta_accuracy_m, workers=workers)
-    levels = coverage_levels(gt_xyz, pred_xyz, pred_score, thr, delta_density_m=delta_density_m, workers=workers)
+    d_nn = nearest_distance(pred_xyz, gt_tree, max_distance_m=max(delta_accuracy_m, delta_density_m),
+                            workers=workers)
+    accurate = d_nn <= delta_accuracy_m
+    levels = coverage_levels(gt_xyz, pred_xyz, pred_score, thr, delta_density_m=delta_density_m,
+                             gt_tree=gt_tree, pred_nearest_m=d_nn, workers=workers)
     kept = pred_score[None, :] > thr[:, None]  # (T, N)
     out = {
         "n_gt": np.array(len(gt_xyz)),

@@ -1,0 +1,128 @@
+"""RPCD + RPCA speed: our kernel against the official per-point ``query_ball_point`` loop, side by
+side in one process, on the same points, measured in interleaved rounds (min over rounds) so that
+load from other jobs on a shared machine hits both alike.
+
+Scene: 1M GT points on surfaces (ground + walls + boxes, 0–100 m, sorted by range like voxel
+centres) and 50k predicted points (half near surfaces, half clutter).
+
+    python benchmarks/bench_metrics.py                 # loop baseline timed on a 5 % subsample, scaled
+    python benchmarks/bench_metrics.py --full-loop     # loop baseline on all points (slow: ~20 s a round)
+    python benchmarks/bench_metrics.py --n-gt 200000 --n-pred 20000 --rounds 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from denserradar.metrics.pointcloud import build_tree, coverage_levels, has_neighbour, match_points, rpcd_rpca
+
+
+def make_scene(n_gt: int, n_pred: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    n_ground, n_wall = n_gt // 2, n_gt // 4
+    ground = np.c_[rng.uniform(0, 100, n_ground), rng.uniform(-40, 40, n_ground), np.full(n_ground, -1.6)]
+    wall = np.c_[rng.uniform(0, 100, n_wall), np.where(rng.random(n_wall) < 0.5, -12.0, 12.0),
+                 rng.uniform(-1.6, 4.0, n_wall)]
+    n_box = n_gt - n_ground - n_wall
+    centres = rng.uniform([5, -10, -1.6], [90, 10, -1.6], (200, 3))
+    box = centres[rng.integers(0, 200, n_box)] + rng.uniform([-2, -1, 0], [2, 1, 1.5], (n_box, 3))
+    gt = np.concatenate([ground, wall, box])
+    gt = gt[np.argsort(np.linalg.norm(gt, axis=1))]  # range-sorted, like voxel centres
+    near = gt[rng.integers(0, len(gt), n_pred // 2)] + rng.normal(0, 0.3, (n_pred // 2, 3))
+    clutter = rng.uniform([0, -40, -2], [100, 40, 4], (n_pred - n_pred // 2, 3))
+    pred = np.concatenate([near, clutter])
+    return gt, pred[np.argsort(np.linalg.norm(pred, axis=1))]
+
+
+def official_loop(pred, gt, dd=0.3, da=0.5, *, gt_subset=None, pred_subset=None):
+    """The official approach: one ``query_ball_point`` call per point (trees built here).
+
+    With subsets, only those points are queried (timing of the per-point part on a sample);
+    returns ``(covered count, accurate count, seconds of tree builds, seconds of queries)``."""
+    t0 = time.perf_counter()
+    g_tree, l_tree = cKDTree(pred), cKDTree(gt)
+    t_build = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    accurate = sum(1 for p in (pred if pred_subset is None else pred_subset) if len(l_tree.query_ball_point(p, da)))
+    covered = sum(1 for g in (gt if gt_subset is None else gt_subset) if len(g_tree.query_ball_point(g, dd)))
+    return covered, accurate, t_build, time.perf_counter() - t0
+
+
+def timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t0, out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n-gt", type=int, default=1_000_000)
+    ap.add_argument("--n-pred", type=int, default=50_000)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--full-loop", action="store_true", help="time the per-point loop on all points")
+    ap.add_argument("--loop-fraction", type=float, default=0.05, help="subsample for the loop (scaled up)")
+    args = ap.parse_args()
+
+    gt, pred = make_scene(args.n_gt, args.n_pred)
+    print(f"scene: {len(gt)} GT points, {len(pred)} predicted points (range-sorted)")
+    rng = np.random.default_rng(1)
+    gs = None if args.full_loop else gt[rng.random(len(gt)) < args.loop_fraction]
+    ps = None if args.full_loop else pred[rng.random(len(pred)) < args.loop_fraction]
+    score = np.random.default_rng(2).random(len(pred))
+    thr = np.quantile(score, np.linspace(0, 0.95, 12))
+
+    times: dict[str, list[float]] = {}
+    ref = None
+    for _ in range(args.rounds):
+        t, (rpcd, rpca) = timed(lambda: rpcd_rpca(pred, gt))
+        times.setdefault("total", []).append(t)
+        t, gt_tree = timed(lambda: build_tree(gt))
+        times.setdefault("build", []).append(t)
+        t, m = timed(lambda: match_points(pred, gt, gt_tree=gt_tree))
+        times.setdefault("prebuilt", []).append(t)
+        assert (m.rpcd, m.rpca) == (rpcd, rpca)
+        t, (cov, acc) = timed(lambda: (has_neighbour(gt, build_tree(pred), 0.3), has_neighbour(pred, gt_tree, 0.5)))
+        times.setdefault("gt_side", []).append(t)
+        assert (cov.mean(), acc.mean()) == (rpcd, rpca), "GT-side queries disagree"
+        t, lens = timed(lambda: (cKDTree(pred).query_ball_point(gt, 0.3, return_length=True, workers=-1),
+                                 cKDTree(gt).query_ball_point(pred, 0.5, return_length=True, workers=-1)))
+        times.setdefault("vectorised", []).append(t)
+        assert ((lens[0] > 0).mean(), (lens[1] > 0).mean()) == (rpcd, rpca)
+        n_cov, n_acc, t_b, t_q = official_loop(pred, gt, gt_subset=gs, pred_subset=ps)
+        if args.full_loop:
+            assert (n_cov / len(gt), n_acc / len(pred)) == (rpcd, rpca), "official loop disagrees"
+            times.setdefault("loop", []).append(t_b + t_q)
+        else:  # both sets sampled with the same fraction: scale the per-point part up
+            scale = (len(gt) + len(pred)) / (len(gs) + len(ps))
+            times.setdefault("loop", []).append(t_b + t_q * scale)
+        t, levels = timed(lambda: coverage_levels(gt, pred, score, thr, gt_tree=gt_tree))
+        times.setdefault("sweep", []).append(t)
+        if ref is None:
+            t, ref = timed(lambda: [int(has_neighbour(gt, build_tree(pred[score > s]), 0.3).sum()) for s in thr])
+            times["sweep_naive"] = [t]
+        assert [int((levels > i).sum()) for i in range(len(thr))] == ref
+
+    best = {k: min(v) for k, v in times.items()}
+    loop = best["loop"]
+    print(f"RPCD = {rpcd:.4f}, RPCA = {rpca:.4f} (identical across all methods below)")
+    print(f"{'RPCD + RPCA, min over ' + str(args.rounds) + ' interleaved rounds':60s} {'time (s)':>9s} {'vs loop':>8s}")
+    rows = [("ours: rpcd_rpca (builds the 1M GT tree itself)", best["total"]),
+            ("ours: match_points, GT tree prebuilt (as evaluate does)", best["prebuilt"]),
+            ("  the 1M GT tree build alone", best["build"]),
+            ("k=1 bounded queries of the M GT points (+ pred tree)", best["gt_side"]),
+            ("vectorised query_ball_point(return_length=True) + trees", best["vectorised"]),
+            ("official per-point query_ball_point loop + trees", loop)]
+    for name, t in rows:
+        print(f"{name:60s} {t:9.3f} {loop / t:7.1f}x")
+    print("loop baseline: " + ("all points" if args.full_loop else
+                               f"per-point part timed on a {100 * args.loop_fraction:g} % sample and scaled"))
+    print(f"12-threshold RPCD sweep: coverage_levels {best['sweep']:.3f} s vs one GT-side query per threshold "
+          f"{best['sweep_naive']:.3f} s ({best['sweep_naive'] / best['sweep']:.1f}x)")
+
+
+if __name__ == "__main__":
+    main()
