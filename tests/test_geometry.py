@@ -100,3 +100,23 @@ def test_se3_inverse_and_calibration():
 def test_non_uniform_axis_rejected():
     with pytest.raises(ValueError, match="uniformly"):
         RadarGrid([0, 1, 3], [0], [0], [0])
+
+
+def test_errors_pickle_round_trip():
+    import pickle
+
+    from denserradar.errors import DataFormatError, MissingDataError
+
+    e = pickle.loads(pickle.dumps(DataFormatError("/x/a.mat", "truncated")))
+    assert str(e) == "/x/a.mat: truncated" and e.problem == "truncated"
+    m = pickle.loads(pickle.dumps(MissingDataError("/x/b.pcd")))
+    assert str(m) == "/x/b.pcd: not found"
+
+
+def test_cli_usage_error_is_one_clean_message():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "denserradar", "config", "show", "--bogus"], capture_output=True,
+                       text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "bogus" in r.stderr

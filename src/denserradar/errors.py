@@ -21,6 +21,9 @@ class DataFormatError(DenserRadarError):
         self.problem = problem
         super().__init__(f"{path}: {problem}" if path is not None else problem)
 
+    def __reduce__(self):  # picklable, so errors raised in worker processes reach the parent intact
+        return (type(self), (self.path, self.problem))
+
 
 class MissingDataError(DenserRadarError):
     """A file or folder that the dataset layout requires is absent."""
@@ -29,6 +32,9 @@ class MissingDataError(DenserRadarError):
         self.path = Path(path)
         self.problem = problem
         super().__init__(f"{path}: {problem}")
+
+    def __reduce__(self):
+        return (type(self), (self.path, self.problem))
 
 
 class ConfigError(DenserRadarError):
