@@ -1,11 +1,17 @@
-"""RPD-Net step costs on the mini grid, side by side in one process.
+"""RPD-Net on CPU, side by side in one process: step costs, and what the GAN does to learning.
 
-Baseline: one generator step on the focal loss only (``--no-gan``). Compared: one adversarial step
-(``critic_steps`` critic updates + one generator update) with each adversarial objective, and one
-inference forward pass. Ratios are against the baseline measured in the same run.
+Speed (default): baseline = one generator step on the focal loss only (``--no-gan``); compared: one
+adversarial step (``critic_steps`` critic updates + one generator update) with each adversarial
+objective, and one inference forward pass. Ratios are against the baseline measured in the same run.
+
+Quality (``--quality``): the same generator trained for ``--steps`` steps through :class:`RPDNetTask`
+without the GAN (baseline) and with several GAN settings, on the synthetic frames of the training tests
+(exponential noise + planted 30 dB objects, 32×8×16 native grid, single-cell GT); scored on held-out
+frames by precision@K (K = number of GT cells) and hits/false alarms at probability 0.5.
 
     python benchmarks/bench_rpdnet.py                       # mini grid 128×16×48, batch 2, 1 thread
     python benchmarks/bench_rpdnet.py --threads 2 --batch 4 --shape 128 16 48 --repeats 5
+    python benchmarks/bench_rpdnet.py --quality --steps 80
 """
 
 from __future__ import annotations
@@ -46,6 +52,63 @@ def timed_interleaved(fns: dict, repeats: int) -> dict[str, float]:
     return {name: statistics.median(t) for name, t in times.items()}
 
 
+def quality(steps: int) -> None:
+    import sys
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from test_train_helpers import gt_arrays, make_frame, tiny_grid
+
+    from denserradar.models.registry import build_task
+    from denserradar.train.config import TrainConfig
+
+    grid = tiny_grid(n_range=32, n_elevation=8, n_azimuth=16, n_doppler=4)
+    rng = np.random.default_rng(0)
+
+    def frame():
+        power, cells, _ = make_frame(grid, rng, objects=6)
+        occ, _ = gt_arrays(grid, cells, 1)
+        target = np.zeros(grid.spatial_shape, np.float32)
+        target[occ[:, 0], occ[:, 1], occ[:, 2]] = 1
+        return 10 * np.log10(power.max(0)), target
+
+    def batch(frames):
+        return {"log_power_max": torch.tensor(np.stack([f[0] for f in frames])),
+                "target": torch.tensor(np.stack([f[1] for f in frames])), "mask": None}
+
+    train, val = [frame() for _ in range(32)], [frame() for _ in range(16)]
+    vb = batch(val)
+    gt = vb["target"].bool()
+    k = int(gt.sum())
+    settings = {"no GAN (baseline)": {"use_gan": False},
+                "GAN paired_abs w=0.1 (default)": {"use_gan": True},
+                "GAN wgan w=0.1": {"use_gan": True, "adversarial_loss": "wgan"},
+                "GAN paired_abs w=1 (RPD-Net's weight)": {"use_gan": True, "adversarial_weight": 1.0},
+                "GAN wgan w=1": {"use_gan": True, "adversarial_loss": "wgan", "adversarial_weight": 1.0}}
+    print(f"grid {grid.spatial_shape}, {len(train)} train / {len(val)} val frames, {k} GT cells in val, "
+          f"{steps} steps of batch 4")
+    print(f"{'setting':40s} {'prec@K':>7s} {'hits@0.5':>9s} {'false@0.5':>9s} {'val focal':>9s} {'s':>5s}")
+    for name, cfg in settings.items():
+        torch.manual_seed(0)
+        task = build_task("rpdnet", SimpleNamespace(rpdnet=cfg), TrainConfig(), doppler_bins=4)
+        task.configure()
+        task.setup()
+        t0 = time.perf_counter()
+        for step in range(steps):
+            idx = np.random.default_rng(step).choice(len(train), 4, replace=False)
+            task.train_mode()
+            task.training_step(batch([train[i] for i in idx]), step)
+        task.eval_mode()
+        prob = task.predict(vb)
+        precision = gt.flatten()[prob.flatten().topk(k).indices].float().mean().item()
+        hits, false = int(((prob > 0.5) & gt).sum()), int(((prob > 0.5) & ~gt).sum())
+        focal = task.validation_step(vb)["focal"]
+        print(f"{name:40s} {precision:7.3f} {hits:5d}/{k:<3d} {false:9d} {focal:9.5f} {time.perf_counter() - t0:5.0f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--shape", type=int, nargs=3, default=(128, 16, 48), metavar=("R", "E", "A"))
@@ -54,9 +117,14 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--base-width", type=int, default=8)
     ap.add_argument("--critic-steps", type=int, default=5)
+    ap.add_argument("--quality", action="store_true", help="train GAN on/off on synthetic frames and score them")
+    ap.add_argument("--steps", type=int, default=80, help="training steps of --quality")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
+    if args.quality:
+        quality(args.steps)
+        return
 
     log_power, target = scene(tuple(args.shape), args.batch)
     net_input, radar_map = prepare_input(log_power)

@@ -189,8 +189,8 @@ def test_adversarial_distance_properties():
     d_w = adversarial_distance(score_critic, real, fake, kind="wgan").item()
     swapped_w = adversarial_distance(score_critic, fake, real, kind="wgan").item()
     assert swapped_w == pytest.approx(-d_w, rel=1e-5, abs=1e-12)
-    # reference for paired_abs: element-wise loop over the feature maps
-    fr, ff = feature_critic(real).detach(), feature_critic(fake).detach()
+    # reference for paired_abs: element-wise loop over the feature maps of one joint pass (shared BN stats)
+    fr, ff = feature_critic(torch.cat([real, fake])).detach().chunk(2)
     ref = sum(abs(a - b) for a, b in zip(fr.ravel().tolist(), ff.ravel().tolist())) / fr.numel()
     assert d_abs.item() == pytest.approx(ref, rel=1e-5)
     with pytest.raises(ValueError, match="paired"):
@@ -199,6 +199,12 @@ def test_adversarial_distance_properties():
         adversarial_distance(feature_critic, real, fake, kind="hinge")
     with pytest.raises(ValueError, match="score_head=True"):
         adversarial_distance(feature_critic, real, fake, kind="wgan")  # mismatched critic
+    # an all-empty fake batch still gives a finite, bounded distance and gradient (shared BN statistics)
+    empty = torch.zeros_like(fake, requires_grad=True)
+    d_empty = adversarial_distance(feature_critic, real, empty)
+    d_empty.backward()
+    assert math.isfinite(d_empty.item()) and torch.isfinite(empty.grad).all()
+    assert empty.grad.abs().max() < 1.0
 
 
 # ------------------------------------------------------------------ networks

@@ -37,10 +37,11 @@ Adaptations (each also noted where it is implemented):
    ``d = mean |F(map·gt) - F(map·fake)|``; the critic maximises ``d``, the generator minimises it (a
    conditional, feature-matching flavour of WGAN). ``"wgan"`` is the textbook objective on a
    per-sample score (a 1×1×1 convolution to one channel averaged over space),
-   ``d = mean C(map·gt) - mean C(map·fake)``. Measured: with every critic parameter clipped to ±0.01
-   (batch-norm ones included, as in WGAN and RPD-Net) and batch-norm normalising the real and fake
-   batches separately, the ``"wgan"`` score difference is ~1e-7 and its gradient ~1000× weaker than
-   ``"paired_abs"``'s; hence the default.
+   ``d = mean C(map·gt) - mean C(map·fake)``. Real and fake go through the critic in *one* batch
+   (RPD-Net makes two calls), so batch-norm statistics are shared: measured, separate calls made the
+   ``"wgan"`` score difference ~1e-7 (each batch normalised away its own mean), and an all-empty fake
+   batch — the usual state early in training — gets a zero-variance batch of its own whose
+   normalisation gradient is ~1/sqrt(eps).
 6. **Binarisation threshold** — the original thresholds the *logits* at 0.5; we threshold the
    *probability* at ``binarise_threshold`` (default 0.5 = logit 0), the meaning the description gives.
 7. **Clipping after each critic step** — the original clamps before each critic step (so weights are
@@ -53,7 +54,13 @@ Adaptations (each also noted where it is implemented):
    initialisation the focal-loss paper recommends for sparse targets (RPD-Net starts at 0, i.e. p = 0.5).
    With ~1 % occupied cells this avoids a long first phase spent only pushing the background down,
    which matters for the short CPU trainings of the demo.
-10. **Supervision** — single-frame LiDAR GT (``denserradar gt ... --window 0 --factor 1``) on the
+10. **Adversarial weight** — RPD-Net adds the adversarial term with weight 1. On the synthetic
+   benchmark (``benchmarks/rpdnet.md``: 32×8×16 grid, 80 steps) weight 1 swamped the focal loss
+   (the straight-through gradient reaches *every* cell in proportion to its power, the focal gradient
+   of easy background cells is tiny): targets were never ranked above background (precision@K 0.00
+   vs 0.87 without the GAN). Weight 0.1 trains (precision@K 0.92), so it is the default;
+   ``adversarial_weight: 1.0`` restores the original.
+11. **Supervision** — single-frame LiDAR GT (``denserradar gt ... --window 0 --factor 1``) on the
    native grid; voxels the GT marks as unobserved may be left out of the focal loss (``valid`` mask).
 
 Shapes: ``B`` batch, ``R, E, A`` range, elevation, azimuth cells of the native grid.
@@ -368,7 +375,9 @@ def adversarial_distance(critic: nn.Module, real: torch.Tensor, fake: torch.Tens
         raise ValueError(f"adversarial loss must be one of {ADVERSARIAL_LOSSES}, got {kind!r}")
     if real.shape != fake.shape:
         raise ValueError(f"real {tuple(real.shape)} and fake {tuple(fake.shape)} must be paired (same shape)")
-    out_real, out_fake = critic(real), critic(fake)
+    # one critic pass over real and fake together (adaptation 5): batch-norm statistics are shared, so an
+    # all-empty fake batch (common early in training) cannot give a zero-variance batch of its own
+    out_real, out_fake = critic(torch.cat([real, fake], dim=0)).chunk(2, dim=0)
     want_ndim = 5 if kind == "paired_abs" else 1
     if out_real.ndim != want_ndim:
         raise ValueError(f"adversarial loss {kind!r} needs a critic with score_head={kind == 'wgan'} "
@@ -432,7 +441,7 @@ def focal_step(generator: nn.Module, optimizer: torch.optim.Optimizer, net_input
 def gan_step(generator: nn.Module, critic: nn.Module, generator_optimizer: torch.optim.Optimizer,
              critic_optimizer: torch.optim.Optimizer, net_input: torch.Tensor, radar_map: torch.Tensor,
              target: torch.Tensor, *, valid: torch.Tensor | None = None, critic_steps: int = 5,
-             weight_clip: float = 0.01, adversarial_weight: float = 1.0, binarise_threshold: float = 0.5,
+             weight_clip: float = 0.01, adversarial_weight: float = 0.1, binarise_threshold: float = 0.5,
              adversarial_loss: str = "paired_abs", alpha: float = 1.0, gamma: float = 2.0,
              grad_clip_norm: float | None = None, autocast=contextlib.nullcontext) -> GANStepResult:
     """One RPD-Net adversarial step: ``critic_steps`` critic updates, then one generator update.
@@ -510,7 +519,7 @@ class RPDNetConfig(StrictModel):
     adversarial_loss: Literal["paired_abs", "wgan"] = "paired_abs"  # see adaptation 5
     critic_steps: int = 5  # critic updates per generator update (RPD-Net's d_iter)
     weight_clip: float = 0.01  # critic parameters clamped to ±weight_clip
-    adversarial_weight: float = 1.0  # weight of the adversarial term in the generator loss
+    adversarial_weight: float = 0.1  # weight of the adversarial term (RPD-Net: 1; adaptation 10)
     binarise_threshold: float = 0.5  # probability threshold of the straight-through binariser
     lr: float | None = 5e-4  # both networks; None = the train section's lr
     focal_alpha: float = 1.0
