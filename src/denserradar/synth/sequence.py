@@ -77,9 +77,12 @@ class SequenceSimulator:
         cfg: simulator configuration (preset, physics).
         sequence_index: 0-based index; the sequence folder is ``str(sequence_index + 1)``.
         weather: condition for this sequence (default: ``cfg.weather``; ``"mixed"`` draws one).
+        scene: a hand-made world instead of a generated one (tests, notebooks).
+        calibration: instead of the drawn one.
     """
 
-    def __init__(self, cfg: SynthConfig, *, sequence_index: int = 0, weather: str | None = None):
+    def __init__(self, cfg: SynthConfig, *, sequence_index: int = 0, weather: str | None = None,
+                 scene: Scene | None = None, calibration: Calibration | None = None):
         if sequence_index < 0:
             raise ValueError(f"sequence_index must be >= 0, got {sequence_index}")
         self.cfg = cfg
@@ -95,11 +98,14 @@ class SequenceSimulator:
         self.columns = cfg.lidar.columns_mini if cfg.preset == "mini" else cfg.lidar.columns_kradar
         self.num_frames = cfg.frames
         duration = cfg.frames / cfg.scene.frame_rate_hz
-        self.scene: Scene = generate_scene(rng, cfg.scene, duration_s=duration)
+        generated = generate_scene(rng, cfg.scene, duration_s=duration)
+        self.scene: Scene = scene if scene is not None else generated
         # Calibration like K-Radar's: radar ~2.5 m ahead of and 0.7 m below the LiDAR, a small dy.
         self.calibration = Calibration(frame_diff=int(rng.choice([-1, 2, 3, 5, 6])),
                                        dx=round(float(-2.5 + rng.uniform(-0.15, 0.15)), 3),
                                        dy=round(float(rng.uniform(0.1, 0.4)), 3), z_offset=0.7)
+        if calibration is not None:
+            self.calibration = calibration
         self.first_lidar_index = 1 + max(0, -self.calibration.frame_diff)
         rc = cfg.radar
         self.response = ArrayResponse.build(
