@@ -58,44 +58,57 @@ def _apply_plane(ranks_t, h, hb, shift, iz, iy, px, old, new, mz, my, gz, gy):
 
 @numba.njit(cache=True)
 def _two_from_top(h, hb, shift, n_ranks, k1, k2):
-    """Ranks of the k1-th and k2-th largest counted elements (0-based, k1 <= k2)."""
-    cum = 0
+    """Ranks of the k1-th and k2-th largest counted elements (0-based, k1 <= k2): coarse bins are
+    skipped whole, fine bins scanned only inside the bin that holds the wanted element."""
+    out1 = -1
+    cum = 0  # elements with rank above the current bin / position
     b = hb.size - 1
-    while b > 0 and cum + hb[b] <= k1:
-        cum += hb[b]
+    while True:
+        k = k1 if out1 < 0 else k2
+        while b > 0 and cum + hb[b] <= k:  # skip whole bins
+            cum += hb[b]
+            b -= 1
+        r = min(n_ranks - 1, ((b + 1) << shift) - 1)
+        stop = b << shift
+        while r >= stop:
+            c = h[r]
+            if out1 < 0 and cum + c > k1:
+                out1 = r
+            if cum + c > k2:
+                return out1, r
+            cum += c
+            r -= 1
+        if b == 0:
+            return max(out1, 0), 0
         b -= 1
-    r = min(n_ranks - 1, ((b + 1) << shift) - 1)
-    r1 = -1
-    while r >= 0:
-        cum += h[r]
-        if r1 < 0 and cum > k1:
-            r1 = r
-        if cum > k2:
-            return r1, r
-        r -= 1
-    return max(r1, 0), 0
 
 
 @numba.njit(cache=True)
 def _two_from_bottom(h, hb, shift, n_ranks, k1, k2):
     """Ranks of the k1-th and k2-th smallest counted elements (0-based, k1 <= k2)."""
+    out1 = -1
     cum = 0
     b = 0
     nb = hb.size
-    while b < nb - 1 and cum + hb[b] <= k1:
-        cum += hb[b]
+    while True:
+        k = k1 if out1 < 0 else k2
+        while b < nb - 1 and cum + hb[b] <= k:
+            cum += hb[b]
+            b += 1
+        r = b << shift
+        stop = min(n_ranks, (b + 1) << shift)
+        while r < stop:
+            c = h[r]
+            if out1 < 0 and cum + c > k1:
+                out1 = r
+            if cum + c > k2:
+                return out1, r
+            cum += c
+            r += 1
+        if b == nb - 1:
+            last = n_ranks - 1
+            return (out1 if out1 >= 0 else last), last
         b += 1
-    r = b << shift
-    r1 = -1
-    while r < n_ranks:
-        cum += h[r]
-        if r1 < 0 and cum > k1:
-            r1 = r
-        if cum > k2:
-            return r1, r
-        r += 1
-    last = n_ranks - 1
-    return (r1 if r1 >= 0 else last), last
 
 
 @numba.njit(cache=True, parallel=True)

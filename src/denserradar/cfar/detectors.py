@@ -90,6 +90,8 @@ def num_training_cells(guard_cells: Sequence[int], train_cells: Sequence[int]) -
 
 
 def _window(power: np.ndarray, guard_cells, train_cells):
+    if guard_cells is None or train_cells is None:
+        raise ValueError("give guard_cells and train_cells (or a footprint)")
     guard = _cells(guard_cells, power.ndim, "guard_cells")
     train = _cells(train_cells, power.ndim, "train_cells")
     n = num_training_cells(guard, train)
@@ -189,7 +191,7 @@ def _skip_borders(threshold: np.ndarray, margins) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------- CA / GO / SO
-def ca_cfar(power, *, guard_cells, train_cells, pfa: float | None = None, alpha: float | None = None,
+def ca_cfar(power, *, guard_cells=None, train_cells=None, pfa: float | None = None, alpha: float | None = None,
             footprint: np.ndarray | None = None, mode: str = "mirror", cval: float = 0.0) -> np.ndarray:
     """Cell-averaging CFAR threshold ``α · mean(training cells)``.
 
