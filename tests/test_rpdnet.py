@@ -324,8 +324,8 @@ def test_gan_on_and_off_both_train(use_gan, adversarial_loss):
     for _ in range(10):
         if use_gan:
             r = gan_step(gen, critic, g_opt, c_opt, net_input, radar_map, target, valid=valid, critic_steps=2,
-                         adversarial_loss=adversarial_loss, grad_clip_norm=1.0)
-            assert r.loss == pytest.approx(r.focal + r.adversarial, rel=1e-5, abs=1e-9)
+                         adversarial_loss=adversarial_loss, grad_clip_norm=1.0, adversarial_weight=0.5)
+            assert r.loss == pytest.approx(r.focal + 0.5 * r.adversarial, rel=1e-5, abs=1e-9)
             assert math.isfinite(r.grad_norm)
         else:
             r = focal_step(gen, g_opt, net_input, target, valid=valid)
