@@ -56,11 +56,15 @@ def curve_figure(curves: Mapping[str, tuple[Sequence[float], Sequence[float]]], 
         x, y = np.asarray(rpcd, float), np.asarray(rpca, float)
         ok = ~(np.isnan(x) | np.isnan(y))  # points stay in the given (threshold) order
         ax.plot(x[ok], y[ok], "-", color=color, lw=1.8, label=name)
+        # operating points that coincide (budgets beyond the candidates: all points kept) share one label
+        grouped: dict[tuple[float, float], list[str]] = {}
         for label, (px, py) in (markers or {}).get(name, {}).items():
-            if math.isnan(px) or math.isnan(py):
-                continue
+            if not (math.isnan(px) or math.isnan(py)):
+                grouped.setdefault((round(px, 6), round(py, 6)), []).append(label)
+        for (px, py), labels in grouped.items():
             ax.plot(px, py, "o", color=color, ms=6, mec="black", mew=0.6)
-            ax.annotate(label, (px, py), textcoords="offset points", xytext=(4, 4), fontsize=8, color=color)
+            ax.annotate("/".join(labels), (px, py), textcoords="offset points", xytext=(4, 4), fontsize=8,
+                        color=color)
     ax.set_xlabel("RPCD (density, δd)")
     ax.set_ylabel("RPCA (accuracy, δa)")
     ax.set_xlim(left=0)
