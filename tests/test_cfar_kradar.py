@@ -1,0 +1,223 @@
+"""K-Radar-faithful cube CFAR: identical detections to the devkit's algorithm (naive reference written
+from its description), offsets, column order, cube geometry and the cube builder."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from denserradar.cfar.kradar import (POINT_COLUMNS, CubeCFARParams, CubeResampler, build_cube, cube_cfar_points,
+                                     devkit_normalize)
+from denserradar.geometry.cube import KRADAR_CUBE_ROI, CubeGrid
+from denserradar.geometry.grid import RadarGrid
+
+
+# ------------------------------------------------------------------ the devkit's algorithm, naively
+def devkit_normalise_ref(cube):
+    invalid = np.where(cube == -1.0)
+    norm = cube.astype(np.float64).copy()
+    norm[invalid] = 0
+    norm = norm / 1e13
+    norm[invalid] = np.mean(norm)
+    return norm
+
+
+def devkit_points(idx, cube, min_values, offset):
+    z_min, y_min, x_min = min_values
+    z, y, x = idx
+    pts = np.stack([x_min + x * 0.4 + offset, y_min + y * 0.4 + offset, z_min + z * 0.4 + offset, cube[idx]], 1)
+    return pts[pts[:, 3] != -1.0]
+
+
+def devkit_ca_ref(cube, guard, train, pfa, min_values):
+    norm = devkit_normalise_ref(cube)
+    (gz, gy, gx), (tz, ty, tx) = guard, train
+    mask = np.ones((2 * (gz + tz) + 1, 2 * (gy + ty) + 1, 2 * (gx + tx) + 1))
+    mask[tz:tz + 2 * gz + 1, ty:ty + 2 * gy + 1, tx:tx + 2 * gx + 1] = 0
+    n = np.count_nonzero(mask)
+    alpha = n * (pfa ** (-1 / n) - 1)
+    conv = alpha * ndimage.convolve(norm, mask / n, mode="mirror")  # the devkit's direct convolution
+    return devkit_points(np.where(norm > conv), cube, min_values, -0.2)
+
+
+def devkit_os_ref(cube, guard, train, rate, min_values):
+    norm = devkit_normalise_ref(cube)
+    (gz, gy, gx), (tz, ty, tx) = guard, train
+    mz, my, mx = gz + tz, gy + ty, gx + tx
+    out = np.zeros(cube.shape)
+    nz, ny, nx = cube.shape
+    for iz in range(mz, nz - mz):
+        for iy in range(my, ny - my):
+            for ix in range(mx, nx - mx):
+                win = norm[iz - mz:iz + mz + 1, iy - my:iy + my + 1, ix - mx:ix + mx + 1].copy()
+                win[tz:tz + 2 * gz + 1, ty:ty + 2 * gy + 1, tx:tx + 2 * gx + 1] = -1
+                thr = np.quantile(win[np.where(win != -1.0)], 1 - rate)
+                out[iz, iy, ix] = 1 if norm[iz, iy, ix] > thr else 0
+    return devkit_points(np.where(out == 1), cube, min_values, +0.2)
+
+
+def small_grid(shape, z0=-2.0, y0=-4.0, x0=0.0):
+    z = z0 + 0.4 * np.arange(shape[0])
+    return CubeGrid(z, y0 + 0.4 * np.arange(shape[1]), x0 + 0.4 * np.arange(shape[2]), z + 0.4)
+
+
+def random_cube(shape, seed, invalid_fraction=0.05):
+    rng = np.random.default_rng(seed)
+    cube = (rng.exponential(size=shape) * 1e13).astype(np.float32)
+    cube[rng.random(shape) < invalid_fraction] = -1.0
+    return cube
+
+
+# ------------------------------------------------------------------ identical detections
+@pytest.mark.parametrize("guard, train, shape", [((1, 1, 2), (1, 2, 3), (8, 12, 20)),
+                                                  ((1, 2, 4), (4, 8, 16), (12, 23, 44))])
+def test_ca_identical_to_devkit(guard, train, shape):
+    cube = random_cube(shape, 0)
+    grid = small_grid(shape)
+    params = CubeCFARParams(guard_cells=guard, train_cells=train, pfa=0.001)
+    ours = cube_cfar_points(cube, grid, method="ca", params=params)
+    ref = devkit_ca_ref(cube, guard, train, 0.001, grid.min_m)
+    assert ours.shape == (len(ref), 6) and len(ref) > 0
+    np.testing.assert_allclose(ours[:, :4], ref.astype(np.float32), rtol=1e-6, atol=1e-5)
+
+
+@pytest.mark.parametrize("guard, train, shape", [((1, 1, 2), (1, 2, 3), (7, 10, 16)),
+                                                  ((1, 2, 4), (4, 8, 16), (12, 23, 44))])
+def test_os_identical_to_devkit(guard, train, shape):
+    cube = random_cube(shape, 1)
+    cube[tuple(s // 2 for s in shape)] = 5e15  # a sure detection inside the tested region
+    grid = small_grid(shape)
+    params = CubeCFARParams(guard_cells=guard, train_cells=train, os_rate=0.02)
+    ours = cube_cfar_points(cube, grid, method="os", params=params)
+    ref = devkit_os_ref(cube, guard, train, 0.02, grid.min_m)
+    assert ours.shape == (len(ref), 6) and len(ref) > 0
+    np.testing.assert_allclose(ours[:, :4], ref.astype(np.float32), rtol=1e-6, atol=1e-5)
+
+
+def test_normalisation_matches_devkit():
+    cube = random_cube((4, 5, 6), 2, invalid_fraction=0.3)
+    np.testing.assert_array_equal(devkit_normalize(cube), devkit_normalise_ref(cube))
+
+
+# ------------------------------------------------------------------ a target, offsets, columns
+@pytest.mark.parametrize("method, offset", [("ca", -0.2), ("os", +0.2)])
+def test_point_target_position_and_columns(method, offset):
+    shape = (12, 23, 44)
+    rng = np.random.default_rng(3)
+    cube = (rng.exponential(size=shape) * 1e13).astype(np.float32)
+    target = (6, 11, 22)
+    cube[target] = 1e16
+    grid = small_grid(shape, z0=-2.0, y0=-40.0, x0=0.0)
+    pts = cube_cfar_points(cube, grid, method=method)
+    assert POINT_COLUMNS == ("x", "y", "z", "power", "doppler", "score")
+    hit = pts[np.argmax(pts[:, 3])]
+    assert hit[0] == pytest.approx(0.0 + 22 * 0.4 + offset, abs=1e-5)  # x
+    assert hit[1] == pytest.approx(-40.0 + 11 * 0.4 + offset, abs=1e-5)  # y
+    assert hit[2] == pytest.approx(-2.0 + 6 * 0.4 + offset, abs=1e-5)  # z
+    assert hit[3] == pytest.approx(1e16, rel=1e-6)  # unnormalised power
+    assert np.isnan(hit[4])  # no Doppler cube given
+    assert hit[5] > 1 and np.all(pts[:, 5] > 1)  # score = power / threshold
+    physical = cube_cfar_points(cube, grid, method=method, params=CubeCFARParams(offsets="physical"))
+    hit = physical[np.argmax(physical[:, 3])]
+    np.testing.assert_allclose(hit[:3], [22 * 0.4, -40 + 11 * 0.4, -2 + 6 * 0.4 + 0.4], atol=1e-5)
+
+
+def test_min_score_candidates_are_a_superset():
+    cube = random_cube((8, 12, 20), 4)
+    grid = small_grid(cube.shape)
+    params = CubeCFARParams(guard_cells=(1, 1, 2), train_cells=(1, 2, 3))
+    det = cube_cfar_points(cube, grid, method="ca", params=params)
+    cand = cube_cfar_points(cube, grid, method="ca", params=params, min_score=0.5)
+    assert len(cand) > len(det)
+    assert np.count_nonzero(cand[:, 5] > 1.0) == len(det)
+    dop = np.full(cube.shape, 0.25)
+    with_dop = cube_cfar_points(cube, grid, method="ca", params=params, doppler_cube=dop)
+    assert np.all(with_dop[:, 4] == np.float32(0.25))
+
+
+def test_bad_arguments():
+    grid = small_grid((8, 12, 20))
+    with pytest.raises(ValueError, match="does not match"):
+        cube_cfar_points(np.ones((8, 12, 21)), grid, method="ca")
+    with pytest.raises(ValueError, match="method"):
+        cube_cfar_points(np.ones((8, 12, 20)), grid, method="go")
+    with pytest.raises(ValueError, match="min_score"):
+        cube_cfar_points(np.ones((8, 12, 20)), grid, method="ca", min_score=0)
+    with pytest.raises(ValueError, match="offsets"):
+        CubeCFARParams(offsets="centre")
+
+
+# ------------------------------------------------------------------ cube geometry
+def test_kradar_cube_geometry():
+    full = CubeGrid.kradar()
+    assert full.shape == (150, 400, 250)
+    sl = full.roi_slices(**KRADAR_CUBE_ROI)
+    assert sl == (slice(70, 90), slice(100, 300), slice(0, 248))
+    roi = CubeGrid.kradar_roi()
+    assert roi.shape == (20, 200, 248)
+    assert roi.min_m == pytest.approx((-2.0, -40.0, 0.0))
+    # loaded row i holds the file row 149 - i, generated at file height z[149 - i] with z pointing
+    # down: physically at -z[149 - i] = z[i] + 0.4
+    np.testing.assert_allclose(full.z_data_m, full.z_m + 0.4, atol=1e-9)
+    np.testing.assert_allclose(roi.index_to_xyz([[0, 0, 0]], offset_m=-0.2), [[-0.2, -40.2, -2.2]])
+    with pytest.raises(ValueError, match="min <= max"):
+        full.roi(z=(5, -5))
+
+
+# ------------------------------------------------------------------ the cube builder (MATLAB rules)
+def matlab_cube_ref(rea, grid: RadarGrid, cube: CubeGrid):
+    """The generation script's loop, in stored angles (radians), for the *file* orientation, then
+    flipped like every reader. ``cube`` is the loaded orientation; file heights are ``-z_data``."""
+    rng_ax = grid.range_m
+    az = np.deg2rad(grid.arr_azimuth_deg)
+    el = np.deg2rad(grid.arr_elevation_deg)
+
+    def find(v, arr):
+        for i in range(len(arr) - 1):
+            if v > arr[i] and v <= arr[i + 1]:
+                return i, i + 1
+        return -1, -1
+
+    z_file = -cube.z_data_m[::-1]
+    out = -np.ones((len(z_file), cube.y_m.size, cube.x_m.size))
+    for iz, z in enumerate(z_file):
+        for iy, y in enumerate(cube.y_m):
+            for ix, x in enumerate(cube.x_m):
+                r = math.sqrt(x * x + y * y + z * z)
+                a = math.atan(-y / x) if x != 0 else (math.nan if y == 0 else -math.copysign(math.pi / 2, y))
+                e = math.atan(z / math.hypot(x, y)) if (x or y) else math.copysign(math.pi / 2, z)
+                if r < rng_ax.min() or r > rng_ax.max() or a < az.min() or a > az.max() or e < el.min() or e > el.max():
+                    continue
+                (r0, r1), (a0, a1), (e0, e1) = find(r, rng_ax), find(a, az), find(e, el)
+                if -1 in (r0, a0, e0):
+                    continue
+                dr, de, da = rng_ax[r1] - rng_ax[r0], el[e1] - el[e0], az[a1] - az[a0]
+                v = 0.0
+                for ri, wr in ((r0, rng_ax[r1] - r), (r1, r - rng_ax[r0])):
+                    for ei, we in ((e0, el[e1] - e), (e1, e - el[e0])):
+                        for ai, wa in ((a0, az[a1] - a), (a1, a - az[a0])):
+                            v += rea[ri, ei, ai] * wr * we * wa
+                out[iz, iy, ix] = v / (dr * de * da)
+    return out[::-1]  # flipped on load
+
+
+def test_cube_builder_matches_matlab_rules():
+    grid = RadarGrid.uniform(n_range=12, range_step_m=1.0, n_elevation=5, elevation_step_deg=8.0,
+                             n_azimuth=7, azimuth_step_deg=15.0, n_doppler=4, doppler_step_mps=0.5)
+    z_file = -2.0 + 0.8 * np.arange(6)
+    cube = CubeGrid.from_file_axes(z_file, -6.0 + 0.8 * np.arange(15), 0.8 * np.arange(14))
+    rng = np.random.default_rng(5)
+    power = rng.exponential(size=grid.shape)
+    built = CubeResampler(grid, cube)(power.mean(axis=0))
+    ref = matlab_cube_ref(power.mean(axis=0), grid, cube)
+    np.testing.assert_array_equal(built == -1, ref == -1)
+    assert (built != -1).sum() > 50
+    np.testing.assert_allclose(built, ref, rtol=1e-9, atol=1e-12)
+    # with Doppler: a cell with all its power in one Doppler bin gets that bin's velocity
+    power2 = np.zeros(grid.shape)
+    power2[3] = 1.0
+    cube_p, cube_v = build_cube(power2, grid, cube, with_doppler=True)
+    inside = cube_p != -1
+    np.testing.assert_allclose(cube_v[inside], grid.doppler_mps[3])
+    assert np.isnan(cube_v[~inside]).all()
