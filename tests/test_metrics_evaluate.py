@@ -187,3 +187,24 @@ def test_score_frame_counts_hand_case():
     assert out["band_n_gt"].tolist() == [1, 1, 0, 0]
     assert out["band_n_pred"][0].tolist() == [1, 1, 1, 0]
     assert math.isnan(out["chamfer_m"][0]) and not math.isnan(out["chamfer_m"][1])
+
+
+def test_cli_evaluate(scene, capsys):
+    from typer.testing import CliRunner
+
+    from denserradar.cli import app
+
+    tmp, _, preds, _ = scene
+    out = tmp / "cli_eval"
+    args = ["evaluate", "--gt", str(tmp / "gt"), *sum((["--pred", f"{m}={p}"] for m, p in preds.items()), []),
+            str(out), "--budgets", "600,1200", "--frames-figure", "0", "--ablation", "Noisy,Perfect"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "RPCD / RPCA" in result.output and "Perfect" in result.output
+    assert "without prediction" in result.output  # the missing frame of "Partial" is reported
+    assert (out / "table.md").is_file() and (out / "table_ablation.md").is_file()
+    ablation = (out / "table_ablation.md").read_text()
+    assert ablation.index("| Noisy") < ablation.index("| Perfect") and "Partial" not in ablation.split("\n\n")[1]
+    assert not list((out / "figures").glob("bev_*.png"))
+    bad = CliRunner().invoke(app, ["evaluate", "--gt", str(tmp / "gt"), "--pred", "nodir", str(out)])
+    assert bad.exit_code != 0 and "METHOD=DIR" in bad.output
