@@ -93,3 +93,12 @@ def test_visibility_along_a_ray_with_one_wall(fine):
     assert visible_until(first_return(cells, fine.spatial_shape), R)[10, 20] == 41
     with pytest.raises(ValueError):
         visible_until(np.zeros((E, A)), R, no_return="maybe")
+
+
+def test_gate_from_linear_power_equals_the_log_gate():
+    from denserradar.gt.gate import gate_cells_from_power
+
+    power = np.random.default_rng(2).exponential(1e12, (5, 6, 4, 7)).astype(np.float32)
+    logp = doppler_max_log_power(power)
+    for spec in ("top30", "percentile:10", "abs:12.3", "none"):
+        np.testing.assert_array_equal(gate_cells_from_power(power, spec), gate_cells(logp, spec))

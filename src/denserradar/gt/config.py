@@ -30,12 +30,12 @@ class GroundConfig(StrictModel):
 
     method: Literal["ransac", "patchwork", "none"] = "ransac"
     distance_m: float = Field(0.15, gt=0)  # inlier distance to the plane (m); wall bottoms within it count as ground
-    iterations: int = Field(200, ge=1)  # RANSAC hypotheses
+    iterations: int = Field(100, ge=1)  # RANSAC hypotheses (candidates are mostly ground: few suffice)
     max_tilt_deg: float = Field(12.0, gt=0, le=90)  # plane normals further than this from +z are rejected
     height_band_m: float = Field(0.8, gt=0)  # RANSAC candidates: z below the low reference height + this
     reference_percentile: float = Field(2.0, ge=0, le=50)  # low reference height = this z percentile
     reference_range_m: float = Field(40.0, gt=0)  # ... of the points within this horizontal range (m)
-    sample_points: int = Field(20000, ge=100)  # candidates scored per hypothesis (random subset)
+    sample_points: int = Field(4000, ge=100)  # candidates scored per hypothesis (random subset)
     seed: int = 0
     patchwork_sensor_height_m: float = Field(1.8, gt=0)  # patchwork++: LiDAR height above the ground (m)
     patchwork_max_range_m: float = Field(120.0, gt=0)  # patchwork++ labels points beyond as non-ground

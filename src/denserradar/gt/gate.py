@@ -79,6 +79,25 @@ def gate_cells(log_power: np.ndarray, spec: GateSpec | str) -> np.ndarray:
     return log_power >= gate_threshold(log_power, spec)
 
 
+def gate_cells_from_power(power: np.ndarray, spec: GateSpec | str) -> np.ndarray:
+    """``(R, E, A)`` bool cells passing the gate, straight from the ``(D, R, E, A)`` linear power.
+
+    Same answer as ``gate_cells(doppler_max_log_power(power), spec)`` without taking the log of every
+    cell: log10 is monotonic, so the fraction gate ranks the linear Doppler maxima and the absolute gate
+    compares them with ``10**L``.
+    """
+    spec = parse_gate(spec) if isinstance(spec, str) else spec
+    power = np.asarray(power)
+    if power.ndim != 4:
+        raise ValueError(f"power must be (D, R, E, A), got shape {power.shape}")
+    peak = power.max(axis=0)
+    if spec.kind == "none":
+        return np.ones(peak.shape, dtype=bool)
+    if spec.kind == "abs":
+        return peak >= np.float32(10.0 ** spec.value)
+    return peak >= gate_threshold(peak, spec)
+
+
 def apply_gate(occupied: np.ndarray, passed: np.ndarray, *, factor: int) -> np.ndarray:
     """``(M,)`` bool: which fine voxels ``(M, 3)`` pass, by their native cell ``occupied // factor`` in
     ``passed`` ``(R, E, A)``."""

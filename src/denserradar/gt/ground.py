@@ -84,9 +84,9 @@ def ransac_plane(xyz: np.ndarray, *, distance_m: float = 0.2, iterations: int = 
     return plane, int(np.count_nonzero(np.abs(plane.signed_distance(xyz)) <= distance_m))
 
 
-def ransac_ground(xyz: np.ndarray, *, distance_m: float = 0.15, iterations: int = 200, max_tilt_deg: float = 12.0,
+def ransac_ground(xyz: np.ndarray, *, distance_m: float = 0.15, iterations: int = 100, max_tilt_deg: float = 12.0,
                   height_band_m: float = 0.8, reference_percentile: float = 2.0, reference_range_m: float = 40.0,
-                  sample_points: int = 20000, seed: int = 0) -> tuple[np.ndarray, Plane | None]:
+                  sample_points: int = 4000, seed: int = 0) -> tuple[np.ndarray, Plane | None]:
     """Ground mask of a scan by height-pre-filtered, tilt-constrained RANSAC.
 
     Candidates: points with ``z < z_ref + height_band_m``, ``z_ref`` = the ``reference_percentile``-th

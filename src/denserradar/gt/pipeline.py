@@ -31,7 +31,7 @@ from denserradar.geometry.grid import RadarGrid
 from denserradar.geometry.se3 import invert
 from denserradar.gt.config import GTConfig
 from denserradar.gt.features import Features, extract_features, voxel_thin
-from denserradar.gt.gate import apply_gate, doppler_max_log_power, gate_cells, parse_gate
+from denserradar.gt.gate import apply_gate, gate_cells_from_power, parse_gate
 from denserradar.gt.ground import GroundRemover
 from denserradar.gt.odometry import TRUTH_POSES_FILE, KissIcpOdometry, LoamIcpOdometry, PoseTable
 from denserradar.gt.split import split_scan
@@ -330,7 +330,7 @@ class GTPipeline:
             return np.ones(occupied.shape[0], dtype=bool)
         if radar_power is None:
             raise ValueError(f"gate {self.config.gate!r} needs the radar tensor")
-        passed = gate_cells(doppler_max_log_power(radar_power), self.gate_spec)
+        passed = gate_cells_from_power(radar_power, self.gate_spec)
         return apply_gate(occupied, passed, factor=self.config.factor)
 
     def read_radar_power(self, sequence, radar_index: int) -> np.ndarray | None:

@@ -1,0 +1,123 @@
+"""Benchmark of the dense GT pipeline on OS2-64-size scans (64 × 2048 rays), t = 10, K-Radar's grid.
+
+Measures the whole pipeline except reading the 4D radar tensor (an in-memory K-Radar-size tensor is
+gated instead), frames processed in order with the per-scan cache, and prints each stage's time. The
+baseline, run side by side in the same process, is the same pipeline without the cache (every frame
+recomputes split, ground, features and odometry of its 21 scans), on a few frames.
+
+    python benchmarks/bench_gt.py                       # 30 frames, t = 10, loam-icp
+    python benchmarks/bench_gt.py --frames 10 --odometry truth --data /tmp/gt_bench_data
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def make_data(root: Path, n_frames: int, columns: int) -> Path:
+    """Write (once) a street world of ``n_frames`` scans on K-Radar's grid; returns the dataset root."""
+    from denserradar.geometry.grid import RadarGrid
+    from denserradar.gt.synthetic import street_world, write_world
+
+    marker = root / f".bench_{n_frames}_{columns}"
+    if marker.is_file():
+        return root
+    t0 = time.perf_counter()
+    world = street_world(n_frames=n_frames, n_columns=columns)
+    write_world(world, root, "1", grid=RadarGrid.kradar(), write_radar=False)
+    marker.write_text("ok\n")
+    print(f"wrote {n_frames} scans in {time.perf_counter() - t0:.1f} s")
+    return root
+
+
+def run_frames(sequence, cfg, radar_indices, power, *, cached: bool) -> tuple[float, list]:
+    from denserradar.gt.pipeline import GTPipeline
+
+    pipe = GTPipeline(cfg)
+    frames = []
+    if cached:  # warm-up: the first frame prepares the 2t + 1 scans of its window; steady state after
+        pipe.process_frame(sequence, radar_indices[0], radar_power=power, with_quality=False)
+        radar_indices = radar_indices[1:]
+    t0 = time.perf_counter()
+    c0 = time.process_time()
+    for r in radar_indices:
+        if not cached:
+            pipe = GTPipeline(cfg)  # fresh caches: all 21 scans of the window recomputed
+        frames.append(pipe.process_frame(sequence, r, radar_power=power, with_quality=False))
+        pipe.evict(sequence, r)
+    return time.perf_counter() - t0, time.process_time() - c0, frames
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=30, help="frames to time (after t warm-up scans)")
+    ap.add_argument("--window", type=int, default=10)
+    ap.add_argument("--columns", type=int, default=2048)
+    ap.add_argument("--odometry", default="loam-icp")
+    ap.add_argument("--gate", default="top30")
+    ap.add_argument("--baseline-frames", type=int, default=2)
+    ap.add_argument("--data", type=Path, default=Path("/tmp/denserradar_gt_bench"))
+    ap.add_argument("--workers", type=int, default=1, help="also time run_gt with 1 and this many processes")
+    args = ap.parse_args(argv)
+
+    from denserradar.geometry.grid import RadarGrid
+    from denserradar.gt.config import GTConfig
+    from denserradar.io.kradar import open_dataset
+
+    t = args.window
+    n_total = args.frames + 2 * t
+    make_data(args.data, n_total, args.columns)
+    sequence = open_dataset(args.data)[0]
+    frames = sequence.labelled_radar_indices()[:n_total]
+    grid = RadarGrid.kradar()
+    power = np.random.default_rng(0).exponential(1e12, grid.shape).astype(np.float32)
+    cfg = GTConfig(window=t, odometry=args.odometry, gate=args.gate)
+    n_points = len(sequence.read_lidar(sequence.lidar_index_for(frames[0])))
+
+    # the measured run: frames k = t … t + frames − 1 in order (the first t scans are read as warm-up)
+    timed = frames[t:t + args.frames + 1]
+    wall, cpu, out = run_frames(sequence, cfg, timed, power, cached=True)
+    base_wall, base_cpu, _ = run_frames(sequence, cfg, timed[: args.baseline_frames], power, cached=False)
+    fps = len(out) / wall
+    base_fps = args.baseline_frames / base_wall
+
+    stages: dict[str, float] = {}
+    for f in out:
+        for k, v in f.timings.items():
+            stages[k] = stages.get(k, 0.0) + v
+    print(f"scan points: {n_points:,} (64 × {args.columns} rays); window t = {t}; odometry {args.odometry}; "
+          f"gate {args.gate}; GT grid {grid.upsampled(2).spatial_shape}")
+    print(f"{'stage':<22}{'ms / frame':>12}")
+    for k in sorted(stages, key=lambda k: -stages[k]):
+        print(f"{k:<22}{1000 * stages[k] / len(out):>12.1f}")
+    read = stages.get("scan_read_lidar", 0.0)
+    print(f"{'whole pipeline':<22}{1000 * wall / len(out):>12.1f}   -> {fps:.2f} frames/s wall "
+          f"({len(out) / max(wall - read, 1e-9):.2f} frames/s without reading the LiDAR); "
+          f"CPU {1000 * cpu / len(out):.0f} ms/frame -> {len(out) / cpu:.2f} frames/s per busy core")
+    print(f"baseline (no per-scan cache): {base_fps:.3f} frames/s wall, CPU {1000 * base_cpu / args.baseline_frames:.0f}"
+          f" ms/frame  -> cached / baseline = {fps / base_fps:.1f}x wall, {base_cpu / args.baseline_frames / (cpu / len(out)):.1f}x CPU")
+    if args.workers > 1:
+        import shutil
+        import tempfile
+
+        from denserradar.gt.runner import run_gt
+
+        for workers in (1, args.workers):
+            out_dir = Path(tempfile.mkdtemp(prefix="gt_bench_"))
+            cfg_none = GTConfig(window=t, odometry=args.odometry, gate="none")
+            summary = run_gt(cfg_none, args.data, out_dir, workers=workers, progress=False, min_task_frames=10)
+            done = sum(f.status == "done" for f in summary.frames)
+            print(f"run_gt --workers {workers} (gate none, LiDAR reading included, every frame of the sequence): "
+                  f"{done / summary.seconds:.2f} frames/s ({done} frames in {summary.seconds:.1f} s)")
+            shutil.rmtree(out_dir)
+    occ = np.mean([f.counts["occupied"] for f in out])
+    pts = np.mean([f.counts["stitched_points"] for f in out])
+    print(f"mean occupied voxels {occ:,.0f}, mean stitched points in the field of view {pts:,.0f}")
+
+
+if __name__ == "__main__":
+    main()
