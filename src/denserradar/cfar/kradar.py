@@ -36,6 +36,7 @@ DEVKIT_TRAIN_CELLS_ZYX = (4, 8, 16)
 DEVKIT_PFA = 0.001
 DEVKIT_OS_RATE = 0.02
 INVALID_VALUE = -1.0
+FLOAT32_MAX = float(np.finfo(np.float32).max)
 POINT_COLUMNS = ("x", "y", "z", "power", "doppler", "score")
 
 
@@ -207,7 +208,10 @@ def cube_cfar_points(cube: np.ndarray, cube_grid: CubeGrid, *, method: str,
         raise ValueError(f"min_score must be > 0, got {min_score}")
     norm = devkit_normalize(cube)
     thr = devkit_threshold(norm, method=method, params=params, engine=engine)
-    detected = norm > (thr if min_score == 1.0 else thr * min_score)
+    if min_score == 1.0:
+        detected = norm > thr  # exactly the detector's decision
+    else:  # on the stored (float32) score, so the files agree with the threshold
+        detected = np.minimum(cfar_score(norm, thr), FLOAT32_MAX).astype(np.float32) > np.float32(min_score)
     detected &= cube != INVALID_VALUE  # the devkit drops detections whose raw power is -1
     idx = np.stack(np.nonzero(detected), axis=1)
     if params.offsets == "devkit":
@@ -218,7 +222,7 @@ def cube_cfar_points(cube: np.ndarray, cube_grid: CubeGrid, *, method: str,
     pts[:, :3] = xyz
     pts[:, 3] = cube[detected]
     pts[:, 4] = np.nan if doppler_cube is None else np.asarray(doppler_cube)[detected]
-    pts[:, 5] = np.minimum(cfar_score(norm[detected], thr[detected]), np.finfo(np.float32).max)
+    pts[:, 5] = np.minimum(cfar_score(norm[detected], thr[detected]), FLOAT32_MAX)
     return pts
 
 

@@ -106,7 +106,10 @@ def polar_cfar_points(power: np.ndarray, grid: RadarGrid, *, method: str,
         raise ValueError(f"min_score must be > 0, got {min_score}")
     rea = doppler_reduce(power)
     thr = polar_threshold(rea, method=method, params=params, engine=engine)
-    detected = rea > (thr if min_score == 1.0 else thr * min_score)
+    if min_score == 1.0:
+        detected = rea > thr  # exactly the detector's decision
+    else:  # on the stored (float32) score, so the files agree with the threshold
+        detected = np.minimum(cfar_score(rea, thr), FLOAT32_MAX).astype(np.float32) > np.float32(min_score)
     cells = np.stack(np.nonzero(detected), axis=1)
     pts = np.empty((cells.shape[0], 6), dtype=np.float32)
     pts[:, :3] = grid.index_to_cartesian(cells)
