@@ -174,9 +174,12 @@ def cast_rays(origin: np.ndarray, dirs: np.ndarray, *, ground: Ground | None, pr
         """Rays inside the angular bounds of a vertical prism (footprint distances d_min..d_max)."""
         if d_min > max_range_m:
             return np.zeros(0, np.int64)
-        dlo = max(d_min, 1e-6)
+        dlo = max(d_min, 1e-9)
         el_hi = np.arctan2(z_hi - oz, dlo if z_hi > oz else d_max)
         el_lo = np.arctan2(z_lo - oz, dlo if z_lo < oz else d_max)
+        if d_min <= 0.0:  # the sensor is above / below the footprint: straight up or down is inside
+            el_hi = np.pi / 2 if z_hi > oz else el_hi
+            el_lo = -np.pi / 2 if z_lo < oz else el_lo
         if d_min <= 0.0:
             sel = np.arange(N)
         else:
@@ -189,7 +192,7 @@ def cast_rays(origin: np.ndarray, dirs: np.ndarray, *, ground: Ground | None, pr
                 return np.zeros(0, np.int64)
             sel = np.concatenate(idx) if len(idx) > 1 else idx[0]
         e = el[sel]
-        return sel[(e >= el_lo - 1e-9) & (e <= el_hi + 1e-9)]
+        return sel[(e >= el_lo - 1e-7) & (e <= el_hi + 1e-7)]
 
     def update(sel, tt, nn, mat, ob, pid):
         better = tt < t[sel]
