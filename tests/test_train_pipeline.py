@@ -236,3 +236,18 @@ def test_detect_writes_contract_files_and_resumes(trained, dataset, tmp_path):
         detect(trained, root / "data", out, points=5, progress=False)
     s3 = detect(trained, root / "data", tmp_path / "p5", points=5, frames="all", progress=False)
     assert s3["written"] == 16 and all(len(np.load(f)) == 5 for f in (tmp_path / "p5").glob("*/*.npy"))
+
+
+def test_deferred_normalisation_matches_cpu_path(dataset, tmp_path):
+    from denserradar.train.data import finish_batch
+    from denserradar.train.loop import collate
+
+    root, _ = dataset
+    cache, ks, _ = build_cache(root / "data", tmp_path / "c", progress=False)
+    norm = compute_normalisation(cache, ks)
+    cpu = collate([RadarGTDataset(cache, ks[:2], norm)[i] for i in range(2)])
+    deferred = RadarGTDataset(cache, ks[:2], norm, defer_normalisation=True)
+    dev = finish_batch(collate([deferred[i] for i in range(2)]), norm, "cpu")
+    assert "input_db" not in dev and deferred[0]["input_db"].dtype == torch.float16
+    torch.testing.assert_close(dev["input"], cpu["input"], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(dev["log_power_max"], cpu["log_power_max"])

@@ -354,10 +354,16 @@ def normalise(log_power: np.ndarray, normalisation: dict) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------- dataset
 class RadarGTDataset:
     """Map-style dataset of frames: items are the batch dict of :mod:`denserradar.train.task` (one frame,
-    no batch axis). Without a GT store, ``target``/``mask`` are absent (inference)."""
+    no batch axis). Without a GT store, ``target``/``mask`` are absent (inference).
+
+    With ``defer_normalisation`` an item carries ``input_db`` (D, R, E, A) float16 instead of ``input`` and
+    ``log_power_max``; :func:`finish_batch` computes both on the device after the (2x smaller) transfer —
+    at K-Radar size the float32 conversion on the CPU, not the read, limits the frame rate.
+    """
 
     def __init__(self, cache: RadarCache, keys: Sequence[FrameKey | str], normalisation: dict, *,
-                 gt: GTStore | None = None, output_factor: int = 2):
+                 gt: GTStore | None = None, output_factor: int = 2, defer_normalisation: bool = False):
+        self.defer_normalisation = defer_normalisation
         self.cache = cache
         self.keys = [parse_key(k) if isinstance(k, str) else k for k in keys]
         self.normalisation = normalisation
@@ -368,6 +374,8 @@ class RadarGTDataset:
                               f"the data {cache.grid.shape[0]}")
         if gt is not None:
             self._check_gt_grid()
+        self._mean = np.asarray(normalisation["mean_db"], dtype=np.float32).reshape(-1, 1, 1, 1)
+        self._inv_std = (1.0 / np.asarray(normalisation["std_db"], dtype=np.float32)).reshape(-1, 1, 1, 1)
 
     def _check_gt_grid(self) -> None:
         f = self.gt.factor
@@ -386,12 +394,38 @@ class RadarGTDataset:
         import torch
 
         key = self.keys[i]
-        db = self.cache.read(key).astype(np.float32)  # (D, R, E, A)
-        item = {"input": torch.from_numpy(normalise(db, self.normalisation)),
-                "log_power_max": torch.from_numpy(db.max(axis=0)),
-                "key": str(key)}
+        if self.defer_normalisation:
+            item = {"input_db": torch.from_numpy(self.cache.read(key)), "key": str(key)}
+            self._add_gt(item, key)
+            return item
+        x = self.cache.read(key).astype(np.float32)  # (D, R, E, A) dB
+        log_power_max = x.max(axis=0)
+        # in place, no temporaries (numpy measured ~5x faster than torch for this on the busy 2-core CPU)
+        np.subtract(x, self._mean, out=x)
+        np.multiply(x, self._inv_std, out=x)
+        item = {"input": torch.from_numpy(x), "log_power_max": torch.from_numpy(log_power_max), "key": str(key)}
+        self._add_gt(item, key)
+        return item
+
+    def _add_gt(self, item: dict, key: FrameKey) -> None:
+        import torch
+
         if self.gt is not None:
             target, observed = self.gt.dense(key, elevation_rows=self.cache.elevation_rows)
             item["target"] = torch.from_numpy(target.astype(np.float32))
             item["mask"] = torch.from_numpy(observed)
-        return item
+
+
+def finish_batch(batch: dict, normalisation: dict, device) -> dict:
+    """Move a collated batch to ``device``; a deferred ``input_db`` (B, D, R, E, A) float16 becomes
+    ``input`` (normalised float32) and ``log_power_max`` (B, R, E, A) there."""
+    import torch
+
+    out = {k: v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+    if "input_db" in out:
+        db = out.pop("input_db").float()
+        mean = torch.tensor(normalisation["mean_db"], dtype=torch.float32, device=db.device).view(1, -1, 1, 1, 1)
+        std = torch.tensor(normalisation["std_db"], dtype=torch.float32, device=db.device).view(1, -1, 1, 1, 1)
+        out["log_power_max"] = db.amax(dim=1)
+        out["input"] = db.sub_(mean).div_(std)
+    return out

@@ -87,7 +87,7 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
     Returns a summary dict (frames written / skipped / failed, mean points).
     """
     from denserradar.train.checkpoint import load_checkpoint, task_from_checkpoint
-    from denserradar.train.data import RadarGTDataset, build_cache, parse_key
+    from denserradar.train.data import RadarGTDataset, build_cache, finish_batch, parse_key
     from denserradar.train.ddp import pick_device
     from denserradar.train.loop import amp_dtype_for, collate
 
@@ -143,7 +143,8 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
                                                     "doppler": "m/s", "score": "1"}})
 
     todo = [k for k in keys if not (out_dir / k.sequence / f"{k.stem}.npy").is_file()]
-    ds = RadarGTDataset(cache, todo, ckpt["normalisation"], gt=None, output_factor=factor)
+    ds = RadarGTDataset(cache, todo, ckpt["normalisation"], gt=None, output_factor=factor,
+                        defer_normalisation=dev.type == "cuda")
     from tqdm.auto import tqdm
 
     written, failed, npts = 0, [], []
@@ -161,7 +162,7 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
         if not items:
             bar.update(min(len(todo), s + batch_size) - s)
             continue
-        batch = collate(items)
+        batch = finish_batch(collate(items), ckpt["normalisation"], dev)
         prob = task.predict(batch).float().cpu().numpy()
         for p, key_str in zip(prob, batch["key"]):
             key = parse_key(key_str)

@@ -29,7 +29,7 @@ from denserradar.io.types import FrameKey
 from denserradar.train import ddp
 from denserradar.train.checkpoint import load_checkpoint, save_checkpoint
 from denserradar.train.data import (GTStore, RadarGTDataset, build_cache, compute_normalisation,
-                                    parse_key, split_frames)
+                                    finish_batch, parse_key, split_frames)
 
 LAST = "checkpoint_last.pt"
 FINAL = "checkpoint.pt"
@@ -240,7 +240,10 @@ def _train(model_cfg, train_cfg, info: ddp.DistInfo, *, data: Path, gt_dir: Path
     torch.manual_seed(train_cfg.seed)
     task = build_task(model_cfg.name, model_cfg, train_cfg, doppler_bins=cache.grid.shape[0], device=info.device)
     output_factor = int(task.output_factor)
-    train_ds = RadarGTDataset(cache, split["train"], norm, gt=gt, output_factor=output_factor)
+    # on a GPU the float16 tensors travel as they are and are normalised there (see finish_batch)
+    defer = info.device.type == "cuda"
+    train_ds = RadarGTDataset(cache, split["train"], norm, gt=gt, output_factor=output_factor,
+                              defer_normalisation=defer)
     val_ds = RadarGTDataset(cache, split["val"], norm, gt=gt, output_factor=output_factor)
     amp = amp_dtype_for(train_cfg.amp, info.device)
     task.configure(amp_dtype=amp, channels_last=train_cfg.channels_last, wrap=ddp.ddp_wrapper(info))
@@ -291,7 +294,8 @@ def _train(model_cfg, train_cfg, info: ddp.DistInfo, *, data: Path, gt_dir: Path
             chunks = [order[i:i + train_cfg.batch_size] for i in range(0, per_epoch * train_cfg.batch_size,
                                                                         train_cfg.batch_size)]
             loader = DataLoader(train_ds, batch_sampler=chunks[offset:], collate_fn=collate,
-                                num_workers=train_cfg.data.num_workers)
+                                num_workers=train_cfg.data.num_workers, pin_memory=defer,
+                                persistent_workers=False)
             yield from loader
             epoch, offset = epoch + 1, 0
 
@@ -302,7 +306,7 @@ def _train(model_cfg, train_cfg, info: ddp.DistInfo, *, data: Path, gt_dir: Path
     t0, frames_seen = time.perf_counter(), 0
     batches = batches_from(step)
     while step < train_cfg.steps:
-        batch = to_device(next(batches), info.device)
+        batch = finish_batch(next(batches), norm, info.device)
         task.train_mode()
         logs = task.training_step(batch, step)
         for s in schedulers.values():
