@@ -61,7 +61,12 @@ Adaptations (each also noted where it is implemented):
    vs 0.87 without the GAN). Weight 0.1 trains (precision@K 0.92), so it is the default;
    ``adversarial_weight: 1.0`` restores the original.
 11. **Supervision** — single-frame LiDAR GT (``denserradar gt ... --window 0 --factor 1``) on the
-   native grid; voxels the GT marks as unobserved may be left out of the focal loss (``valid`` mask).
+   native grid; voxels the GT marks as unobserved are left out of the focal loss (``valid`` mask,
+   ``ignore_unobserved``, as DenserRadar does) and zeroed in both critic inputs.
+12. **Shared training infrastructure** — the trainer's LR schedule (warm-up + cosine by default) acts on
+   both optimisers and ``train.grad_clip_norm`` clips the generator's gradients; RPD-Net trains at a
+   constant lr without clipping (``train.schedule: constant``, ``train.grad_clip_norm: null`` restore
+   that). No weight decay (RPD-Net has none), whatever ``train.weight_decay`` says.
 
 Shapes: ``B`` batch, ``R, E, A`` range, elevation, azimuth cells of the native grid.
 """
@@ -71,7 +76,7 @@ from __future__ import annotations
 import contextlib
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import ClassVar, Literal
 
 import torch
 import torch.nn.functional as F
@@ -595,6 +600,9 @@ class RPDNetTask(Task):
 
     name = "rpdnet"
     output_factor = 1  # adaptation 3: no super-resolution; the model config's output_factor is ignored
+    # RPD-Net's supervision is single-frame LiDAR: GT built with ``--window 0`` (a trainer may check the
+    # GT meta's "window" against this; not part of the base Task interface)
+    expected_gt_window: ClassVar[int | None] = 0
 
     def __init__(self, model_config, train_config, *, doppler_bins: int, device="cpu"):
         super().__init__(model_config, train_config, doppler_bins=doppler_bins, device=device)
