@@ -258,3 +258,17 @@ def test_bad_inputs():
         go_cfar(np.ones(9), axis=2, guard_cells=0, train_cells=1, pfa=0.1)
     with pytest.raises(ValueError, match="real numeric"):
         ca_cfar(np.array(["a", "b"]), guard_cells=0, train_cells=1, pfa=0.1)
+
+
+@pytest.mark.parametrize("mode", ["mirror", "constant", "wrap"])
+def test_threaded_box_sums_are_bit_identical(monkeypatch, mode):
+    import denserradar.cfar.detectors as det
+
+    rng = np.random.default_rng(7)
+    x = rng.exponential(size=(6, 9, 13))
+    single = det.ca_cfar(x, guard_cells=(1, 1, 2), train_cells=(1, 2, 3), alpha=1.0, mode=mode, cval=0.3)
+    monkeypatch.setattr(det, "_THREADED_MIN_CELLS", 0)
+    threaded = det.ca_cfar(x, guard_cells=(1, 1, 2), train_cells=(1, 2, 3), alpha=1.0, mode=mode, cval=0.3)
+    np.testing.assert_array_equal(single, threaded)
+    ref = naive_cfar(x, (1, 1, 2), (1, 2, 3), mode, np.mean, 0.3 if mode == "constant" else 0.0)
+    np.testing.assert_allclose(threaded, ref, rtol=1e-12, atol=1e-12)

@@ -28,6 +28,7 @@ Algorithms:
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 
 import numpy as np
@@ -48,7 +49,7 @@ def _as_power(power, name: str = "power") -> np.ndarray:
     if arr.ndim < 1 or arr.size == 0:
         raise ValueError(f"{name} must be a non-empty array with at least 1 dimension, got shape {arr.shape}")
     arr = arr.astype(np.float64, copy=False)
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr.sum()) and not np.all(np.isfinite(arr)):  # one cheap pass when all is well
         raise ValueError(f"{name} contains NaN or infinite values")
     return arr
 
@@ -150,8 +151,6 @@ def box_sum(x: np.ndarray, half_widths: Sequence[int], *, mode: str = "mirror", 
 
     ``mode`` is a scipy.ndimage boundary mode (not ``"skip"``).
     """
-    from scipy.ndimage import uniform_filter1d
-
     if mode == "skip":
         mode = "nearest"
     shift = 0.0
@@ -165,11 +164,38 @@ def box_sum(x: np.ndarray, half_widths: Sequence[int], *, mode: str = "mirror", 
         if h == 0:
             continue
         w = 2 * h + 1
-        out = uniform_filter1d(out, w, axis=axis, mode=mode, cval=0.0)  # running mean
+        out = _running_mean(out, w, axis, mode)
         size *= w
     out = out * size if size > 1 else x.copy()
     if shift:
         out += shift * size
+    return out
+
+
+_POOL = None
+_THREADED_MIN_CELLS = 200_000
+
+
+def _running_mean(x: np.ndarray, size: int, axis: int, mode: str) -> np.ndarray:
+    """``uniform_filter1d`` along ``axis``; large arrays are split along another axis over two threads
+    (scipy releases the GIL; the result is bit-identical)."""
+    global _POOL
+    from scipy.ndimage import uniform_filter1d
+
+    out = np.empty_like(x)
+    threads = min(2, os.cpu_count() or 1)
+    if x.size < _THREADED_MIN_CELLS or x.ndim < 2 or threads < 2:
+        return uniform_filter1d(x, size, axis=axis, mode=mode, cval=0.0, output=out)
+    split = max((d for d in range(x.ndim) if d != axis), key=lambda d: x.shape[d])
+    n = x.shape[split]
+    parts = [tuple(slice(i * n // threads, (i + 1) * n // threads) if d == split else slice(None)
+                   for d in range(x.ndim)) for i in range(threads)]
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="cfar-box")
+    list(_POOL.map(lambda sl: uniform_filter1d(x[sl], size, axis=axis, mode=mode, cval=0.0, output=out[sl]),
+                   parts))
     return out
 
 
