@@ -7,7 +7,7 @@ last output only; the deep-supervision heads are then not built).
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import field_validator
 
@@ -47,6 +47,9 @@ class ModelConfig(StrictModel):
     grad_checkpointing: bool = False  # recompute backbone blocks in backward (memory for time)
     output_factor: int = 2  # the output grid is the radar grid up-sampled by this factor
     loss: LossConfig = LossConfig()
+    # RPD-Net's options (validated by models.rpdnet.RPDNetConfig when the rpdnet task is built; kept a
+    # plain mapping here so loading a config never imports torch)
+    rpdnet: dict[str, Any] = {}
 
     @field_validator("widths")
     @classmethod
