@@ -437,6 +437,16 @@ def test_task_rejects_bad_batches_and_config():
         with pytest.raises(ValidationError):
             RPDNetConfig.model_validate(bad_field)
     assert rpdnet_config(object()) == RPDNetConfig()  # no section -> defaults
+    from types import SimpleNamespace
+
+    from denserradar.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="critic_stepz"):
+        rpdnet_config(SimpleNamespace(rpdnet={"critic_stepz": 3}))
+    from denserradar.models.config import ModelConfig
+
+    wired = rpdnet_config(ModelConfig(name="rpdnet", rpdnet={"use_gan": False}))
+    assert wired.use_gan is False and wired.critic_steps == 5
     cfg = RPDNetConfig(use_gan=False)
     assert rpdnet_config(cfg) is cfg
 

@@ -80,10 +80,11 @@ from typing import ClassVar, Literal
 
 import torch
 import torch.nn.functional as F
-from pydantic import BaseModel, field_validator
+from pydantic import BaseModel, ValidationError, field_validator
 from torch import nn
 
 from denserradar.config import StrictModel
+from denserradar.errors import ConfigError
 from denserradar.train.task import Task
 
 __all__ = [
@@ -570,7 +571,11 @@ class RPDNetConfig(StrictModel):
 
 def rpdnet_config(model_config) -> RPDNetConfig:
     """The RPD-Net section of a model config: ``model_config.rpdnet`` (as an object or a dict), or
-    ``model_config`` itself if it is an :class:`RPDNetConfig`, else the defaults."""
+    ``model_config`` itself if it is an :class:`RPDNetConfig`, else the defaults.
+
+    Raises:
+        ConfigError: the section has unknown keys or invalid values (named in the message).
+    """
     if isinstance(model_config, RPDNetConfig):
         return model_config
     section = getattr(model_config, "rpdnet", None)
@@ -580,7 +585,11 @@ def rpdnet_config(model_config) -> RPDNetConfig:
         return section
     if isinstance(section, BaseModel):
         section = section.model_dump()
-    return RPDNetConfig.model_validate(section)
+    try:
+        return RPDNetConfig.model_validate(section)
+    except ValidationError as exc:
+        problems = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors())
+        raise ConfigError(f"invalid model.rpdnet config: {problems}") from exc
 
 
 # ---------------------------------------------------------------------------------------------- task
