@@ -239,16 +239,11 @@ class SequenceSimulator:
         v_w = np.zeros_like(p_w)
         prim = hits.prim[h]
         moving = hits.obj[h] >= 0
-        if moving.any():
-            B = prims.num_boxes
+        if moving.any():  # prim ids index boxes first, then cylinders
             pid = prim[moving]
-            is_box = pid < B
-            centre = np.where(is_box[:, None], prims.box_center[np.minimum(pid, B - 1)] if B else 0.0,
-                              prims.cyl_base[np.clip(pid - B, 0, max(prims.num_cylinders - 1, 0))])
-            vel = np.where(is_box[:, None], prims.box_velocity[np.minimum(pid, B - 1)] if B else 0.0,
-                           prims.cyl_velocity[np.clip(pid - B, 0, max(prims.num_cylinders - 1, 0))])
-            wz = np.where(is_box, prims.box_yaw_rate[np.minimum(pid, B - 1)] if B else 0.0,
-                          prims.cyl_yaw_rate[np.clip(pid - B, 0, max(prims.num_cylinders - 1, 0))])
+            centre = np.concatenate([prims.box_center, prims.cyl_base])[pid]
+            vel = np.concatenate([prims.box_velocity, prims.cyl_velocity])[pid]
+            wz = np.concatenate([prims.box_yaw_rate, prims.cyl_yaw_rate])[pid]
             rel = p_w[moving] - centre
             v_w[moving] = vel + wz[:, None] * np.stack([-rel[:, 1], rel[:, 0], np.zeros(len(rel))], 1)
         v_radar = self.scene.ego_velocity(t, -self.calibration.translation)

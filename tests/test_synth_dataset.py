@@ -1,0 +1,176 @@
+"""Whole frames and datasets: occlusion, levels, determinism, resuming, the reader round trip, the CLI."""
+
+import hashlib
+
+import numpy as np
+import pytest
+import torch
+
+from denserradar.errors import ConfigError
+from denserradar.geometry.grid import RadarGrid
+from denserradar.geometry.se3 import Calibration
+from denserradar.synth.config import SynthConfig
+from denserradar.synth.scene import CONCRETE, Ground, Primitives, Road, Scene, SceneObject, _vehicle_parts
+from denserradar.synth.sequence import (
+    EGO_POSES_FILE,
+    KIND_SURFACE,
+    TRUTH_DIR,
+    SequenceSimulator,
+    frame_paths,
+    synthesize_dataset,
+)
+
+torch.set_num_threads(1)
+
+
+def straight_scene(*, wall: bool, car_s: float = 22.5) -> Scene:
+    """Flat ground, a straight road along +x, the ego parked at the origin, a car ahead, maybe a wall."""
+    s = np.arange(-100.0, 300.0, 0.5)
+    road = Road(s, s.copy(), np.zeros_like(s), np.zeros_like(s))
+    boxes = [(np.array([12.5, 0.0, 2.0]), np.array([0.3, 40.0, 4.0]), 0.0, CONCRETE)] if wall else []
+    B = len(boxes)
+    static = Primitives(np.array([b[0] for b in boxes]).reshape(B, 3), np.array([b[1] for b in boxes]).reshape(B, 3),
+                        np.array([b[2] for b in boxes], float), np.array([b[3] for b in boxes], np.int64),
+                        np.full(B, -1, np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros(0), np.zeros(0, np.int64),
+                        np.zeros(0, np.int64))
+    car = SceneObject(1, "Sedan", (4.5, 1.8, 1.5), _vehicle_parts(4.5, 1.8, 1.5, False), car_s, 0.0, 0.0, 1)
+    t = np.array([-1.0, 100.0])
+    return Scene(road, Ground(0.0, 0.0, 0.0), static, [car], np.zeros(2), t, 0.0, 1.9)
+
+
+CALIB = Calibration(frame_diff=2, dx=-2.5, dy=0.0, z_offset=0.7)  # radar at x = 2.5 m, z = 1.2 m (world)
+
+
+def small_config(**kw):
+    cfg = SynthConfig(preset="mini", frames=3, sequences=1)
+    cfg.scene.moving_vehicles = 3
+    cfg.scene.pedestrians = 2
+    return cfg.model_copy(update=kw)
+
+
+def test_a_scatterer_behind_a_wall_gets_no_return():
+    cfg = small_config()
+    open_sim = SequenceSimulator(cfg, scene=straight_scene(wall=False), calibration=CALIB)
+    walled = SequenceSimulator(cfg, scene=straight_scene(wall=True), calibration=CALIB)
+    T = open_sim.scene.lidar_pose(0.0)
+    rng = np.random.default_rng
+    sc_open, surf_open = open_sim.radar_scatterers(T, open_sim.scene.primitives_at(0.0), 0.0, rng(0))
+    sc_wall, surf_wall = walled.radar_scatterers(T, walled.scene.primitives_at(0.0), 0.0, rng(0))
+    # without the wall the car (radar x ≈ 17.75 .. 22.25 m) returns; with it nothing beyond the wall does
+    car_open = (sc_open.kind == KIND_SURFACE) & (sc_open.range_m > 17.5) & (sc_open.range_m < 25)
+    assert car_open.sum() > 10
+    assert (surf_open[:, 0] > 17.5).sum() > 10
+    assert np.all(surf_wall[:, 0] <= 10.0 + 1e-6)
+    # in the car's direction (|azimuth| < 8°) every surface scatterer lies on the wall (x = 10 m)
+    g, resp = walled.grid, walled.response
+    _, _, az = g.index_to_polar(0, 0, resp.sub_azimuth.positions[sc_wall.sub_azimuth])
+    ahead = (sc_wall.kind == KIND_SURFACE) & (np.abs(az) < 8.0)
+    assert ahead.sum() > 10 and sc_wall.range_m[ahead].max() < 10.6
+
+
+def test_car_level_follows_the_radar_equation():
+    """A car at 20 m is ~ (50/20)⁴ ≈ +16 dB above the anchor's 30 dB SNR at 50 m, give or take its aspect."""
+    cfg = small_config()
+    sim = SequenceSimulator(cfg, scene=straight_scene(wall=False), calibration=CALIB)
+    T = sim.scene.lidar_pose(0.0)
+    sc, _ = sim.radar_scatterers(T, sim.scene.primitives_at(0.0), 0.0, np.random.default_rng(0))
+    car = (sc.kind == KIND_SURFACE) & (sc.range_m > 17.5) & (sc.range_m < 18.5)
+    # total received power of the car's rear (radar x = 17.75 m) over noise, in dB: σ within 0..20 dBsm
+    snr_db = 10 * np.log10(sc.power[car].sum() / cfg.radar.noise_power)
+    anchor = 30.0 + 40 * np.log10(50 / 17.75) - 10.0  # dB for σ = 0 dBsm at 17.75 m
+    assert anchor < snr_db < anchor + 20.0
+
+
+def test_frame_contents_and_determinism():
+    cfg = small_config(seed=11)
+    a = SequenceSimulator(cfg, sequence_index=1).simulate_frame(2)
+    b = SequenceSimulator(cfg, sequence_index=1).simulate_frame(2)
+    g = RadarGrid.mini()
+    assert a.radar.power.shape == g.shape and a.radar.power.dtype == np.float32
+    np.testing.assert_array_equal(a.radar.power, b.radar.power)
+    np.testing.assert_array_equal(a.lidar.points, b.lidar.points)
+    np.testing.assert_array_equal(a.surface, b.surface)
+    assert a.sequence == "2" and a.radar_index == a.lidar_index + SequenceSimulator(cfg, sequence_index=1).calibration.frame_diff
+    # surface truth is inside the radar's range and field of view
+    assert len(a.surface) > 100 and np.all(g.fov_mask(a.surface))
+    # the noise floor is at the configured level (median of exponential = ln 2 · mean)
+    assert np.median(a.radar.power) == pytest.approx(np.log(2) * cfg.radar.noise_power, rel=0.25)
+    c = SequenceSimulator(small_config(seed=12), sequence_index=1).simulate_frame(2)
+    assert not np.array_equal(a.radar.power, c.radar.power)
+
+
+def _digest(root):
+    """Content hash of every file. MAT files skip their 116-byte text header, which scipy's savemat
+    fills with the creation time (the only byte difference between reruns; reported to the I/O owner)."""
+    def body(p):
+        data = p.read_bytes()
+        return data[116:] if p.suffix == ".mat" else data
+    return {str(p.relative_to(root)): hashlib.sha256(body(p)).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_dataset_round_trip_resume_and_identical_files(tmp_path):
+    from denserradar.io.kradar import open_dataset
+
+    out = tmp_path / "sim"
+    res = synthesize_dataset(out, sequences=2, frames=2, preset="mini", seed=3, weather="rain",
+                             config=small_config())
+    assert [r.status for r in res] == ["written"] * 4
+    seqs = open_dataset(out)
+    assert [s.name for s in seqs] == ["1", "2"]
+    sim = SequenceSimulator(small_config(sequences=2, frames=2, seed=3, weather="rain"), sequence_index=1)
+    frame = sim.simulate_frame(1)
+    seq = seqs[1]
+    assert seq.grid == RadarGrid.mini()
+    assert seq.description["weather"] == "rain"
+    assert seq.calibration.frame_diff == sim.calibration.frame_diff and seq.calibration.frame_diff != 0
+    assert seq.calibration.dx == pytest.approx(sim.calibration.dx)
+    assert seq.labelled_radar_indices() == [sim.radar_index(0), sim.radar_index(1)]
+    radar = seq.read_radar(frame.radar_index)
+    np.testing.assert_array_equal(radar.power, frame.radar.power)
+    scan = seq.read_lidar_for_radar(frame.radar_index)
+    valid = np.linalg.norm(frame.lidar.points[:, :2], axis=1) > 0.01
+    np.testing.assert_allclose(scan.xyz, frame.lidar.points[valid, :3], atol=1e-3)
+    labels = seq.read_labels(frame.radar_index)
+    assert [b.track_id for b in labels.boxes] == [b.track_id for b in frame.labels.boxes]
+    for got, want in zip(labels.boxes, frame.labels.boxes):
+        np.testing.assert_allclose(got.center, want.center, atol=1e-3)
+        np.testing.assert_allclose(got.size, want.size, atol=1e-3)
+    poses = np.load(out / "2" / TRUTH_DIR / EGO_POSES_FILE)
+    np.testing.assert_allclose(poses["poses"][1], frame.pose)
+    assert list(poses["lidar_index"]) == [sim.lidar_index(0), sim.lidar_index(1)]
+    np.testing.assert_array_equal(np.load(frame_paths(out, sim, 1)["surface"]), frame.surface)
+
+    # resume: a missing file makes exactly that frame be redone, identically
+    before = _digest(out)
+    frame_paths(out, sim, 1)["radar"].unlink()
+    res = synthesize_dataset(out, sequences=2, frames=2, preset="mini", seed=3, weather="rain",
+                             config=small_config())
+    assert sorted(r.status for r in res) == ["skipped"] * 3 + ["written"]
+    after = _digest(out)
+    assert after == before
+    # another config never mixes with this output
+    with pytest.raises(ConfigError):
+        synthesize_dataset(out, sequences=2, frames=2, preset="mini", seed=4, weather="rain", config=small_config())
+    # same seed in a fresh folder: identical files
+    out2 = tmp_path / "sim2"
+    synthesize_dataset(out2, sequences=2, frames=2, preset="mini", seed=3, weather="rain", config=small_config())
+    assert _digest(out2) == before
+
+
+@pytest.mark.slow
+def test_cli_synth_and_info_with_workers(tmp_path):
+    from typer.testing import CliRunner
+
+    from denserradar.cli import app
+
+    runner = CliRunner()
+    out = tmp_path / "cli"
+    r = runner.invoke(app, ["synth", str(out), "--sequences", "2", "--frames", "2", "--seed", "1", "--workers", "2",
+                            "--weather", "fog"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["info", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "problems" not in r.output.lower() or "no problems" in r.output.lower()
+    r = runner.invoke(app, ["synth", str(out), "--preset", "huge"])
+    assert r.exit_code != 0
