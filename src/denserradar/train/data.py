@@ -210,18 +210,12 @@ class GTStore:
         return self.path(key).is_file()
 
     def load(self, key: FrameKey) -> tuple[np.ndarray, np.ndarray | None]:
-        """``occupied`` (M, 3) int64 fine indices and ``visible_until`` (fE, fA) int64 (or None)."""
+        """``occupied`` (M, 3) int64 fine indices and ``visible_until`` (fE, fA) int64, checked against the grid."""
+        from denserradar.gt.store import load_gt  # the GT part's reader of the contract
+
         path = self.path(key)
-        if not path.is_file():
-            raise MissingDataError(path, "no GT for this frame")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                if "occupied" not in z:
-                    raise DataFormatError(path, "missing 'occupied'")
-                occ = np.asarray(z["occupied"], dtype=np.int64)
-                vis = np.asarray(z["visible_until"], dtype=np.int64) if "visible_until" in z else None
-        except (ValueError, OSError, EOFError) as exc:
-            raise DataFormatError(path, f"unreadable GT ({exc})") from exc
+        occ, vis, _ = load_gt(path)
+        occ, vis = np.asarray(occ, dtype=np.int64), np.asarray(vis, dtype=np.int64)
         shape = self.fine_grid.spatial_shape
         if occ.ndim != 2 or occ.shape[1] != 3:
             raise DataFormatError(path, f"occupied has shape {occ.shape}, expected (M, 3)")
