@@ -214,3 +214,13 @@ def test_parallel_run_equals_serial(data_root, tmp_path):
     for r in range(1, N_FRAMES + 1):
         np.testing.assert_array_equal(load_gt(frame_path(tmp_path / "a", "1", r))[0],
                                       load_gt(frame_path(tmp_path / "b", "1", r))[0])
+
+
+def test_truth_odometry_without_truth_poses_fails_each_frame_once_with_the_reason(world, tmp_path):
+    root = tmp_path / "data"
+    write_world(world, root, "1", write_radar=False)
+    (root / "1" / "sim_truth" / "ego_poses.npz").unlink()
+    summary = run_gt(_cfg(window=1), root, tmp_path / "gt", progress=False)
+    assert len(summary.failures()) == N_FRAMES and "ego_poses.npz" in summary.failures()[0].error
+    with pytest.raises(Exception, match="ego_poses.npz"):
+        run_gt(_cfg(window=1), root, tmp_path / "gt2", strict=True, progress=False)

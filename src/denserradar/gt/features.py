@@ -44,7 +44,7 @@ def ring_curvature(xyz: np.ndarray, ring: np.ndarray, *, neighbours: int = 5,
     Returns:
         ``(curvature (N,) float64, valid (N,) bool)`` in the input order; invalid points have NaN.
     """
-    xyz = np.asarray(xyz, dtype=np.float64)[:, :3]
+    xyz = np.asarray(xyz)[:, :3]
     ring = np.asarray(ring).astype(np.int64, copy=False)
     if xyz.shape[0] != ring.shape[0]:
         raise ValueError(f"xyz has {xyz.shape[0]} points but ring has {ring.shape[0]}")
@@ -57,13 +57,17 @@ def ring_curvature(xyz: np.ndarray, ring: np.ndarray, *, neighbours: int = 5,
     if n < 2 * k + 1:
         return curv, valid
     order = ring_order(xyz, ring)
-    p = xyz[order]
+    p = xyz[order].astype(np.float64)
     rg = ring[order]
     rng_m = np.linalg.norm(p, axis=1)
-    csum = np.concatenate([np.zeros((1, 3)), np.cumsum(p, axis=0)])
+    # Σ_{j≠0} (p_{i+j} − p_i) as a sum of 2k shifted differences: local values, no cumulative sum
+    # whose rounding would grow with the scan size
     i = np.arange(k, n - k)
-    window_sum = csum[i + k + 1] - csum[i - k]  # Σ_{j=-k..k} p_{i+j}
-    diff = window_sum - (2 * k + 1) * p[i]
+    centre = p[k:n - k]
+    diff = np.zeros_like(centre)
+    for j in range(1, k + 1):
+        diff += p[k + j:n - k + j] - centre
+        diff += p[k - j:n - k - j] - centre
     c = np.linalg.norm(diff, axis=1) / (2 * k * np.maximum(rng_m[i], 1e-6))
     # same ring across the window, and no range jump between consecutive points in it
     same_ring = (rg[i - k] == rg[i]) & (rg[i + k] == rg[i])

@@ -166,6 +166,12 @@ class GTPipeline:
             self._state = st
         return self._state
 
+    def begin_sequence(self, sequence) -> None:
+        """Set up ``sequence`` (caches, odometry backend): raises at once when e.g. its pose file is missing."""
+        st = self.state(sequence)
+        if st.odometry is None:
+            st.odometry = self._make_odometry(sequence)
+
     def window(self, sequence, radar_index: int) -> list[int]:
         """Positions (in the labelled-frame list) of frames k−t … k+t that exist."""
         st = self.state(sequence)

@@ -116,6 +116,14 @@ def process_task(config_json: dict, sequence_root: str, radar_indices: Sequence[
     sequence = open_dataset(sequence_root, z_offset=z_offset)[0]
     pipeline = GTPipeline(config)
     results = []
+    try:
+        pipeline.begin_sequence(sequence)
+    except Exception as exc:  # e.g. no pose file: every frame of the task fails with the same reason
+        if strict:
+            raise
+        if progress_queue is not None:
+            progress_queue.put(len(radar_indices))
+        return [FrameResult(sequence.name, r, "failed", f"{type(exc).__name__}: {exc}") for r in radar_indices], {}
     for radar_index in radar_indices:
         try:
             frame = pipeline.process_frame(sequence, radar_index)
