@@ -224,3 +224,13 @@ def test_truth_odometry_without_truth_poses_fails_each_frame_once_with_the_reaso
     assert len(summary.failures()) == N_FRAMES and "ego_poses.npz" in summary.failures()[0].error
     with pytest.raises(Exception, match="ego_poses.npz"):
         run_gt(_cfg(window=1), root, tmp_path / "gt2", strict=True, progress=False)
+
+
+def test_frames_in_any_order_give_the_same_gt(sequence):
+    frames = sequence.labelled_radar_indices()
+    in_order = GTPipeline(_cfg(odometry="loam-icp"))
+    expected = {r: in_order.process_frame(sequence, r).occupied for r in frames[2:6]}
+    shuffled = GTPipeline(_cfg(odometry="loam-icp"))  # a notebook jumping around: odometry restarts
+    for r in (frames[5], frames[2], frames[4], frames[3]):
+        got = shuffled.process_frame(sequence, r).occupied
+        assert len(np.setxor1d(got.view("i2,i2,i2"), expected[r].view("i2,i2,i2"))) <= 0.01 * len(got)

@@ -263,7 +263,7 @@ class GTPipeline:
         if st.odometry_next is None or pos < st.odometry_next:
             st.odometry.reset()
             st.poses.clear()
-            st.odometry_next = max(0, pos - self.config.window) if st.odometry_next is None else pos
+            st.odometry_next = pos
         while st.odometry_next <= pos:
             p = st.odometry_next
             try:
