@@ -240,6 +240,12 @@ def _train(model_cfg, train_cfg, info: ddp.DistInfo, *, data: Path, gt_dir: Path
     torch.manual_seed(train_cfg.seed)
     task = build_task(model_cfg.name, model_cfg, train_cfg, doppler_bins=cache.grid.shape[0], device=info.device)
     output_factor = int(task.output_factor)
+    want_window = getattr(task, "expected_gt_window", None)
+    if want_window is not None and gt.meta.get("window") not in (None, want_window) and info.is_main:
+        import warnings
+
+        warnings.warn(f"{model_cfg.name} expects GT built with window {want_window}; {gt_dir} has window "
+                      f"{gt.meta.get('window')}", stacklevel=2)
     # on a GPU the float16 tensors travel as they are and are normalised there (see finish_batch)
     defer = info.device.type == "cuda"
     train_ds = RadarGTDataset(cache, split["train"], norm, gt=gt, output_factor=output_factor,
