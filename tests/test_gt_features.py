@@ -64,7 +64,7 @@ def test_circle_curvature_matches_the_analytic_value():
 def test_features_and_helpers():
     world = street_world(n_frames=1, n_columns=512)
     world.n_rings = 16
-    xyz, ring, hit = raycast(world, 0)
+    xyz, ring, _ = raycast(world, 0)
     f = extract_features(xyz, ring)
     assert len(f.planar) > 200 and len(f.edges) > 5
     assert f.points.shape == (len(f.planar) + len(f.edges), 3)

@@ -11,7 +11,6 @@ from denserradar.geometry.se3 import invert
 from denserradar.gt.config import GTConfig
 from denserradar.gt.pipeline import GTPipeline
 from denserradar.gt.runner import run_gt
-from denserradar.gt.split import points_in_boxes
 from denserradar.gt.store import frame_path, load_gt, read_meta
 from denserradar.gt.synthetic import raycast, street_world, toy_grid, write_world
 from denserradar.io.kradar import open_dataset
@@ -39,7 +38,7 @@ def sequence(data_root):
 
 
 def _cfg(**kw):
-    base = dict(window=3, odometry="truth", gate="none")
+    base = {"window": 3, "odometry": "truth", "gate": "none"}
     base.update(kw)
     return GTConfig(**base)
 

@@ -6,4 +6,4 @@ Light imports only here: :func:`load_gt` / :func:`densify` for the training code
 
 from denserradar.gt.store import densify, load_gt
 
-__all__ = ["load_gt", "densify"]
+__all__ = ["densify", "load_gt"]

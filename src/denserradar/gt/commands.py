@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import List, Optional
 
 import typer
 
@@ -12,14 +11,14 @@ import typer
 def gt(
     data: Path = typer.Argument(..., help="Dataset root (K-Radar layout or `denserradar synth` output) or one sequence."),
     out: Path = typer.Argument(..., help="GT folder (created; a rerun resumes it)."),
-    window: Optional[int] = typer.Option(None, "--window", "-t", help="Frames stitched before and after (0 = single frame). Default 10."),
-    odometry: Optional[str] = typer.Option(None, "--odometry", help="loam-icp | kiss-icp | truth | file:PATH (.npz lidar_index+poses, or .npy N×4×4; a folder of <seq>.npz/.npy)."),
-    gate: Optional[str] = typer.Option(None, "--gate", help="Radar gate: top30 | topP | percentile:Q | abs:LOG10 | none."),
-    factor: Optional[int] = typer.Option(None, "--factor", help="GT grid = native grid up-sampled by this (2 = the paper; 1 = native, for RPD-Net)."),
-    ground: Optional[str] = typer.Option(None, "--ground", help="Ground removal: ransac | patchwork | none."),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML with a `gt:` section of overrides."),
+    window: int | None = typer.Option(None, "--window", "-t", help="Frames stitched before and after (0 = single frame). Default 10."),
+    odometry: str | None = typer.Option(None, "--odometry", help="loam-icp | kiss-icp | truth | file:PATH (.npz lidar_index+poses, or .npy N×4×4; a folder of <seq>.npz/.npy)."),
+    gate: str | None = typer.Option(None, "--gate", help="Radar gate: top30 | topP | percentile:Q | abs:LOG10 | none."),
+    factor: int | None = typer.Option(None, "--factor", help="GT grid = native grid up-sampled by this (2 = the paper; 1 = native, for RPD-Net)."),
+    ground: str | None = typer.Option(None, "--ground", help="Ground removal: ransac | patchwork | none."),
+    config: Path | None = typer.Option(None, "--config", "-c", help="YAML with a `gt:` section of overrides."),
     workers: int = typer.Option(1, "--workers", "-j", min=1, help="Processes (sequences and frame ranges in parallel)."),
-    sequences: Optional[List[str]] = typer.Option(None, "--sequences", "-s", help="Only these sequences (repeat the option)."),
+    sequences: list[str] | None = typer.Option(None, "--sequences", "-s", help="Only these sequences (repeat the option)."),
     strict: bool = typer.Option(False, "--strict", help="Stop at the first bad frame instead of skipping it."),
     save_stitched: bool = typer.Option(False, "--save-stitched", help="Also write <seq>/stitched/<RRRRR>.pcd (radar frame)."),
     no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),

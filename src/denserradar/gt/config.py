@@ -7,7 +7,7 @@ the result (workers, progress, saving the stitched cloud) are command-line flags
 
 from __future__ import annotations
 
-from typing import Literal, Optional
+from typing import Literal
 
 from pydantic import Field, field_validator
 
@@ -61,7 +61,7 @@ class RegistrationConfig(StrictModel):
     covariance_neighbours: int = Field(10, ge=5)  # GICP covariances from this many feature neighbours
     threads: int = Field(1, ge=1)  # small_gicp threads (its default is 1)
     kiss_max_range_m: float = Field(100.0, gt=0)  # kiss-icp backend
-    kiss_voxel_m: Optional[float] = None  # kiss-icp voxel size (None → its max_range / 100)
+    kiss_voxel_m: float | None = None  # kiss-icp voxel size (None → its max_range / 100)
 
 
 class GTConfig(StrictModel):
@@ -69,7 +69,7 @@ class GTConfig(StrictModel):
     odometry: str = "loam-icp"  # loam-icp | kiss-icp | truth | file:PATH
     gate: str = "top30"  # radar-intensity gate: top30 | topP | percentile:P | abs:LOG10 | none
     factor: int = Field(2, ge=1, le=4)  # GT grid = grid.upsampled(factor); 1 = the native grid
-    z_offset_m: Optional[float] = None  # radar↔LiDAR vertical offset; None → the sequence's calibration
+    z_offset_m: float | None = None  # radar↔LiDAR vertical offset; None → the sequence's calibration
     stitch_voxel_m: float = Field(0.05, ge=0)  # each scan's kept points thinned on this grid (0 = off)
     visibility_no_return: Literal["unobserved", "free"] = "unobserved"  # rays without any LiDAR return
     split: SplitConfig = Field(default_factory=SplitConfig)

@@ -157,7 +157,7 @@ class PoseTable:
         self.source = source
 
     @classmethod
-    def load(cls, path: str | Path, *, first_index: int = 1) -> "PoseTable":
+    def load(cls, path: str | Path, *, first_index: int = 1) -> PoseTable:
         path = Path(path)
         if not path.is_file():
             raise MissingDataError(path, "pose file not found")
@@ -173,7 +173,7 @@ class PoseTable:
         return cls(np.arange(len(poses)) + first_index, poses, source=str(path))
 
     @classmethod
-    def for_sequence(cls, spec: str, sequence_name: str, sequence_root: Path | None) -> "PoseTable":
+    def for_sequence(cls, spec: str, sequence_name: str, sequence_root: Path | None) -> PoseTable:
         """The table an ``--odometry`` spec names: ``truth`` (``<seq>/sim_truth/ego_poses.npz``) or
         ``file:PATH`` — a file, a folder holding ``<seq>.npz``/``<seq>.npy``, or a path with ``{seq}``."""
         if spec == "truth":

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -430,4 +429,4 @@ class GTPipeline:
         return run_gt(self.config, data, out, **kwargs)
 
 
-__all__ = ["GTPipeline", "GTFrame", "ScanParts"]
+__all__ = ["GTFrame", "GTPipeline", "ScanParts"]

@@ -56,7 +56,7 @@ class RunSummary:
             fr = [f for f in self.frames if f.sequence == name]
             done = [f for f in fr if f.status == "done"]
 
-            def mean(key, src="counts"):
+            def mean(key, src="counts", done=done):
                 vals = [getattr(f, src).get(key) for f in done]
                 vals = [v for v in vals if v is not None and not (isinstance(v, float) and math.isnan(v))]
                 return float(np.mean(vals)) if vals else float("nan")
@@ -184,7 +184,7 @@ def run_gt(config: GTConfig, data: str | Path, out: str | Path, *, sequences: Se
         done = [r for r in frames if frame_path(out, s.name, r).is_file()]
         results += [FrameResult(s.name, r, "skipped") for r in done]
         todo = [r for r in frames if r not in set(done)]
-        n_chunks = workers if workers > 1 else 1
+        n_chunks = max(1, workers)
         tasks += [(s, chunk) for chunk in _chunks(todo, n_chunks, min_task_frames if workers > 1 else len(todo))]
     total = sum(len(c) for _, c in tasks)
     config_json = config.model_dump(mode="json")

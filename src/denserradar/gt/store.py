@@ -91,4 +91,4 @@ def prepare_gt_dir(gt_dir: str | Path, meta: dict) -> bool:
     return False
 
 
-__all__ = ["load_gt", "densify", "save_gt", "read_meta", "prepare_gt_dir", "frame_path", "stitched_path"]
+__all__ = ["densify", "frame_path", "load_gt", "prepare_gt_dir", "read_meta", "save_gt", "stitched_path"]
