@@ -55,8 +55,9 @@ def main() -> None:
     from scipy import ndimage
 
     from denserradar.cfar.detectors import numba_available, os_cfar
-    from denserradar.cfar.kradar import (DEVKIT_GUARD_CELLS_ZYX as G, DEVKIT_TRAIN_CELLS_ZYX as T, build_cube,
-                                         devkit_normalize, devkit_threshold)
+    from denserradar.cfar.kradar import DEVKIT_GUARD_CELLS_ZYX as G
+    from denserradar.cfar.kradar import DEVKIT_TRAIN_CELLS_ZYX as T
+    from denserradar.cfar.kradar import build_cube, devkit_normalize, devkit_threshold
     from denserradar.cfar.polar import polar_cfar_points
     from denserradar.geometry.cube import CubeGrid
     from denserradar.geometry.grid import RadarGrid

@@ -3,9 +3,21 @@
 import numpy as np
 import pytest
 
-from denserradar.cfar.detectors import (BOUNDARY_MODES, ca_alpha, ca_cfar, ca_pfa, cfar_score, go_cfar,
-                                        numba_available, num_training_cells, os_cfar, os_pfa, quantile_positions,
-                                        so_cfar, window_mask)
+from denserradar.cfar.detectors import (
+    BOUNDARY_MODES,
+    ca_alpha,
+    ca_cfar,
+    ca_pfa,
+    cfar_score,
+    go_cfar,
+    num_training_cells,
+    numba_available,
+    os_cfar,
+    os_pfa,
+    quantile_positions,
+    so_cfar,
+    window_mask,
+)
 
 ENGINES = ["numpy"] + (["numba"] if numba_available() else [])
 
@@ -145,7 +157,7 @@ def test_os_matches_naive_all_modes(mode, engine):
         x[0] = x[-1]  # ties
         cval = 0.5 if mode == "constant" else 0.0
         thr = os_cfar(x, guard_cells=guard, train_cells=train, quantile=q, mode=mode, cval=cval, engine=engine)
-        ref = naive_cfar(x, guard, train, mode, lambda v: np.quantile(v, q), cval)
+        ref = naive_cfar(x, guard, train, mode, lambda v, q=q: np.quantile(v, q), cval)
         np.testing.assert_array_equal(thr, ref)  # exact: same numbers as np.quantile
 
 
@@ -205,7 +217,7 @@ def test_ca_false_alarm_rate():
 def test_os_false_alarm_rate():
     rng = np.random.default_rng(11)
     x = rng.exponential(size=300_000)
-    lo, hi, gamma = quantile_positions(16, 0.8)
+    lo, _, gamma = quantile_positions(16, 0.8)
     assert (lo, gamma) == (12, 0.0)  # threshold = scale * X_(13) exactly
     thr = os_cfar(x, guard_cells=2, train_cells=8, quantile=0.8, scale=2.0, mode="wrap")
     expected = os_pfa(16, 13, 2.0)

@@ -7,8 +7,14 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from denserradar.cfar.kradar import (POINT_COLUMNS, CubeCFARParams, CubeResampler, build_cube, cube_cfar_points,
-                                     devkit_normalize)
+from denserradar.cfar.kradar import (
+    POINT_COLUMNS,
+    CubeCFARParams,
+    CubeResampler,
+    build_cube,
+    cube_cfar_points,
+    devkit_normalize,
+)
 from denserradar.geometry.cube import KRADAR_CUBE_ROI, CubeGrid
 from denserradar.geometry.grid import RadarGrid
 

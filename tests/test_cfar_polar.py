@@ -5,8 +5,14 @@ import pytest
 
 from denserradar.cfar.detectors import ca_alpha, ca_pfa
 from denserradar.cfar.polar import PolarCFARParams, cell_doppler, doppler_reduce, polar_cfar_points
-from denserradar.cfar.sweep import (equivalent_ca_pfa, scale_for_ca_pfa, solve_score_threshold, sweep_budgets,
-                                    sweep_scales, top_scores)
+from denserradar.cfar.sweep import (
+    equivalent_ca_pfa,
+    scale_for_ca_pfa,
+    solve_score_threshold,
+    sweep_budgets,
+    sweep_scales,
+    top_scores,
+)
 from denserradar.geometry.grid import RadarGrid
 
 GRID = RadarGrid.uniform(n_range=48, range_step_m=0.5, n_elevation=9, elevation_step_deg=2.0, n_azimuth=21,

@@ -8,4 +8,4 @@ Modules: :mod:`.detectors` (thresholds), :mod:`.kradar` (devkit cube CFAR, cube 
 
 from denserradar.cfar.detectors import ca_cfar, cfar_score, go_cfar, os_cfar, so_cfar
 
-__all__ = ["ca_cfar", "os_cfar", "go_cfar", "so_cfar", "cfar_score"]
+__all__ = ["ca_cfar", "cfar_score", "go_cfar", "os_cfar", "so_cfar"]

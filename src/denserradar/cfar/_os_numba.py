@@ -111,51 +111,49 @@ def _two_from_bottom(h, hb, shift, n_ranks, k1, k2):
         b += 1
 
 
-@numba.njit(cache=True, parallel=True)
-def os_rank_kernel(ranks_t, n_ranks, shift, mz, my, mx, gz, gy, gx, k_small, k_large, from_top, n_chunks,
-                   out_a, out_b):
-    """For every centre whose window lies inside ``ranks_t`` ``(X, Z, Y)`` int32, write the ranks of two
-    order statistics of its training cells into ``out_a`` / ``out_b`` ``(Z − 2mz, Y − 2my, X − 2mx)``:
-    the ``k_small``-th and ``k_large``-th largest (``from_top``) or smallest, 0-based."""
+@numba.njit(cache=True, nogil=True)
+def os_rank_kernel(ranks_t, n_ranks, shift, mz, my, mx, gz, gy, gx, k_small, k_large, from_top, row_start,
+                   row_stop, out_a, out_b):
+    """For every centre of output rows ``row_start:row_stop`` (row = z * QY + y over the output grid) whose
+    window lies inside ``ranks_t`` ``(X, Z, Y)`` int32, write the ranks of two order statistics of its
+    training cells into ``out_a`` / ``out_b`` ``(Z − 2mz, Y − 2my, X − 2mx)``: the ``k_small``-th and
+    ``k_large``-th largest (``from_top``) or smallest, 0-based. Releases the GIL: callers split the rows
+    over threads."""
     nx, nz, ny = ranks_t.shape
-    qz, qy = nz - 2 * mz, ny - 2 * my
-    n_rows = qz * qy
+    qy = ny - 2 * my
     n_blocks = ((n_ranks - 1) >> shift) + 1
-    for chunk in numba.prange(n_chunks):
-        h = np.zeros(n_ranks, dtype=np.int16)
-        hb = np.zeros(n_blocks, dtype=np.int32)
-        r0 = chunk * n_rows // n_chunks
-        r1 = (chunk + 1) * n_rows // n_chunks
-        for row in range(r0, r1):
-            iz = row // qy + mz
-            iy = row % qy + my
-            for px in range(0, 2 * mx + 1):  # window of the first centre (x = mx)
-                _apply_plane(ranks_t, h, hb, shift, iz, iy, px, 0, _category(px - mx, gx, mx), mz, my, gz, gy)
-            for cx in range(mx, nx - mx):
-                if cx > mx:
-                    # the planes whose class changes when the centre moves from cx - 1 to cx
-                    p1 = cx - 1 - mx
-                    p2 = cx - 1 - gx
-                    p3 = cx + gx
-                    p4 = cx + mx
-                    _apply_plane(ranks_t, h, hb, shift, iz, iy, p1, _category(p1 - cx + 1, gx, mx),
-                                 _category(p1 - cx, gx, mx), mz, my, gz, gy)
-                    if p2 != p1:
-                        _apply_plane(ranks_t, h, hb, shift, iz, iy, p2, _category(p2 - cx + 1, gx, mx),
-                                     _category(p2 - cx, gx, mx), mz, my, gz, gy)
-                    if p3 != p2 and p3 != p1:
-                        _apply_plane(ranks_t, h, hb, shift, iz, iy, p3, _category(p3 - cx + 1, gx, mx),
-                                     _category(p3 - cx, gx, mx), mz, my, gz, gy)
-                    if p4 != p3 and p4 != p2 and p4 != p1:
-                        _apply_plane(ranks_t, h, hb, shift, iz, iy, p4, _category(p4 - cx + 1, gx, mx),
-                                     _category(p4 - cx, gx, mx), mz, my, gz, gy)
-                if from_top:
-                    a, b = _two_from_top(h, hb, shift, n_ranks, k_small, k_large)
-                else:
-                    a, b = _two_from_bottom(h, hb, shift, n_ranks, k_small, k_large)
-                out_a[iz - mz, iy - my, cx - mx] = a
-                out_b[iz - mz, iy - my, cx - mx] = b
-            last = nx - mx - 1  # empty the histograms: remove the last window
-            for px in range(last - mx, last + mx + 1):
-                _apply_plane(ranks_t, h, hb, shift, iz, iy, px, _category(px - last, gx, mx), 0, mz, my, gz, gy)
+    h = np.zeros(n_ranks, dtype=np.int16)
+    hb = np.zeros(n_blocks, dtype=np.int32)
+    for row in range(row_start, row_stop):
+        iz = row // qy + mz
+        iy = row % qy + my
+        for px in range(2 * mx + 1):  # window of the first centre (x = mx)
+            _apply_plane(ranks_t, h, hb, shift, iz, iy, px, 0, _category(px - mx, gx, mx), mz, my, gz, gy)
+        for cx in range(mx, nx - mx):
+            if cx > mx:
+                # the planes whose class changes when the centre moves from cx - 1 to cx
+                p1 = cx - 1 - mx
+                p2 = cx - 1 - gx
+                p3 = cx + gx
+                p4 = cx + mx
+                _apply_plane(ranks_t, h, hb, shift, iz, iy, p1, _category(p1 - cx + 1, gx, mx),
+                             _category(p1 - cx, gx, mx), mz, my, gz, gy)
+                if p2 != p1:
+                    _apply_plane(ranks_t, h, hb, shift, iz, iy, p2, _category(p2 - cx + 1, gx, mx),
+                                 _category(p2 - cx, gx, mx), mz, my, gz, gy)
+                if p3 != p2 and p3 != p1:
+                    _apply_plane(ranks_t, h, hb, shift, iz, iy, p3, _category(p3 - cx + 1, gx, mx),
+                                 _category(p3 - cx, gx, mx), mz, my, gz, gy)
+                if p4 != p3 and p4 != p2 and p4 != p1:
+                    _apply_plane(ranks_t, h, hb, shift, iz, iy, p4, _category(p4 - cx + 1, gx, mx),
+                                 _category(p4 - cx, gx, mx), mz, my, gz, gy)
+            if from_top:
+                a, b = _two_from_top(h, hb, shift, n_ranks, k_small, k_large)
+            else:
+                a, b = _two_from_bottom(h, hb, shift, n_ranks, k_small, k_large)
+            out_a[iz - mz, iy - my, cx - mx] = a
+            out_b[iz - mz, iy - my, cx - mx] = b
+        last = nx - mx - 1  # empty the histograms: remove the last window
+        for px in range(last - mx, last + mx + 1):
+            _apply_plane(ranks_t, h, hb, shift, iz, iy, px, _category(px - last, gx, mx), 0, mz, my, gz, gy)
     return 0

@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
-
 
 
 def run_cfar(dataset_path, out_dir, **kwargs):
@@ -20,22 +18,22 @@ def run_cfar(dataset_path, out_dir, **kwargs):
 def cfar(
     data: Path = typer.Argument(..., help="Dataset root or sequence folder (K-Radar layout)."),
     out: Path = typer.Argument(..., help="Output PRED_DIR (one <seq>/<RRRRR>.npy + .pcd per labelled frame)."),
-    method: Optional[str] = typer.Option(None, "--method", "-m",
+    method: str | None = typer.Option(None, "--method", "-m",
                                          help="ca (cell averaging; default) or os (ordered statistic)."),
-    domain: Optional[str] = typer.Option(None, "--domain", "-d",
+    domain: str | None = typer.Option(None, "--domain", "-d",
                                          help="polar (4D tensor, range x elevation x azimuth; default) or "
                                               "cube (the devkit's arr_zyx cube)."),
-    points: Optional[int] = typer.Option(None, "--points", "-n",
+    points: int | None = typer.Option(None, "--points", "-n",
                                          help="Target mean points per frame: write candidates for "
                                               "candidate_factor x N (solved on calib_frames frames)."),
-    pfa: Optional[float] = typer.Option(None, "--pfa", help="CA design false-alarm rate (default: devkit's, "
+    pfa: float | None = typer.Option(None, "--pfa", help="CA design false-alarm rate (default: devkit's, "
                                                             "0.0005 polar / 0.001 cube)."),
-    min_score: Optional[float] = typer.Option(None, "--min-score",
+    min_score: float | None = typer.Option(None, "--min-score",
                                               help="Explicit candidate threshold on score = power/threshold."),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML with a 'cfar:' section."),
+    config: Path | None = typer.Option(None, "--config", "-c", help="YAML with a 'cfar:' section."),
     workers: int = typer.Option(1, "--workers", "-j", help="Frames processed in parallel (processes)."),
     strict: bool = typer.Option(False, "--strict", help="Fail on the first bad frame instead of skipping it."),
-    max_frames: Optional[int] = typer.Option(None, "--max-frames", help="Only the first N labelled frames."),
+    max_frames: int | None = typer.Option(None, "--max-frames", help="Only the first N labelled frames."),
 ):
     """Run CA- or OS-CFAR on every labelled frame and write candidate point clouds.
 

@@ -7,7 +7,7 @@ Pfa 0.0005, zero padding.
 
 from __future__ import annotations
 
-from typing import Literal, Optional
+from typing import Literal
 
 from pydantic import Field, model_validator
 
@@ -20,7 +20,7 @@ POLAR_DEFAULT_PFA = 0.0005
 class CFARConfig(StrictModel):
     method: Literal["ca", "os"] = "ca"
     domain: Literal["cube", "polar"] = "polar"
-    pfa: Optional[float] = Field(None, gt=0, lt=1)  # CA design false-alarm rate; None = domain default
+    pfa: float | None = Field(None, gt=0, lt=1)  # CA design false-alarm rate; None = domain default
     os_rate: float = Field(0.02, gt=0, lt=1)  # OS threshold = quantile (1 - os_rate) of the training cells
     engine: Literal["auto", "numba", "numpy"] = "auto"  # OS-CFAR engine
 
@@ -37,10 +37,10 @@ class CFARConfig(StrictModel):
     doppler: Literal["weighted", "argmax"] = "weighted"  # per-point radial velocity estimate
 
     # fixed point budget: candidates for `evaluate`
-    points: Optional[int] = Field(None, gt=0)  # target mean points per frame (None: use pfa)
+    points: int | None = Field(None, gt=0)  # target mean points per frame (None: use pfa)
     candidate_factor: float = Field(2.0, ge=1.0)  # candidates ≈ candidate_factor × points per frame
     calib_frames: int = Field(16, ge=1)  # frames (evenly spaced) used to solve the candidate threshold
-    min_score: Optional[float] = Field(None, gt=0)  # explicit candidate threshold on score (pfa mode: 1)
+    min_score: float | None = Field(None, gt=0)  # explicit candidate threshold on score (pfa mode: 1)
     write_pcd: bool = True
 
     @model_validator(mode="after")

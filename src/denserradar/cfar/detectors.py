@@ -489,13 +489,18 @@ def _os_numba(padded: np.ndarray, guard, train, quantile: float) -> np.ndarray:
         k_small, k_large = n - 1 - hi, n - 1 - lo
     else:
         k_small, k_large = lo, hi
-    import numba
-
     n_rows = out_shape[0] * out_shape[1]
-    n_chunks = max(1, min(n_rows, 4 * numba.get_num_threads()))
     ranks_t = np.ascontiguousarray(ranks.transpose(2, 0, 1))  # (X, Z, Y): one x-plane contiguous
-    os_rank_kernel(ranks_t, n_ranks, shift, m[0], m[1], m[2], g3[0], g3[1], g3[2], k_small, k_large,
-                   from_top, n_chunks, out_a, out_b)
+    args = (ranks_t, n_ranks, shift, m[0], m[1], m[2], g3[0], g3[1], g3[2], k_small, k_large, from_top)
+    threads = max(1, min(n_rows, os.cpu_count() or 1, 8))
+    if threads == 1 or n_rows * out_shape[2] < 20_000:
+        os_rank_kernel(*args, 0, n_rows, out_a, out_b)
+    else:  # the kernel releases the GIL: rows in parallel threads, each with its own histograms
+        from concurrent.futures import ThreadPoolExecutor
+
+        bounds = [(i * n_rows // threads, (i + 1) * n_rows // threads) for i in range(threads)]
+        with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="cfar-os") as pool:
+            list(pool.map(lambda b: os_rank_kernel(*args, b[0], b[1], out_a, out_b), bounds))
     r_lo, r_hi = (out_b, out_a) if from_top else (out_a, out_b)
     q = numpy_lerp(values[r_lo], values[r_hi], gamma)
     return q.reshape(out_shape[3 - nd:])
@@ -516,6 +521,23 @@ def cfar_score(power, threshold) -> np.ndarray:
     return s
 
 
-__all__ = ["BOUNDARY_MODES", "ca_cfar", "os_cfar", "go_cfar", "so_cfar", "go_so_cfar", "ca_alpha", "ca_pfa",
-           "os_pfa", "so_go_pfa", "cfar_score", "window_mask", "num_training_cells", "box_sum",
-           "training_sum", "quantile_positions", "numpy_lerp", "numba_available"]
+__all__ = [
+    "BOUNDARY_MODES",
+    "box_sum",
+    "ca_alpha",
+    "ca_cfar",
+    "ca_pfa",
+    "cfar_score",
+    "go_cfar",
+    "go_so_cfar",
+    "num_training_cells",
+    "numba_available",
+    "numpy_lerp",
+    "os_cfar",
+    "os_pfa",
+    "quantile_positions",
+    "so_cfar",
+    "so_go_pfa",
+    "training_sum",
+    "window_mask",
+]

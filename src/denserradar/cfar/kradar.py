@@ -226,6 +226,16 @@ def cube_cfar_points(cube: np.ndarray, cube_grid: CubeGrid, *, method: str,
     return pts
 
 
-__all__ = ["CubeCFARParams", "CubeResampler", "cube_resampler", "build_cube", "devkit_normalize",
-           "devkit_threshold", "cube_cfar_points", "doppler_mean_power", "weighted_doppler", "POINT_COLUMNS",
-           "DEVKIT_NORMALIZER"]
+__all__ = [
+    "DEVKIT_NORMALIZER",
+    "POINT_COLUMNS",
+    "CubeCFARParams",
+    "CubeResampler",
+    "build_cube",
+    "cube_cfar_points",
+    "cube_resampler",
+    "devkit_normalize",
+    "devkit_threshold",
+    "doppler_mean_power",
+    "weighted_doppler",
+]

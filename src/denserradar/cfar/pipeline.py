@@ -27,8 +27,15 @@ import numpy as np
 
 from denserradar.cfar.config import CFARConfig
 from denserradar.cfar.detectors import cfar_score, num_training_cells
-from denserradar.cfar.kradar import (INVALID_VALUE, POINT_COLUMNS, CubeCFARParams, build_cube, cube_cfar_points,
-                                     devkit_normalize, devkit_threshold)
+from denserradar.cfar.kradar import (
+    INVALID_VALUE,
+    POINT_COLUMNS,
+    CubeCFARParams,
+    build_cube,
+    cube_cfar_points,
+    devkit_normalize,
+    devkit_threshold,
+)
 from denserradar.cfar.polar import PolarCFARParams, doppler_reduce, polar_cfar_points, polar_threshold
 from denserradar.cfar.sweep import solve_score_threshold, top_scores
 from denserradar.config import config_hash

@@ -119,5 +119,13 @@ def polar_cfar_points(power: np.ndarray, grid: RadarGrid, *, method: str,
     return (pts, cells) if return_cells else pts
 
 
-__all__ = ["PolarCFARParams", "doppler_reduce", "cell_doppler", "polar_threshold", "polar_cfar_points",
-           "POLAR_GUARD_CELLS_REA", "POLAR_TRAIN_CELLS_REA", "POLAR_PFA"]
+__all__ = [
+    "POLAR_GUARD_CELLS_REA",
+    "POLAR_PFA",
+    "POLAR_TRAIN_CELLS_REA",
+    "PolarCFARParams",
+    "cell_doppler",
+    "doppler_reduce",
+    "polar_cfar_points",
+    "polar_threshold",
+]

@@ -62,7 +62,7 @@ class CubeGrid:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_file_axes(cls, z_m, y_m, x_m) -> "CubeGrid":
+    def from_file_axes(cls, z_m, y_m, x_m) -> CubeGrid:
         """Grid of a cube *as loaded* (z flipped), given the generation axes of the file.
 
         Loaded row ``i`` is file row ``Z − 1 − i``, generated at file height ``z_m[Z − 1 − i]`` with the
@@ -72,13 +72,13 @@ class CubeGrid:
         return cls(z, y_m, x_m, -z[::-1])
 
     @classmethod
-    def kradar(cls) -> "CubeGrid":
+    def kradar(cls) -> CubeGrid:
         """K-Radar's full cube: 150 × 400 × 250 (Z, Y, X), 0.4 m."""
         return cls.from_file_axes(-30.0 + KRADAR_VOXEL_M * np.arange(150), -80.0 + KRADAR_VOXEL_M * np.arange(400),
                                   KRADAR_VOXEL_M * np.arange(250))
 
     @classmethod
-    def kradar_roi(cls) -> "CubeGrid":
+    def kradar_roi(cls) -> CubeGrid:
         """The devkit's CFAR ROI of K-Radar's cube: 20 × 200 × 248."""
         return cls.kradar().roi(**KRADAR_CUBE_ROI)
 
@@ -117,7 +117,7 @@ class CubeGrid:
             out.append(slice(i0, i1 + 1))
         return tuple(out)
 
-    def roi(self, *, z=None, y=None, x=None) -> "CubeGrid":
+    def roi(self, *, z=None, y=None, x=None) -> CubeGrid:
         """The sub-grid of an ROI (see :meth:`roi_slices`)."""
         sz, sy, sx = self.roi_slices(z=z, y=y, x=x)
         return CubeGrid(self.z_m[sz], self.y_m[sy], self.x_m[sx], self.z_data_m[sz])
@@ -161,4 +161,4 @@ class CubeGrid:
                 f"y {self.y_m[0]:.1f}..{self.y_m[-1]:.1f}, x {self.x_m[0]:.1f}..{self.x_m[-1]:.1f} m)")
 
 
-__all__ = ["CubeGrid", "KRADAR_CUBE_ROI", "KRADAR_VOXEL_M", "DEVKIT_CA_OFFSET_M", "DEVKIT_OS_OFFSET_M"]
+__all__ = ["DEVKIT_CA_OFFSET_M", "DEVKIT_OS_OFFSET_M", "KRADAR_CUBE_ROI", "KRADAR_VOXEL_M", "CubeGrid"]
