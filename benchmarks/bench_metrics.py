@@ -18,6 +18,7 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
+from denserradar.metrics.neighbours import GTIndex, numba_available
 from denserradar.metrics.pointcloud import build_tree, coverage_levels, has_neighbour, match_points, rpcd_rpca
 
 
@@ -65,10 +66,12 @@ def main():
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--full-loop", action="store_true", help="time the per-point loop on all points")
     ap.add_argument("--loop-fraction", type=float, default=0.05, help="subsample for the loop (scaled up)")
+    ap.add_argument("--workers", type=int, default=-1, help="cKDTree workers of the kdtree engine (-1: all cores)")
     args = ap.parse_args()
 
     gt, pred = make_scene(args.n_gt, args.n_pred)
-    print(f"scene: {len(gt)} GT points, {len(pred)} predicted points (range-sorted)")
+    print(f"scene: {len(gt)} GT points, {len(pred)} predicted points (range-sorted); "
+          f"kdtree engine with workers={args.workers}; grid engine: numba, 1 thread")
     rng = np.random.default_rng(1)
     gs = None if args.full_loop else gt[rng.random(len(gt)) < args.loop_fraction]
     ps = None if args.full_loop else pred[rng.random(len(pred)) < args.loop_fraction]
@@ -78,13 +81,22 @@ def main():
     times: dict[str, list[float]] = {}
     ref = None
     for _ in range(args.rounds):
-        t, (rpcd, rpca) = timed(lambda: rpcd_rpca(pred, gt))
-        times.setdefault("total", []).append(t)
-        t, gt_tree = timed(lambda: build_tree(gt))
-        times.setdefault("build", []).append(t)
-        t, m = timed(lambda: match_points(pred, gt, gt_tree=gt_tree))
-        times.setdefault("prebuilt", []).append(t)
+        t, (rpcd, rpca) = timed(lambda: rpcd_rpca(pred, gt, engine="kdtree"))
+        times.setdefault("kd_total", []).append(t)
+        index = GTIndex(gt)
+        t, gt_tree = timed(lambda: index.tree)
+        times.setdefault("kd_build", []).append(t)
+        t, m = timed(lambda: match_points(pred, gt, index=index, engine="kdtree", workers=args.workers))
+        times.setdefault("kd_prebuilt", []).append(t)
         assert (m.rpcd, m.rpca) == (rpcd, rpca)
+        if numba_available():
+            t, r = timed(lambda: rpcd_rpca(pred, gt, engine="grid"))
+            times.setdefault("grid_total", []).append(t)
+            assert r == (rpcd, rpca), "grid engine disagrees"
+            t, _ = timed(lambda: index.grid(0.5))
+            times.setdefault("grid_build", []).append(t)
+            t, m = timed(lambda: match_points(pred, gt, index=index, engine="grid"))
+            times.setdefault("grid_prebuilt", []).append(t)
         t, (cov, acc) = timed(lambda: (has_neighbour(gt, build_tree(pred), 0.3), has_neighbour(pred, gt_tree, 0.5)))
         times.setdefault("gt_side", []).append(t)
         assert (cov.mean(), acc.mean()) == (rpcd, rpca), "GT-side queries disagree"
@@ -99,7 +111,7 @@ def main():
         else:  # both sets sampled with the same fraction: scale the per-point part up
             scale = (len(gt) + len(pred)) / (len(gs) + len(ps))
             times.setdefault("loop", []).append(t_b + t_q * scale)
-        t, levels = timed(lambda: coverage_levels(gt, pred, score, thr, gt_tree=gt_tree))
+        t, levels = timed(lambda: coverage_levels(gt, pred, score, thr, index=index))
         times.setdefault("sweep", []).append(t)
         if ref is None:
             t, ref = timed(lambda: [int(has_neighbour(gt, build_tree(pred[score > s]), 0.3).sum()) for s in thr])
@@ -110,9 +122,14 @@ def main():
     loop = best["loop"]
     print(f"RPCD = {rpcd:.4f}, RPCA = {rpca:.4f} (identical across all methods below)")
     print(f"{'RPCD + RPCA, min over ' + str(args.rounds) + ' interleaved rounds':60s} {'time (s)':>9s} {'vs loop':>8s}")
-    rows = [("ours: rpcd_rpca (builds the 1M GT tree itself)", best["total"]),
-            ("ours: match_points, GT tree prebuilt (as evaluate does)", best["prebuilt"]),
-            ("  the 1M GT tree build alone", best["build"]),
+    rows = []
+    if "grid_total" in best:
+        rows += [("ours, grid engine: rpcd_rpca (hash grid built inside)", best["grid_total"]),
+                 ("ours, grid engine: GT index prebuilt (as evaluate does)", best["grid_prebuilt"]),
+                 ("  the GT hash grid build alone", best["grid_build"])]
+    rows += [("ours, kdtree engine: rpcd_rpca (GT tree built inside)", best["kd_total"]),
+             ("ours, kdtree engine: GT tree prebuilt", best["kd_prebuilt"]),
+             ("  the 1M GT tree build alone", best["kd_build"]),
             ("k=1 bounded queries of the M GT points (+ pred tree)", best["gt_side"]),
             ("vectorised query_ball_point(return_length=True) + trees", best["vectorised"]),
             ("official per-point query_ball_point loop + trees", loop)]
@@ -120,7 +137,7 @@ def main():
         print(f"{name:60s} {t:9.3f} {loop / t:7.1f}x")
     print("loop baseline: " + ("all points" if args.full_loop else
                                f"per-point part timed on a {100 * args.loop_fraction:g} % sample and scaled"))
-    print(f"12-threshold RPCD sweep: coverage_levels {best['sweep']:.3f} s vs one GT-side query per threshold "
+    print(f"12-threshold RPCD sweep: coverage_levels (auto engine) {best['sweep']:.3f} s vs one GT-side query per threshold "
           f"{best['sweep_naive']:.3f} s ({best['sweep_naive'] / best['sweep']:.1f}x)")
 
 

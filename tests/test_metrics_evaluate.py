@@ -10,6 +10,7 @@ import pytest
 from denserradar.errors import ConfigError, DataFormatError
 from denserradar.geometry.grid import RadarGrid
 from denserradar.metrics.config import EvalConfig
+from denserradar.metrics.neighbours import numba_available
 from denserradar.metrics.evaluate import evaluate_methods, open_ground_truth, score_frame
 from denserradar.metrics.pointcloud import rpcd_rpca
 
@@ -176,11 +177,12 @@ def test_gt_and_columns_validation(tmp_path):
         evaluate_methods(tmp_path / "gt", {"Q": tmp_path / "q"}, None, budgets=[10], config=_cfg())
 
 
-def test_score_frame_counts_hand_case():
+@pytest.mark.parametrize("engine", ["kdtree"] + (["grid"] if numba_available() else []))
+def test_score_frame_counts_hand_case(engine):
     gt = np.array([[5.0, 0, 0], [25.0, 0, 0]])
     pred = np.array([[5.1, 0, 0], [25.4, 0, 0], [60.0, 0, 0]])
     score = np.array([0.9, 0.5, 0.1])
-    out = score_frame(gt, pred, score, [-np.inf, 0.3, 0.7], budget_thresholds=[0.3])
+    out = score_frame(gt, pred, score, [-np.inf, 0.3, 0.7], budget_thresholds=[0.3], engine=engine)
     assert out["n_pred"].tolist() == [3, 2, 1]
     assert out["n_pred_accurate"].tolist() == [2, 2, 1]
     assert out["n_gt_covered"].tolist() == [1, 1, 1]  # 25.4 is 0.4 m away: accurate but not covering

@@ -5,9 +5,14 @@ import math
 import numpy as np
 import pytest
 
+from denserradar.metrics.neighbours import numba_available
 from denserradar.metrics.occupancy import CartesianGrid, occupancy_iou
-from denserradar.metrics.pointcloud import (band_index, build_tree, chamfer_distance, coverage_levels, f_score,
+from denserradar.metrics.pointcloud import (band_index, chamfer_distance, coverage_levels, f_score,
                                             match_points, max_score_within, range_band_scores, rpcd_rpca)
+
+
+# the kd-tree engine always; the numba hash grid where numba is installed
+ENGINES = ["kdtree"] + (["grid"] if numba_available() else [])
 
 
 # ---------------------------------------------------------------- naive references (O(N·M))
@@ -47,16 +52,17 @@ def test_hand_case():
     assert rpca == pytest.approx(2 / 3)
 
 
-def test_point_at_exactly_delta_is_inclusive():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_point_at_exactly_delta_is_inclusive(engine):
     gt = np.array([[0.0, 0.0, 0.0]])
     at_dd = np.array([[0.0, 0.3, 0.0]])  # exactly δd (exact in binary? 0.3 distance computed as 0.3)
     assert np.linalg.norm(at_dd[0]) == 0.3
-    assert rpcd_rpca(at_dd, gt) == (1.0, 1.0)
+    assert rpcd_rpca(at_dd, gt, engine=engine) == (1.0, 1.0)
     beyond = np.array([[0.0, np.nextafter(0.3, 1.0), 0.0]])
-    assert rpcd_rpca(beyond, gt)[0] == 0.0
+    assert rpcd_rpca(beyond, gt, engine=engine)[0] == 0.0
     at_da = np.array([[0.5, 0.0, 0.0]])
-    assert rpcd_rpca(at_da, gt) == (0.0, 1.0)
-    assert rpcd_rpca(np.array([[np.nextafter(0.5, 1.0), 0, 0]]), gt) == (0.0, 0.0)
+    assert rpcd_rpca(at_da, gt, engine=engine) == (0.0, 1.0)
+    assert rpcd_rpca(np.array([[np.nextafter(0.5, 1.0), 0, 0]]), gt, engine=engine) == (0.0, 0.0)
 
 
 def test_empty_set_convention():
@@ -80,35 +86,38 @@ def test_bad_input_raises():
 
 
 # ---------------------------------------------------------------- naive reference on random sets
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("seed", range(5))
-def test_matches_naive_reference(seed):
+def test_matches_naive_reference(seed, engine):
     rng = np.random.default_rng(seed)
     gt = rng.uniform(0, 4, (rng.integers(50, 300), 3))
     pred = rng.uniform(0, 4, (rng.integers(50, 300), 3))
     dd, da = rng.uniform(0.1, 0.6, 2)
-    got = rpcd_rpca(pred, gt, delta_density_m=dd, delta_accuracy_m=da)
+    got = rpcd_rpca(pred, gt, delta_density_m=dd, delta_accuracy_m=da, engine=engine)
     assert got == pytest.approx(naive_rpcd_rpca(pred, gt, dd, da), abs=0)
     assert chamfer_distance(pred, gt) == pytest.approx(naive_chamfer(pred, gt), rel=1e-12)
 
 
-def test_dense_balls_use_the_fallback_and_match_naive():
-    """Balls holding far more GT points than the k neighbours fetched per query."""
+@pytest.mark.parametrize("engine", ENGINES)
+def test_dense_balls_match_naive(engine):
+    """Balls holding far more GT points than the k neighbours the kd-tree engine fetches at first."""
     rng = np.random.default_rng(9)
     gt = rng.uniform(0, 1, (3000, 3))  # ~340 GT points per 0.3 m ball
     pred = rng.uniform(-0.5, 1.5, (80, 3))
-    assert rpcd_rpca(pred, gt) == pytest.approx(naive_rpcd_rpca(pred, gt, 0.3, 0.5), abs=0)
+    assert rpcd_rpca(pred, gt, engine=engine) == pytest.approx(naive_rpcd_rpca(pred, gt, 0.3, 0.5), abs=0)
 
 
-def test_max_score_within_matches_naive():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_max_score_within_matches_naive(engine):
     rng = np.random.default_rng(4)
     gt = rng.uniform(0, 2, (1500, 3))
-    pred = rng.uniform(0, 2, (300, 3))
+    pred = rng.uniform(-0.5, 2.5, (300, 3))
     score = rng.normal(size=300)
-    got = max_score_within(build_tree(gt), len(gt), pred, score, 0.3)
+    got = max_score_within(gt, pred, score, 0.3, engine=engine)
     d = np.sqrt(((gt[:, None, :] - pred[None, :, :]) ** 2).sum(-1))  # (M, N)
     ref = np.where(d <= 0.3, score[None, :], -np.inf).max(1)
     assert np.array_equal(got, ref)
-    assert np.all(max_score_within(None, 0, pred, score, 0.3) == np.zeros(0))
+    assert max_score_within(np.zeros((0, 3)), pred, score, 0.3, engine=engine).shape == (0,)
 
 
 def test_spatially_sorted_queries_same_answer():

@@ -25,6 +25,7 @@ class EvalConfig(StrictModel):
     fscore_delta_m: float = Field(0.5, gt=0)  # F-score threshold (m)
     occupancy_voxel_m: float = Field(0.4, gt=0)  # RadarOcc-style Cartesian grid (radar frame)
     occupancy_extent_m: list[float] = [0.0, 51.2, -25.6, 25.6, -2.6, 3.0]  # x min,max, y min,max, z min,max
+    engine: Literal["auto", "grid", "kdtree"] = "auto"  # RPCD/RPCA search: numba hash grid or cKDTree
     workers: int = -1  # cKDTree query workers (-1 = all cores)
 
     @field_validator("budgets")

@@ -49,8 +49,9 @@ from denserradar.io.types import FrameKey
 from denserradar.metrics.budget import mean_points_above, scale_budgets, threshold_for_budget
 from denserradar.metrics.config import EvalConfig
 from denserradar.metrics.occupancy import CartesianGrid, occupancy_iou
-from denserradar.metrics.pointcloud import (band_index, band_label, build_tree, coverage_levels,
-                                            f_score_from, nearest_distance)
+from denserradar.metrics.neighbours import GTIndex, match_scores
+from denserradar.metrics.pointcloud import (as_points, band_index, band_label, build_tree, f_score_from,
+                                            nearest_distance)
 
 CACHE_VERSION = 1
 
@@ -309,7 +310,7 @@ def score_frame(gt_xyz: np.ndarray, pred_xyz: np.ndarray, pred_score: np.ndarray
                 delta_density_m: float = 0.3, delta_accuracy_m: float = 0.5,
                 band_edges_m: Sequence[float] = (0.0, 20.0, 40.0, 80.0), extra_metrics: bool = True,
                 fscore_delta_m: float = 0.5, occupancy_grid: CartesianGrid | None = None,
-                gt_tree=None, workers: int = -1) -> dict[str, np.ndarray]:
+                index: GTIndex | None = None, engine: str = "auto", workers: int = -1) -> dict[str, np.ndarray]:
     """Counts of one frame at every threshold of a sweep (the inputs of every aggregate).
 
     Args:
@@ -318,6 +319,8 @@ def score_frame(gt_xyz: np.ndarray, pred_xyz: np.ndarray, pred_score: np.ndarray
         budget_thresholds: thresholds (a subset of ``thresholds``) where Chamfer, F-score and
             occupancy IoU are computed too (``extra_metrics``).
         band_edges_m: range band edges; bands ``[e_i, e_{i+1})``, the last open-ended.
+        index: optional prebuilt :class:`GTIndex` of ``gt_xyz`` (shared by the methods of a frame).
+        engine: neighbour search of RPCD/RPCA (:mod:`denserradar.metrics.neighbours`).
 
     Returns:
         dict of arrays: ``n_gt`` ``()``, ``n_pred``/``n_pred_accurate``/``n_gt_covered`` ``(T,)``,
@@ -327,16 +330,17 @@ def score_frame(gt_xyz: np.ndarray, pred_xyz: np.ndarray, pred_score: np.ndarray
     thr = np.asarray(thresholds, dtype=np.float64)
     bands = list(zip(band_edges_m, list(band_edges_m[1:]) + [np.inf]))
     nb, nt = len(bands), len(thr)
-    if gt_tree is None:
-        gt_tree = build_tree(gt_xyz)
+    gt_xyz, pred_xyz = as_points(gt_xyz, "gt_xyz"), as_points(pred_xyz, "pred_xyz")
+    pred_score = np.asarray(pred_score, dtype=np.float64)
+    if index is None:
+        index = GTIndex(gt_xyz)
     gt_band = band_index(gt_xyz, bands)
     pred_band = band_index(pred_xyz, bands)
-    # accuracy of a candidate does not depend on the threshold: one query for the whole sweep
-    d_nn = nearest_distance(pred_xyz, gt_tree, max_distance_m=max(delta_accuracy_m, delta_density_m),
-                            workers=workers)
-    accurate = d_nn <= delta_accuracy_m
-    levels = coverage_levels(gt_xyz, pred_xyz, pred_score, thr, delta_density_m=delta_density_m,
-                             gt_tree=gt_tree, pred_nearest_m=d_nn, workers=workers)
+    # one search for the whole sweep: a candidate's accuracy does not depend on the threshold, and
+    # each GT point's best covering score tells at which thresholds it is covered
+    best, accurate = match_scores(index, pred_xyz, pred_score, delta_density_m=delta_density_m,
+                                  delta_accuracy_m=delta_accuracy_m, engine=engine, workers=workers)
+    levels = np.searchsorted(thr, best, side="left")  # covered at s_t iff levels > t
     kept = pred_score[None, :] > thr[:, None]  # (T, N)
     out = {
         "n_gt": np.array(len(gt_xyz)),
@@ -354,7 +358,7 @@ def score_frame(gt_xyz: np.ndarray, pred_xyz: np.ndarray, pred_score: np.ndarray
     iou = np.full(nt, np.nan)
     if extra_metrics and budget_thresholds:
         grid = occupancy_grid or CartesianGrid()
-        d_pred = nearest_distance(pred_xyz, gt_tree, workers=workers)  # all candidates → GT, once
+        d_pred = nearest_distance(pred_xyz, index.tree, workers=workers)  # all candidates → GT, once
         gt_keys = grid.voxel_keys(gt_xyz)
         for s in budget_thresholds:
             t = int(np.searchsorted(thr, s))
@@ -506,7 +510,7 @@ def evaluate_methods(gt_dir: str | Path, preds: Mapping[str, str | Path], out_di
             continue
         try:
             gt_xyz = gt.load_points(key, source=cfg.gt_points)
-            gt_tree = build_tree(gt_xyz)
+            gt_index = GTIndex(gt_xyz)
             for name, ck in todo.items():
                 loaded = methods[name].load(key)
                 pxyz, pscore = loaded if loaded is not None else (np.zeros((0, 3)), np.zeros(0))
@@ -515,7 +519,7 @@ def evaluate_methods(gt_dir: str | Path, preds: Mapping[str, str | Path], out_di
                                   delta_density_m=cfg.delta_density_m, delta_accuracy_m=cfg.delta_accuracy_m,
                                   band_edges_m=cfg.range_band_edges_m, extra_metrics=cfg.extra_metrics,
                                   fscore_delta_m=cfg.fscore_delta_m, occupancy_grid=occ_grid,
-                                  gt_tree=gt_tree, workers=cfg.workers)
+                                  index=gt_index, engine=cfg.engine, workers=cfg.workers)
                 counts[name][key] = res
                 if cache_paths[name] is not None:
                     from denserradar.io.atomic import save_npz

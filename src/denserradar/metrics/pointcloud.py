@@ -15,10 +15,9 @@ Conventions (one for the whole package):
   undefined frames from per-frame means and counts them, while pooled ratios sum numerators and
   denominators over frames. A non-empty set against an empty one scores 0 (nothing is matched).
 
-All points are ``(N, 3)`` x, y, z in metres (radar frame). Neighbour queries use a
-``scipy.spatial.cKDTree`` of the GT with ``query(k, distance_upper_bound=δ, workers=-1)``, always from
-the prediction side (N ≪ M queries; see :func:`max_score_within` for RPCD), in an order that keeps
-cache locality and balances scipy's worker chunks (:func:`query_order`).
+All points are ``(N, 3)`` x, y, z in metres (radar frame). The neighbour search behind RPCD/RPCA
+lives in :mod:`denserradar.metrics.neighbours` (a numba hash grid, or scipy ``cKDTree`` queries with
+``distance_upper_bound``; identical answers); Chamfer distances use ``cKDTree``.
 """
 
 from __future__ import annotations
@@ -27,6 +26,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from denserradar.metrics.neighbours import GTIndex, match_scores, query_order
 
 # Range bands of the per-band report (m): [lo, hi).
 DEFAULT_RANGE_BANDS_M: tuple[tuple[float, float], ...] = ((0.0, 20.0), (20.0, 40.0), (40.0, 80.0),
@@ -53,37 +54,8 @@ def _check_delta(delta_m: float, name: str) -> float:
 
 
 def build_tree(xyz: np.ndarray):
-    """A ``cKDTree`` of ``(N, 3)`` points (``None`` for an empty set).
-
-    Built with sliding-midpoint splits (``balanced_tree=False``, ``compact_nodes=False``) and leaves
-    of 64 points: about 2× faster to build for 1M points than scipy's defaults, with the same speed
-    of the bounded queries used here (``benchmarks/metrics.md``).
-    """
-    from scipy.spatial import cKDTree
-
-    xyz = as_points(xyz)
-    return cKDTree(xyz, leafsize=64, balanced_tree=False, compact_nodes=False) if len(xyz) else None
-
-
-def query_order(xyz: np.ndarray, *, cell_m: float = 2.0, block: int = 2048, seed: int = 0) -> np.ndarray:
-    """A permutation of ``(N, 3)`` query points that is good for ``cKDTree.query(workers=...)``.
-
-    Queries are sorted by a coarse voxel (``cell_m``) so that consecutive queries walk the same tree
-    nodes (cache locality: a fully shuffled query set runs ~3× slower on 1M-point trees), then cut
-    into blocks of ``block`` queries put in random order, because scipy hands each worker one
-    contiguous chunk and range-sorted inputs would otherwise give one worker all the dense part.
-    """
-    xyz = np.asarray(xyz)
-    n = len(xyz)
-    if n <= block:
-        return np.arange(n)
-    key = np.floor(xyz / cell_m).astype(np.int64)
-    key -= key.min(axis=0)
-    dims = key.max(axis=0) + 1
-    order = np.argsort((key[:, 0] * dims[1] + key[:, 1]) * dims[2] + key[:, 2], kind="stable")
-    n_blocks = -(-n // block)
-    blocks = np.random.default_rng(seed).permutation(n_blocks)
-    return np.concatenate([order[b * block:(b + 1) * block] for b in blocks])
+    """A ``cKDTree`` of ``(N, 3)`` points (``None`` for an empty set), built as :class:`GTIndex` does."""
+    return GTIndex(as_points(xyz)).tree
 
 
 def nearest_distance(query_xyz: np.ndarray, tree, *, max_distance_m: float = np.inf,
@@ -114,55 +86,35 @@ def has_neighbour(query_xyz: np.ndarray, tree, radius_m: float, *, workers: int 
     return np.isfinite(nearest_distance(query_xyz, tree, max_distance_m=radius_m, workers=workers))
 
 
-# neighbours fetched per query at first; balls holding more are asked again with 4× as many
-_K_NEIGHBOURS = 32
-
-
-def max_score_within(gt_tree, n_gt: int, pred_xyz: np.ndarray, pred_score: np.ndarray, radius_m: float, *,
-                     pred_nearest_m: np.ndarray | None = None, workers: int = -1) -> np.ndarray:
+def max_score_within(gt_xyz: np.ndarray, pred_xyz: np.ndarray, pred_score: np.ndarray, radius_m: float, *,
+                     index: GTIndex | None = None, engine: str = "auto", workers: int = -1) -> np.ndarray:
     """``(M,)`` for each GT point, the largest score of the predicted points within ``radius_m``
     (inclusive), ``-inf`` where there is none.
 
     GT point ``g`` is covered at threshold ``s`` (keeping ``score > s``) iff ``result[g] > s``, so a
-    single search answers RPCD for every threshold. The search runs from the prediction side against
-    the GT tree (N ≪ M queries instead of M): each prediction collects the GT points in its ball as
-    its ``k`` nearest within the bound (k = 32, then 4× more for the balls that were full), all in
-    scipy's C code with no per-point Python objects.
-    ``pred_nearest_m`` (the distance of each prediction to its nearest GT point, e.g. from the RPCA
-    query) prunes the predictions that have no GT point within ``radius_m`` at all.
+    single search answers RPCD for every threshold (:func:`denserradar.metrics.neighbours.match_scores`).
 
     Args:
-        gt_tree: ``cKDTree`` of the ``n_gt`` GT points (``None`` when ``n_gt == 0``).
-        pred_xyz: ``(N, 3)`` predicted points (m); pred_score: ``(N,)``.
+        gt_xyz: ``(M, 3)`` GT points (m); index: optional prebuilt :class:`GTIndex` of them.
+        pred_xyz: ``(N, 3)`` predicted points (m); pred_score: ``(N,)`` finite scores.
+        engine: ``"auto"`` (numba hash grid if available), ``"grid"`` or ``"kdtree"``.
     """
     radius_m = _check_delta(radius_m, "radius_m")
     pred_xyz = as_points(pred_xyz, "pred_xyz")
-    pred_score = np.asarray(pred_score, dtype=np.float64).ravel()
-    if pred_score.shape != (len(pred_xyz),):
-        raise ValueError(f"pred_score must have shape ({len(pred_xyz)},), got {pred_score.shape}")
-    best = np.full(n_gt + 1, -np.inf)  # slot n_gt absorbs scipy's "no neighbour" index
-    if gt_tree is None or n_gt == 0 or len(pred_xyz) == 0:
-        return best[:n_gt]
-    if pred_nearest_m is not None:
-        keep = np.asarray(pred_nearest_m) <= radius_m
-        pred_xyz, pred_score = pred_xyz[keep], pred_score[keep]
-        if len(pred_xyz) == 0:
-            return best[:n_gt]
-    order = query_order(pred_xyz)  # locality + balanced worker chunks
-    pred_xyz, pred_score = pred_xyz[order], pred_score[order]
-    bound = float(np.nextafter(radius_m, np.inf))  # strict bound → inclusive radius
-    k = min(_K_NEIGHBOURS, n_gt)
-    while len(pred_xyz):
-        dist, idx = gt_tree.query(pred_xyz, k=k, distance_upper_bound=bound, workers=workers)
-        dist, idx = dist.reshape(len(pred_xyz), k), idx.reshape(len(pred_xyz), k)
-        np.maximum.at(best, idx.ravel(), np.repeat(pred_score, k))
-        if k == n_gt:
-            break
-        # rows whose k-th neighbour is still inside the ball may hold more: ask again with a larger k
-        full = np.isfinite(dist[:, -1])
-        pred_xyz, pred_score = pred_xyz[full], pred_score[full]
-        k = min(4 * k, n_gt)
-    return best[:n_gt]
+    pred_score = _check_scores(pred_score, len(pred_xyz))
+    index = index if index is not None else GTIndex(as_points(gt_xyz, "gt_xyz"))
+    best, _ = match_scores(index, pred_xyz, pred_score, delta_density_m=radius_m, delta_accuracy_m=radius_m,
+                           engine=engine, workers=workers)
+    return best
+
+
+def _check_scores(score, n: int) -> np.ndarray:
+    score = np.asarray(score, dtype=np.float64).ravel()
+    if score.shape != (n,):
+        raise ValueError(f"pred_score must have shape ({n},), got {score.shape}")
+    if not np.all(np.isfinite(score)):
+        raise ValueError("pred_score contains NaN or inf")
+    return score
 
 
 def _ratio(num: int | float, den: int | float) -> float:
@@ -191,7 +143,8 @@ class PointMatch:
 
 
 def match_points(pred_xyz: np.ndarray, gt_xyz: np.ndarray, *, delta_density_m: float = 0.3,
-                 delta_accuracy_m: float = 0.5, gt_tree=None, workers: int = -1) -> PointMatch:
+                 delta_accuracy_m: float = 0.5, index: GTIndex | None = None, engine: str = "auto",
+                 workers: int = -1) -> PointMatch:
     """Match flags behind RPCD / RPCA (see :class:`PointMatch`).
 
     Args:
@@ -199,24 +152,20 @@ def match_points(pred_xyz: np.ndarray, gt_xyz: np.ndarray, *, delta_density_m: f
         gt_xyz: ``(M, 3)`` ground-truth points (m).
         delta_density_m: δd of RPCD (m, inclusive).
         delta_accuracy_m: δa of RPCA (m, inclusive).
-        gt_tree: optional prebuilt ``cKDTree`` of ``gt_xyz`` (reuse it across methods and thresholds).
+        index: optional prebuilt :class:`GTIndex` of ``gt_xyz`` (reuse it across methods and thresholds).
+        engine: neighbour search, ``"auto"``, ``"grid"`` (numba) or ``"kdtree"`` (same answers).
     """
     pred_xyz = as_points(pred_xyz, "pred_xyz")
-    gt_xyz = as_points(gt_xyz, "gt_xyz")
     delta_density_m = _check_delta(delta_density_m, "delta_density_m")
     delta_accuracy_m = _check_delta(delta_accuracy_m, "delta_accuracy_m")
-    if gt_tree is None:
-        gt_tree = build_tree(gt_xyz)
-    # one k=1 query per prediction gives RPCA and prunes the predictions RPCD has to look at
-    d_nn = nearest_distance(pred_xyz, gt_tree, max_distance_m=max(delta_accuracy_m, delta_density_m),
-                            workers=workers)
-    best = max_score_within(gt_tree, len(gt_xyz), pred_xyz, np.zeros(len(pred_xyz)), delta_density_m,
-                            pred_nearest_m=d_nn, workers=workers)
-    return PointMatch(gt_covered=best > -np.inf, pred_accurate=d_nn <= delta_accuracy_m)
+    index = index if index is not None else GTIndex(as_points(gt_xyz, "gt_xyz"))
+    best, accurate = match_scores(index, pred_xyz, np.zeros(len(pred_xyz)), delta_density_m=delta_density_m,
+                                  delta_accuracy_m=delta_accuracy_m, engine=engine, workers=workers)
+    return PointMatch(gt_covered=best > -np.inf, pred_accurate=accurate)
 
 
 def rpcd_rpca(pred_xyz: np.ndarray, gt_xyz: np.ndarray, *, delta_density_m: float = 0.3,
-              delta_accuracy_m: float = 0.5) -> tuple[float, float]:
+              delta_accuracy_m: float = 0.5, engine: str = "auto") -> tuple[float, float]:
     """``(RPCD, RPCA)`` of one frame.
 
     ``RPCD = |{g ∈ GT : ∃p ∈ P, ‖p − g‖ ≤ δd}| / |GT|``,
@@ -226,11 +175,13 @@ def rpcd_rpca(pred_xyz: np.ndarray, gt_xyz: np.ndarray, *, delta_density_m: floa
         pred_xyz: ``(N, 3)`` predicted points, radar frame (m).
         gt_xyz: ``(M, 3)`` ground-truth points, same frame (m).
         delta_density_m, delta_accuracy_m: the radii δd, δa (m, inclusive).
+        engine: neighbour search (:mod:`denserradar.metrics.neighbours`; all give the same answer).
 
     Returns:
         ``(rpcd, rpca)`` in [0, 1]; ``nan`` where the denominator set is empty (module docstring).
     """
-    m = match_points(pred_xyz, gt_xyz, delta_density_m=delta_density_m, delta_accuracy_m=delta_accuracy_m)
+    m = match_points(pred_xyz, gt_xyz, delta_density_m=delta_density_m, delta_accuracy_m=delta_accuracy_m,
+                     engine=engine)
     return m.rpcd, m.rpca
 
 
@@ -323,34 +274,25 @@ def range_band_scores(pred_xyz: np.ndarray, gt_xyz: np.ndarray, *,
 
 
 def coverage_levels(gt_xyz: np.ndarray, pred_xyz: np.ndarray, pred_score: np.ndarray,
-                    thresholds: Sequence[float], *, delta_density_m: float = 0.3, gt_tree=None,
-                    pred_nearest_m: np.ndarray | None = None, workers: int = -1) -> np.ndarray:
+                    thresholds: Sequence[float], *, delta_density_m: float = 0.3, index: GTIndex | None = None,
+                    engine: str = "auto", workers: int = -1) -> np.ndarray:
     """For a sweep of score thresholds, how many of them leave each GT point covered.
 
     With thresholds sorted ascending ``s_0 < s_1 < …``, keeping predictions with ``score > s_t``
     gives nested sets, so a GT point covered at ``s_t`` is covered at every lower threshold. The
     result ``levels`` (``(M,)`` int) encodes all of them at once: GT point ``g`` is covered at
-    threshold ``s_t`` iff ``levels[g] > t``.
-
-    One search (:func:`max_score_within`) gives each GT point the best score within ``δd``; the
-    levels are where that score falls among the thresholds.
+    threshold ``s_t`` iff ``levels[g] > t``. One search (:func:`max_score_within`) gives each GT
+    point the best score within ``δd``; the levels are where that score falls among the thresholds.
 
     Args:
-        gt_xyz: ``(M, 3)`` ground truth (m).
+        gt_xyz: ``(M, 3)`` ground truth (m); index: optional prebuilt :class:`GTIndex` of it.
         pred_xyz: ``(N, 3)`` candidate points (m); ``pred_score``: ``(N,)`` their scores.
         thresholds: strictly increasing score thresholds (``-inf`` allowed: keep everything).
-        gt_tree: optional prebuilt ``cKDTree`` of ``gt_xyz``.
-        pred_nearest_m: optional ``(N,)`` distance of each candidate to its nearest GT point
-            (pruning; distances beyond ``δd`` may be ``inf``).
     """
-    gt_xyz = as_points(gt_xyz, "gt_xyz")
-    pred_xyz = as_points(pred_xyz, "pred_xyz")
     thr = np.asarray(thresholds, dtype=np.float64).ravel()
     if thr.size and np.any(np.diff(thr) <= 0):
         raise ValueError(f"thresholds must be strictly increasing, got {thr}")
-    if gt_tree is None:
-        gt_tree = build_tree(gt_xyz)
-    best = max_score_within(gt_tree, len(gt_xyz), pred_xyz, pred_score, delta_density_m,
-                            pred_nearest_m=pred_nearest_m, workers=workers)
+    best = max_score_within(gt_xyz, pred_xyz, pred_score, delta_density_m, index=index, engine=engine,
+                            workers=workers)
     # covered at s_t iff best > s_t  ⇒  levels = #{t : s_t < best}
     return np.searchsorted(thr, best, side="left").astype(np.int32)
