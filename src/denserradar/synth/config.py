@@ -87,7 +87,7 @@ class LidarConfig(StrictModel):
     max_range_m: float = Field(200.0, gt=0)
     range_noise_m: float = Field(0.02, ge=0)  # 1-σ range noise (m)
     dropout_probability: float = Field(0.005, ge=0, le=1)  # random missing returns (clear air)
-    detection_threshold: float = Field(2.0e-5, ge=0)  # min albedo·cos(i)·e^(-2αr)/r² for a return
+    detection_threshold: float = Field(5.0e-6, ge=0)  # min albedo·cos(i)·e^(-2αr)/r² for a return
     write_no_return_points: bool = True  # keep no-return rays as (0,0,0) points, as Ouster PCDs do
 
 
@@ -111,7 +111,7 @@ class RadarConfig(StrictModel):
     fov_margin_deg: float = Field(4.0, ge=0)  # scatterers this far outside the FOV still leak in
     max_footprint_scatterers: int = Field(24, ge=1)  # sub-scatterers spreading a grazing footprint
     min_scatterer_snr_db: float = -30.0  # patches this far below the noise floor are dropped (dB)
-    range_kernel_half_width_bins: int = Field(16, ge=1)  # sinc truncation (sinc² at 16 bins: -34 dB)
+    range_kernel_half_width_bins: int = Field(16, ge=1)  # min sinc truncation; strong targets get more
     range_chunk_bins: int = Field(16, ge=1)  # range bins rendered at once (memory vs speed)
     # --- clutter and multipath
     leakage_power_db: float = 45.0  # Tx→Rx coupling at range ≈ 0, zero Doppler, over noise (dB)

@@ -174,7 +174,8 @@ def render_power(scatterers: Scatterers, grid: RadarGrid, response: ArrayRespons
     Args:
         noise_power: mean noise power per cell (0: noise-free, for tests).
         rng: source of the scatterer phases and the noise.
-        range_half_width_bins: range sinc truncation (bins each side of the scatterer).
+        range_half_width_bins: range sinc truncation (bins each side of the scatterer); strong
+            scatterers keep their sidelobes further, until 10 dB below ``noise_power``.
         range_chunk_bins: range bins rendered at once.
         phases: ``(K,)`` scatterer phases (rad) instead of random ones.
     """
@@ -200,23 +201,25 @@ def render_power(scatterers: Scatterers, grid: RadarGrid, response: ArrayRespons
     hd = (dirichlet((np.arange(D)[None, :] - delta[:, None]).astype(np.float32), D) *
           amp[:, None].astype(np.complex64))
     cell = (sc.sub_elevation * Ma + sc.sub_azimuth).astype(np.int64)
-    order = np.argsort(rho, kind="stable")
-    rho_sorted = rho[order]
+    # Range sinc truncation per scatterer: at least ``range_half_width_bins``, and wide enough that
+    # the cut-off sidelobe is 10 dB under the noise floor (|Dir(W)|² ≈ 1/(πW)²), so strong targets
+    # keep their full sidelobe skirt instead of showing a hard edge.
+    W_k = np.full(len(rho), float(range_half_width_bins))
+    if noise_power > 0:
+        W_k = np.clip(np.ceil(np.sqrt(10.0 * sc.power / noise_power) / np.pi), range_half_width_bins, 2 * R)
 
     noise_gen = torch.Generator().manual_seed(int(rng.integers(0, 2 ** 62)))
     he = torch.from_numpy(response.elevation)  # (E, Me)
     ha = torch.from_numpy(response.azimuth)  # (A, Ma)
     out = np.empty((D, R, E, A), dtype=np.float32)
-    W = range_half_width_bins
     for r0 in range(0, R, range_chunk_bins):
         r1 = min(R, r0 + range_chunk_bins)
         C = r1 - r0
-        lo, hi = np.searchsorted(rho_sorted, [r0 - W - 0.5, r1 - 1 + W + 0.5])
-        idx = order[lo:hi]
+        idx = np.flatnonzero((rho > r0 - W_k - 0.5) & (rho < r1 - 1 + W_k + 0.5))
         if idx.size:
             x = (np.arange(r0, r1)[None, :] - rho[idx][:, None]).astype(np.float32)  # (Kc, C)
             hr = dirichlet(x, 2 * R)
-            hr[np.abs(x) > W + 0.5] = 0
+            hr[np.abs(x) > W_k[idx, None] + 0.5] = 0
             resp = torch.from_numpy(hd[idx])[:, :, None] * torch.from_numpy(hr)[:, None, :]  # (Kc, D, C)
             U = torch.zeros((Me * Ma, D * C), dtype=torch.complex64)
             U.index_add_(0, torch.from_numpy(cell[idx]), resp.reshape(len(idx), D * C))

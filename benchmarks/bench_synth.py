@@ -1,0 +1,115 @@
+"""Simulator speed: one frame (LiDAR + radar + labels, and with writing) on the mini and kradar presets,
+and the chunked separable radar renderer against a direct rank-1 sum baseline (same process).
+
+Targets (issue #3): mini frame ≤ 0.2 s, kradar frame with a full 64 × 2048 scan ≤ 10 s (2 cores).
+
+    python benchmarks/bench_synth.py                 # both presets, 3 frames each
+    python benchmarks/bench_synth.py --preset mini --frames 5 --threads 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+
+import numpy as np
+
+
+def time_frames(preset: str, frames: int, write: bool) -> dict:
+    from denserradar.synth.config import SynthConfig
+    from denserradar.synth.sequence import SequenceSimulator, open_writer, write_frame
+
+    sim = SequenceSimulator(SynthConfig(preset=preset, frames=frames + 1, seed=1), sequence_index=0)
+    sim.simulate_frame(0)  # warm-up (imports, torch init)
+    walls, cpus, stages = [], [], []
+    tmp = tempfile.TemporaryDirectory() if write else None
+    writer = open_writer(tmp.name, sim) if write else None
+    for i in range(1, frames + 1):
+        w, c = time.perf_counter(), time.process_time()
+        f = sim.simulate_frame(i)
+        if write:
+            write_frame(writer, tmp.name, f)
+        walls.append(time.perf_counter() - w)
+        cpus.append(time.process_time() - c)
+        stages.append(f.timings)
+    if tmp:
+        tmp.cleanup()
+    mean_stage = {k: float(np.mean([s[k] for s in stages])) for k in stages[0]}
+    return {"wall_s": float(np.median(walls)), "cpu_s": float(np.median(cpus)), "stages": mean_stage,
+            "scatterers": len(f.scatterers), "lidar_points": len(f.lidar), "surface_points": len(f.surface)}
+
+
+def direct_render(sc, grid, resp, phases):
+    """Baseline: the rank-1 terms summed one scatterer at a time with torch (no chunking, no sub-cell grouping)."""
+    import torch
+
+    from denserradar.synth.radar import dirichlet
+
+    D, R, E, A = grid.shape
+    Y = torch.zeros((D, R, E, A), dtype=torch.complex64)
+    rho = grid.range_index(sc.range_m)
+    delta = grid.doppler_index(grid.wrap_doppler(sc.radial_velocity_mps))
+    for k in range(len(sc)):
+        hd = torch.from_numpy(dirichlet((np.arange(D) - delta[k]).astype(np.float32), D))
+        hr = torch.from_numpy(dirichlet((np.arange(R) - rho[k]).astype(np.float32), 2 * R))
+        he = torch.from_numpy(resp.elevation[:, sc.sub_elevation[k]]).to(torch.complex64)
+        ha = torch.from_numpy(resp.azimuth[:, sc.sub_azimuth[k]]).to(torch.complex64)
+        c = complex(np.sqrt(sc.power[k]) * np.exp(1j * phases[k]))
+        Y += c * hd[:, None, None, None] * hr[None, :, None, None] * he[None, None, :, None] * ha[None, None, None, :]
+    return (Y.abs() ** 2).numpy()
+
+
+def render_vs_direct(n_direct: int = 200) -> dict:
+    from denserradar.synth.config import SynthConfig
+    from denserradar.synth.radar import render_power
+    from denserradar.synth.sequence import SequenceSimulator
+
+    sim = SequenceSimulator(SynthConfig(preset="mini", frames=2, seed=1), sequence_index=0)
+    f = sim.simulate_frame(1)
+    sc = f.scatterers
+    rng = np.random.default_rng(0)
+    phases = rng.uniform(0, 2 * np.pi, len(sc))
+    render_power(sc, sim.grid, sim.response, noise_power=0.0, rng=rng, phases=phases, range_half_width_bins=256)
+    t = time.perf_counter()
+    render_power(sc, sim.grid, sim.response, noise_power=0.0, rng=rng, phases=phases, range_half_width_bins=256)
+    fast = time.perf_counter() - t
+    sub = sc.select(np.arange(len(sc)) < n_direct)
+    t = time.perf_counter()
+    direct_render(sub, sim.grid, sim.response, phases[:n_direct])
+    slow = (time.perf_counter() - t) * len(sc) / n_direct
+    return {"scatterers": len(sc), "chunked_s": fast, "direct_s_extrapolated": slow, "speedup": slow / fast}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--preset", choices=["mini", "kradar", "both"], default="both")
+    ap.add_argument("--frames", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=2, help="torch threads (the machine has 2 cores)")
+    ap.add_argument("--no-baseline", action="store_true")
+    args = ap.parse_args()
+    import os
+
+    import torch
+
+    torch.set_num_threads(args.threads)
+    print(f"torch threads {args.threads}, cpu count {os.cpu_count()}, load average {os.getloadavg()}")
+    presets = ["mini", "kradar"] if args.preset == "both" else [args.preset]
+    target = {"mini": 0.2, "kradar": 10.0}
+    print(f"{'preset':8s} {'write':5s} {'wall s':>8s} {'cpu s':>8s} {'target':>7s} {'ratio':>6s}  stages (s)")
+    for p in presets:
+        for write in (False, True):
+            r = time_frames(p, args.frames, write)
+            st = " ".join(f"{k}={v:.3f}" for k, v in r["stages"].items())
+            print(f"{p:8s} {str(write):5s} {r['wall_s']:8.3f} {r['cpu_s']:8.3f} {target[p]:7.1f} "
+                  f"{r['wall_s'] / target[p]:6.2f}  {st}  (K={r['scatterers']}, lidar={r['lidar_points']}, "
+                  f"surface={r['surface_points']})")
+    if not args.no_baseline:
+        b = render_vs_direct()
+        print(f"mini render, {b['scatterers']} scatterers, full range sidelobes: chunked separable "
+              f"{b['chunked_s']:.3f} s vs direct rank-1 sum {b['direct_s_extrapolated']:.1f} s "
+              f"(extrapolated from 200) → {b['speedup']:.0f}× faster")
+
+
+if __name__ == "__main__":
+    main()
