@@ -103,3 +103,28 @@ def test_cli(dataset, tmp_path):
     assert (out / "summary.json").is_file()
     res = CliRunner().invoke(app, ["cfar", "--help"])
     assert "Example" in res.output
+
+
+def test_workers_and_bad_cube_files(dataset, tmp_path):
+    import shutil
+
+    from denserradar.errors import DataFormatError, MissingDataError
+    from denserradar.io.tensor import write_cube
+
+    s = run_cfar(dataset, tmp_path / "w2", method="ca", workers=2, progress=False)
+    assert s.frames_written == 4 and not s.frames_failed
+    single = run_cfar(dataset, tmp_path / "w1", method="ca", progress=False)
+    for i in range(1, 5):
+        np.testing.assert_array_equal(np.load(tmp_path / "w2" / "1" / f"{i:05d}.npy"),
+                                      np.load(tmp_path / "w1" / "1" / f"{i:05d}.npy"))
+    assert single.points_per_frame == s.points_per_frame
+    # cube domain: a cube file of the wrong shape is a bad frame; a missing one with cube_source=file too
+    data = tmp_path / "data"
+    shutil.copytree(dataset, data)
+    write_cube(data / "1" / "radar_zyx_cube" / "cube_00001.mat", np.ones((4, 5, 6), np.float32))
+    seq = open_dataset(data)[0]
+    pipe = CFARPipeline(CFARConfig(domain="cube"))
+    with pytest.raises(DataFormatError, match="cube shape"):
+        pipe.process_frame(seq, 1)
+    with pytest.raises(MissingDataError):
+        CFARPipeline(CFARConfig(domain="cube", cube_source="file")).process_frame(seq, 2)

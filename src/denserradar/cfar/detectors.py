@@ -174,6 +174,21 @@ def box_sum(x: np.ndarray, half_widths: Sequence[int], *, mode: str = "mirror", 
 
 _POOL = None
 _THREADED_MIN_CELLS = 200_000
+_MAX_THREADS: int | None = None  # None: up to the CPU count (box sums use at most 2)
+
+
+def set_cfar_threads(n: int | None) -> None:
+    """Cap the threads the detectors use (``1`` inside worker processes; ``None`` = CPU count)."""
+    global _MAX_THREADS, _POOL
+    if n is not None and n < 1:
+        raise ValueError(f"threads must be >= 1 or None, got {n}")
+    _MAX_THREADS = n
+    _POOL = None
+
+
+def _threads(limit: int) -> int:
+    n = min(limit, os.cpu_count() or 1)
+    return n if _MAX_THREADS is None else max(1, min(n, _MAX_THREADS))
 
 
 def _running_mean(x: np.ndarray, size: int, axis: int, mode: str) -> np.ndarray:
@@ -183,7 +198,7 @@ def _running_mean(x: np.ndarray, size: int, axis: int, mode: str) -> np.ndarray:
     from scipy.ndimage import uniform_filter1d
 
     out = np.empty_like(x)
-    threads = min(2, os.cpu_count() or 1)
+    threads = _threads(2)
     if x.size < _THREADED_MIN_CELLS or x.ndim < 2 or threads < 2:
         return uniform_filter1d(x, size, axis=axis, mode=mode, cval=0.0, output=out)
     split = max((d for d in range(x.ndim) if d != axis), key=lambda d: x.shape[d])
@@ -492,7 +507,7 @@ def _os_numba(padded: np.ndarray, guard, train, quantile: float) -> np.ndarray:
     n_rows = out_shape[0] * out_shape[1]
     ranks_t = np.ascontiguousarray(ranks.transpose(2, 0, 1))  # (X, Z, Y): one x-plane contiguous
     args = (ranks_t, n_ranks, shift, m[0], m[1], m[2], g3[0], g3[1], g3[2], k_small, k_large, from_top)
-    threads = max(1, min(n_rows, os.cpu_count() or 1, 8))
+    threads = max(1, min(n_rows, _threads(8)))
     if threads == 1 or n_rows * out_shape[2] < 20_000:
         os_rank_kernel(*args, 0, n_rows, out_a, out_b)
     else:  # the kernel releases the GIL: rows in parallel threads, each with its own histograms
@@ -536,6 +551,7 @@ __all__ = [
     "os_cfar",
     "os_pfa",
     "quantile_positions",
+    "set_cfar_threads",
     "so_cfar",
     "so_go_pfa",
     "training_sum",

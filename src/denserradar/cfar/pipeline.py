@@ -343,13 +343,10 @@ _WORKER: dict = {}
 
 
 def _init_worker(cfg_json: str, out: str, cand: float, budget_thr, single_thread: bool) -> None:
-    if single_thread:
-        try:
-            import numba
+    if single_thread:  # frames in parallel processes: no threads inside each
+        from denserradar.cfar.detectors import set_cfar_threads
 
-            numba.set_num_threads(1)
-        except ImportError:
-            pass
+        set_cfar_threads(1)
     _WORKER.update(pipe=CFARPipeline(CFARConfig.model_validate_json(cfg_json)), out=Path(out), cand=cand,
                    budget_thr=budget_thr)
 
