@@ -144,14 +144,18 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
             detect(ckpt, data, preds[name], frames="auto")
 
     # 5. CFAR baselines ---------------------------------------------------------------------------
-    from denserradar.cfar.commands import run_cfar
+    from denserradar.cfar.pipeline import run_cfar
+    from denserradar.geometry.grid import RadarGrid
+    from denserradar.metrics.budget import scale_budgets
 
+    # Candidates down to the score that yields the largest budget, so every budget can be evaluated.
+    largest_budget = max(scale_budgets(cfg.eval.budgets, RadarGrid.find(data)))
     for method in exp.cfar_methods:
         name = f"{method}_cfar"
         with _step(f"{method.upper()}-CFAR ({exp.cfar_domain})", t):
             preds[name] = out / "pred" / name
             run_cfar(data, preds[name], method=method, domain=exp.cfar_domain, config=cfg.cfar,
-                     workers=exp.workers)
+                     points=largest_budget, workers=exp.workers, progress=not quiet)
 
     # 6. evaluation -------------------------------------------------------------------------------
     from denserradar.metrics.evaluate import evaluate_methods
