@@ -30,7 +30,7 @@ def test_straight_line_is_flat_and_corner_is_sharp():
     line = np.c_[np.full_like(y, 5.0), y, np.zeros_like(y)]
     curv, valid = ring_curvature(line, np.zeros(21), neighbours=3)
     assert valid.sum() == 21 - 6
-    np.testing.assert_allclose(curv[valid], 0.0, atol=1e-12)
+    np.testing.assert_allclose(curv[valid], 0.0, atol=1e-6)  # float32 arithmetic
     # corner: wall x = 5 for y < 0, then x = 5 + y for y >= 0 (45° bend at y = 0)
     bent = line.copy()
     bent[y > 0, 0] = 5.0 + y[y > 0]
@@ -47,7 +47,7 @@ def test_matches_naive_reference_on_a_scan():
     curv, valid = ring_curvature(xyz, ring, neighbours=4, max_range_jump_m=0.8)
     ref = naive_curvature(xyz.astype(np.float64), ring, 4, 0.8)
     np.testing.assert_array_equal(valid, ~np.isnan(ref))
-    np.testing.assert_allclose(curv[valid], ref[valid], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(curv[valid], ref[valid], rtol=1e-3, atol=1e-6)  # float32 vs float64
 
 
 def test_circle_curvature_matches_the_analytic_value():
@@ -58,7 +58,7 @@ def test_circle_curvature_matches_the_analytic_value():
     curv, valid = ring_curvature(xyz, np.zeros(200), neighbours=k)
     expected = 2 * np.sum(1 - np.cos(np.arange(1, k + 1) * d)) / (2 * k)
     assert expected == pytest.approx(d ** 2 * 55 / (2 * k), rel=1e-3)
-    np.testing.assert_allclose(curv[valid], expected, rtol=1e-6)
+    np.testing.assert_allclose(curv[valid], expected, rtol=1e-3)
 
 
 def test_features_and_helpers():

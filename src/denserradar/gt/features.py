@@ -57,26 +57,23 @@ def ring_curvature(xyz: np.ndarray, ring: np.ndarray, *, neighbours: int = 5,
     if n < 2 * k + 1:
         return curv, valid
     order = ring_order(xyz, ring)
-    p = xyz[order].astype(np.float64)
+    p = np.ascontiguousarray(xyz[order], dtype=np.float32)
     rg = ring[order]
-    rng_m = np.linalg.norm(p, axis=1)
-    # Σ_{j≠0} (p_{i+j} − p_i) as a sum of 2k shifted differences: local values, no cumulative sum
-    # whose rounding would grow with the scan size
-    i = np.arange(k, n - k)
+    rng_m = np.sqrt(np.einsum("ij,ij->i", p, p))
+    # Σ_{j≠0} (p_{i+j} − p_i) as 2k shifted local differences (float32 is ample for differences of
+    # neighbours; a cumulative sum would lose precision with the scan size)
     centre = p[k:n - k]
     diff = np.zeros_like(centre)
     for j in range(1, k + 1):
         diff += p[k + j:n - k + j] - centre
         diff += p[k - j:n - k - j] - centre
-    c = np.linalg.norm(diff, axis=1) / (2 * k * np.maximum(rng_m[i], 1e-6))
+    c = np.sqrt(np.einsum("ij,ij->i", diff, diff)) / (2 * k * np.maximum(rng_m[k:n - k], 1e-6))
     # same ring across the window, and no range jump between consecutive points in it
-    same_ring = (rg[i - k] == rg[i]) & (rg[i + k] == rg[i])
-    jump = np.concatenate([[0], (np.abs(np.diff(rng_m)) > max_range_jump_m).astype(np.int64)])
-    jsum = np.cumsum(jump)  # jsum[m] = jumps between positions < m+1
-    no_jump = (jsum[i + k] - jsum[i - k]) == 0
-    ok = same_ring & no_jump
+    ok = (rg[:n - 2 * k] == rg[k:n - k]) & (rg[2 * k:] == rg[k:n - k])
+    jsum = np.concatenate([[0], np.cumsum(np.abs(np.diff(rng_m)) > max_range_jump_m)])  # jumps before m
+    ok &= jsum[2 * k:] == jsum[:n - 2 * k]
     sorted_curv = np.full(n, np.nan)
-    sorted_curv[i[ok]] = c[ok]
+    sorted_curv[k:n - k] = np.where(ok, c, np.nan)
     curv[order] = sorted_curv
     valid[order] = ~np.isnan(sorted_curv)
     return curv, valid

@@ -7,6 +7,7 @@ transform to the radar frame, voxelisation on ``grid.upsampled(factor)``, visibi
 
 Example (a notebook)::
 
+    from denserradar.gt.config import GTConfig
     from denserradar.gt.pipeline import GTPipeline
     from denserradar.io.kradar import open_dataset
     seq = open_dataset("data/sim")[0]
@@ -222,6 +223,7 @@ class GTPipeline:
         timings["ground"] = time.perf_counter() - t0
         features = None
         if cfg.odometry == "loam-icp":
+            # features from every static point, ground included: its planar features pin z, roll and pitch
             t0 = time.perf_counter()
             ring = scan.field("ring")[parts.static_index] if "ring" in scan.fields else None
             f = cfg.features
@@ -310,10 +312,9 @@ class GTPipeline:
             clouds.append(parts.static_xyz)
             transforms.append(to_radar @ invert(pose_k) @ pose_j)
             objects.append(parts.object_points)
-        static = stitch_static(clouds, transforms)
-        dynamic, _ = stitch_dynamic(objects, self.labels(sequence, k).boxes, to_frame=to_radar)
         grid = self.fine_grid(sequence)
-        static = static[fov_prefilter(static, grid)]
+        static = stitch_static(clouds, transforms, keep=lambda xyz: fov_prefilter(xyz, grid))
+        dynamic, _ = stitch_dynamic(objects, self.labels(sequence, k).boxes, to_frame=to_radar)
         dynamic = dynamic[fov_prefilter(dynamic, grid)]
         counts = {"window_frames": len(used), "stitched_static": int(static.shape[0]),
                   "stitched_dynamic": int(dynamic.shape[0]),

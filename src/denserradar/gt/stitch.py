@@ -7,7 +7,7 @@ box frame (:func:`denserradar.gt.split.split_scan`), moved into frame k by frame
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -21,11 +21,19 @@ def transform_f32(T: np.ndarray, xyz: np.ndarray) -> np.ndarray:
     return np.asarray(xyz, dtype=np.float32)[:, :3] @ rot_t + T32[:3, 3]
 
 
-def stitch_static(clouds: Sequence[np.ndarray], transforms: Sequence[np.ndarray]) -> np.ndarray:
-    """``(ΣN_j, 3)`` float32: every cloud ``j`` ``(N_j, 3)`` moved by its 4 × 4 ``transforms[j]``."""
+def stitch_static(clouds: Sequence[np.ndarray], transforms: Sequence[np.ndarray], *,
+                  keep: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
+    """``(ΣN_j, 3)`` float32: every cloud ``j`` ``(N_j, 3)`` moved by its 4 × 4 ``transforms[j]``.
+
+    ``keep(moved) -> (N_j,) bool`` optionally crops each moved cloud before they are merged (cheaper
+    than cropping the merged cloud)."""
     if len(clouds) != len(transforms):
         raise ValueError(f"{len(clouds)} clouds but {len(transforms)} transforms")
-    parts = [transform_f32(T, c) for c, T in zip(clouds, transforms) if len(c)]
+    parts = []
+    for c, T in zip(clouds, transforms):
+        if len(c):
+            moved = transform_f32(T, c)
+            parts.append(moved if keep is None else moved[keep(moved)])
     return np.concatenate(parts) if parts else np.zeros((0, 3), dtype=np.float32)
 
 
