@@ -251,3 +251,19 @@ def test_deferred_normalisation_matches_cpu_path(dataset, tmp_path):
     assert "input_db" not in dev and deferred[0]["input_db"].dtype == torch.float16
     torch.testing.assert_close(dev["input"], cpu["input"], rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(dev["log_power_max"], cpu["log_power_max"])
+
+
+def test_native_grid_task_trains_and_detects_through_the_same_loop(tmp_path):
+    """The loop is model-agnostic: RPD-Net (output_factor 1, native-grid GT) runs through it unchanged."""
+    pytest.importorskip("denserradar.models.rpdnet")
+    from denserradar.train.detect import detect
+    from denserradar.train.loop import train
+
+    write_dataset(tmp_path / "data", tmp_path / "gt1", factor=1, frames=8)
+    ckpt = train(tiny_config({"model": {"name": "rpdnet"}}), data=tmp_path / "data", gt_dir=tmp_path / "gt1",
+                 out_dir=tmp_path / "run", progress=False)
+    s = detect(ckpt, tmp_path / "data", tmp_path / "pred", frames="all", progress=False)
+    assert s["written"] == 16 and not s["failed"]
+    with pytest.raises(ConfigError, match="factor"):  # DenserRadar refuses native-grid GT
+        train(tiny_config(), data=tmp_path / "data", gt_dir=tmp_path / "gt1", out_dir=tmp_path / "run2",
+              progress=False)
