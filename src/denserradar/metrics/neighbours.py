@@ -109,13 +109,17 @@ class GTIndex:
         numba; otherwise only occupied cells are stored (``keys`` sorted, looked up by binary search).
         """
         if cell_m not in self._grids:
-            origin = self.xyz.min(axis=0) - cell_m
-            dims = (np.floor((self.xyz.max(axis=0) - origin) / cell_m).astype(np.int64) + 2)
+            use_numba = numba_available()
+            # (N, 3).min(axis=0) runs a length-3 inner loop in numpy: ~10× slower than one numba pass
+            lo, hi = _bounds()(self.xyz) if use_numba else (self.xyz.min(axis=0), self.xyz.max(axis=0))
+            origin = lo - cell_m
+            dims = (np.floor((hi - origin) / cell_m).astype(np.int64) + 2)
             n_cells = int(np.prod(dims))
-            if numba_available() and n_cells <= max(8 * len(self.xyz), 1 << 20):
+            if use_numba and n_cells <= max(8 * len(self.xyz), 1 << 20):
                 keys = np.zeros(0, dtype=np.int64)
-                order, starts = _grid_builder()(self.xyz, origin, float(cell_m), dims)
-                dense = True
+                order, starts, sorted_xyz = _grid_builder()(self.xyz, origin, float(cell_m), dims)
+                self._grids[cell_m] = (sorted_xyz, order, keys, starts, origin, dims, True)
+                return self._grids[cell_m]
             else:
                 cells = np.floor((self.xyz - origin) / cell_m).astype(np.int64)
                 lin = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
@@ -261,10 +265,33 @@ def _grid_builder():
             starts[c + 1] += starts[c]
         fill = starts[:-1].copy()
         order = np.empty(n, dtype=np.int64)
+        sorted_xyz = np.empty((n, 3), dtype=np.float64)
         for i in range(n):
             k = keys[i]
-            order[fill[k]] = i
+            j = fill[k]
+            order[j] = i
+            sorted_xyz[j, 0], sorted_xyz[j, 1], sorted_xyz[j, 2] = xyz[i, 0], xyz[i, 1], xyz[i, 2]
             fill[k] += 1
-        return order, starts
+        return order, starts, sorted_xyz
 
     return build
+
+
+@lru_cache(maxsize=1)
+def _bounds():
+    from numba import njit
+
+    @njit(cache=True, nogil=True)
+    def bounds(xyz):
+        lo = xyz[0].copy()
+        hi = xyz[0].copy()
+        for i in range(1, xyz.shape[0]):
+            for d in range(3):
+                v = xyz[i, d]
+                if v < lo[d]:
+                    lo[d] = v
+                elif v > hi[d]:
+                    hi[d] = v
+        return lo, hi
+
+    return bounds
