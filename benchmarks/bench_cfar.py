@@ -133,6 +133,8 @@ def main() -> None:
         t_polar_ref, n_ref = timeit(ref_polar, 1)
         note += f" (direct convolution: {n_ref})"
     rows.append(("polar CA 64x256x37x107 incl. Doppler", t_polar_ref, t_polar, note))
+    t_polar_os, pts_os = timeit(lambda: polar_cfar_points(tensor, grid, method="os"), max(1, args.repeats // 2))
+    rows.append(("polar OS (exact) same tensor", float("nan"), t_polar_os, f"{len(pts_os)} points; no reference"))
 
     print()
     print(f"{'case':<38} {'reference s':>12} {'ours s':>9} {'speed-up':>9}  notes")

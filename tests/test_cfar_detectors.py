@@ -152,7 +152,8 @@ def test_ca_matches_naive_all_modes(mode):
 def test_os_matches_naive_all_modes(mode, engine):
     rng = np.random.default_rng(1)
     for shape, guard, train, q in (((6, 8), (1, 0), (1, 2), 0.8), ((5, 6, 9), (0, 1, 1), (1, 1, 2), 0.98),
-                                   ((13,), (1,), (3,), 0.25)):
+                                   ((13,), (1,), (3,), 0.25), ((9, 5, 4), (1, 0, 0), (2, 1, 1), 0.7)):
+        # (the last case's window is longest along axis 0: the kernel slides along it)
         x = rng.exponential(size=shape)
         x[0] = x[-1]  # ties
         cval = 0.5 if mode == "constant" else 0.0

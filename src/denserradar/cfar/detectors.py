@@ -489,6 +489,13 @@ def _os_numba(padded: np.ndarray, guard, train, quantile: float) -> np.ndarray:
     g3 = (0,) * (3 - nd) + tuple(guard)
     t3 = (0,) * (3 - nd) + tuple(train)
     p3 = padded.reshape((1,) * (3 - nd) + padded.shape)
+    # Slide along the axis where the window is longest: each move then touches the smallest planes
+    # (ties: the longest array axis, fewer row starts). The kernel slides along its last axis.
+    slide = max(range(3), key=lambda k: (g3[k] + t3[k], p3.shape[k]))
+    perm = [k for k in range(3) if k != slide] + [slide]
+    p3 = p3.transpose(perm)
+    g3 = tuple(g3[k] for k in perm)
+    t3 = tuple(t3[k] for k in perm)
     values, ranks = np.unique(p3, return_inverse=True)
     ranks = ranks.reshape(p3.shape).astype(np.int32)
     n = int(np.prod([2 * (g + t) + 1 for g, t in zip(g3, t3)]) - np.prod([2 * g + 1 for g in g3]))
@@ -517,8 +524,8 @@ def _os_numba(padded: np.ndarray, guard, train, quantile: float) -> np.ndarray:
         with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="cfar-os") as pool:
             list(pool.map(lambda b: os_rank_kernel(*args, b[0], b[1], out_a, out_b), bounds))
     r_lo, r_hi = (out_b, out_a) if from_top else (out_a, out_b)
-    q = numpy_lerp(values[r_lo], values[r_hi], gamma)
-    return q.reshape(out_shape[3 - nd:])
+    q = numpy_lerp(values[r_lo], values[r_hi], gamma).transpose(np.argsort(perm))
+    return q.reshape(q.shape[3 - nd:])
 
 
 # ---------------------------------------------------------------------------------------------- score
