@@ -9,7 +9,7 @@ poses ``P_k⁻¹ P_j``, so the world frame of a backend is arbitrary.
   estimated from its neighbours within the same feature class, is flat for planar features and
   elongated for corner features, so the GICP cost becomes point-to-plane for planar features and
   point-to-line for corner features. The initial guess is the previous relative motion.
-* :class:`KissIcpOdometry` — KISS-ICP (Vizzo et al. 2023) on the static points.
+* :class:`KissIcpOdometry` — KISS-ICP (Vizzo et al. 2023) on the static non-ground points.
 * :class:`PoseTable` — given poses: the simulator's truth or an external file.
 """
 
@@ -106,9 +106,13 @@ def _without_kiss_env():
 
 
 class KissIcpOdometry:
-    """KISS-ICP backend (optional extra ``kiss``), fed the static points of each scan.
+    """KISS-ICP backend (optional extra ``kiss``); the pipeline feeds it the static non-ground points.
 
-    Deskewing is off: K-Radar's per-point time field is not reliable across its sequences, and
+    Without the ground it is much better on synthetic scans: point-to-point ICP matches the ring pattern
+    a flat ground leaves, which moves with the sensor and pulls the estimate towards zero motion
+    (benchmark street: ATE 1.56 m with the ground, 0.08 m without, 12 frames). Its constant-velocity
+    prior starts at zero, so the first frames of a sequence (or of a parallel task) under-estimate the
+    motion. Deskewing is off: K-Radar's per-point time field is not reliable across its sequences, and
     KISS-ICP 1.3 aborts the process on constant timestamps with deskew on.
     """
 
