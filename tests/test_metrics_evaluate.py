@@ -10,8 +10,8 @@ import pytest
 from denserradar.errors import ConfigError, DataFormatError
 from denserradar.geometry.grid import RadarGrid
 from denserradar.metrics.config import EvalConfig
-from denserradar.metrics.neighbours import numba_available
 from denserradar.metrics.evaluate import evaluate_methods, open_ground_truth, score_frame
+from denserradar.metrics.neighbours import numba_available
 from denserradar.metrics.pointcloud import rpcd_rpca
 
 COLUMNS = ["x", "y", "z", "power", "doppler", "score"]
@@ -25,7 +25,7 @@ def write_gt(root, rng, *, empty_frame=None):
     root.mkdir(parents=True)
     (root / "meta.json").write_text(json.dumps({"config": {}, "config_hash": "test", "grid": fine.to_dict(),
                                                 "native_grid": native.to_dict(), "window": 3}))
-    R, E, A = fine.spatial_shape
+    _, E, A = fine.spatial_shape
     gts = {}
     for seq, idx in FRAMES:
         # N_GT distinct voxels at range indices 10..19 (2.3-4.6 m); clutter later lives beyond index 60

@@ -7,9 +7,16 @@ import pytest
 
 from denserradar.metrics.neighbours import numba_available
 from denserradar.metrics.occupancy import CartesianGrid, occupancy_iou
-from denserradar.metrics.pointcloud import (band_index, chamfer_distance, coverage_levels, f_score,
-                                            match_points, max_score_within, range_band_scores, rpcd_rpca)
-
+from denserradar.metrics.pointcloud import (
+    band_index,
+    chamfer_distance,
+    coverage_levels,
+    f_score,
+    match_points,
+    max_score_within,
+    range_band_scores,
+    rpcd_rpca,
+)
 
 # the kd-tree engine always; the numba hash grid where numba is installed
 ENGINES = ["kdtree"] + (["grid"] if numba_available() else [])

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -43,16 +43,16 @@ def evaluate(
     out: Path = typer.Argument(..., help="Results folder (config, CSV, JSON, table.md, figures/)."),
     gt: Path = typer.Option(..., "--gt", help="Dense GT folder (output of `denserradar gt`)."),
     pred: list[str] = typer.Option(..., "--pred", help="METHOD=PRED_DIR, repeatable; table rows keep this order."),
-    budgets: Optional[str] = typer.Option(None, "--budgets",
+    budgets: str | None = typer.Option(None, "--budgets",
                                           help="K-Radar-grid budgets, points/frame (default 5000,10000,20000,50000); "
                                                "scaled to the native grid unless eval.scale_budgets is false."),
-    gt_points: Optional[str] = typer.Option(None, "--gt-points", help="voxels (GT voxel centres, default) or stitched."),
+    gt_points: str | None = typer.Option(None, "--gt-points", help="voxels (GT voxel centres, default) or stitched."),
     frames_figure: int = typer.Option(1, "--frames-figure", min=0, help="BEV figures for the K frames with most GT."),
-    frames: Optional[str] = typer.Option(None, "--frames", help="Evaluate only these frames: 'seq/00012,...' or a file."),
-    ablation: Optional[str] = typer.Option(None, "--ablation",
+    frames: str | None = typer.Option(None, "--frames", help="Evaluate only these frames: 'seq/00012,...' or a file."),
+    ablation: str | None = typer.Option(None, "--ablation",
                                            help="Also write table_ablation.md (Table III) with these methods, e.g. A,B,C,D."),
-    aggregate: Optional[str] = typer.Option(None, "--aggregate", help="Table values: mean (of per-frame) or pooled."),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML overrides (section `eval`)."),
+    aggregate: str | None = typer.Option(None, "--aggregate", help="Table values: mean (of per-frame) or pooled."),
+    config: Path | None = typer.Option(None, "--config", "-c", help="YAML overrides (section `eval`)."),
     strict: bool = typer.Option(False, "--strict", help="Fail on the first bad file instead of skipping the frame."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Reuse an OUT written with another config."),
 ):
@@ -127,7 +127,7 @@ def _print_extras(console, result) -> None:
         table.add_column(f"∼{b}", justify="center")
 
     def fmt(v, spec):
-        return "—" if v != v else format(v, spec)
+        return "—" if math.isnan(v) else format(v, spec)
 
     for m in result.methods:
         table.add_row(m, *[f"{fmt(p['chamfer_m'], '.2f')} / {fmt(p['fscore'], '.2f')} / {fmt(p['iou'], '.2f')}"

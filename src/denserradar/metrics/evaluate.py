@@ -46,12 +46,18 @@ import numpy as np
 from denserradar.errors import ConfigError, DataFormatError, DenserRadarError, MissingDataError
 from denserradar.geometry.grid import RadarGrid
 from denserradar.io.types import FrameKey
-from denserradar.metrics.budget import mean_points_above, scale_budgets, threshold_for_budget
+from denserradar.metrics.budget import scale_budgets, threshold_for_budget
 from denserradar.metrics.config import EvalConfig
-from denserradar.metrics.occupancy import CartesianGrid, occupancy_iou
 from denserradar.metrics.neighbours import GTIndex, match_scores
-from denserradar.metrics.pointcloud import (as_points, band_index, band_label, build_tree, f_score_from,
-                                            nearest_distance)
+from denserradar.metrics.occupancy import CartesianGrid
+from denserradar.metrics.pointcloud import (
+    as_points,
+    band_index,
+    band_label,
+    build_tree,
+    f_score_from,
+    nearest_distance,
+)
 
 CACHE_VERSION = 1
 
