@@ -11,6 +11,7 @@ frames by precision@K (K = number of GT cells) and hits/false alarms at probabil
 
     python benchmarks/bench_rpdnet.py                       # mini grid 128×16×48, batch 2, 1 thread
     python benchmarks/bench_rpdnet.py --threads 2 --batch 4 --shape 128 16 48 --repeats 5
+    python benchmarks/bench_rpdnet.py --bf16                # forward passes under bf16 autocast
     python benchmarks/bench_rpdnet.py --quality --steps 80
 """
 
@@ -117,6 +118,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--base-width", type=int, default=8)
     ap.add_argument("--critic-steps", type=int, default=5)
+    ap.add_argument("--bf16", action="store_true", help="forward passes under bf16 autocast (as train.amp=auto "
+                    "does on CPUs with native bf16)")
     ap.add_argument("--quality", action="store_true", help="train GAN on/off on synthetic frames and score them")
     ap.add_argument("--steps", type=int, default=80, help="training steps of --quality")
     args = ap.parse_args()
@@ -138,21 +141,25 @@ def main() -> None:
 
     def infer():
         gen.eval()
-        with torch.no_grad():
+        with torch.no_grad(), autocast():
             torch.sigmoid(gen(net_input))
         gen.train()
 
-    fns = {"focal step (--no-gan, baseline)": lambda: focal_step(gen, adam, net_input, target)}
+    def autocast():
+        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=args.bf16)
+
+    fns = {"focal step (--no-gan, baseline)": lambda: focal_step(gen, adam, net_input, target, autocast=autocast)}
     for kind, critic in critics.items():
         fns[f"GAN step {kind}, {args.critic_steps} critic steps"] = (
             lambda k=kind, c=critic: gan_step(gen, c, rms, c_opts[k], net_input, radar_map, target,
-                                              critic_steps=args.critic_steps, adversarial_loss=k))
+                                              critic_steps=args.critic_steps, adversarial_loss=k,
+                                              autocast=autocast))
     fns["predict (eval forward)"] = infer
     rows = list(timed_interleaved(fns, args.repeats).items())
 
     base = rows[0][1]
     print(f"grid {tuple(args.shape)}  batch {args.batch}  threads {args.threads}  base_width {args.base_width}  "
-          f"generator {sum(p.numel() for p in gen.parameters()):,} params  torch {torch.__version__}")
+          f"generator {sum(p.numel() for p in gen.parameters()):,} params  bf16 {args.bf16}  torch {torch.__version__}")
     print(f"{'what':44s} {'median s':>9s} {'x baseline':>10s} {'frames/s':>9s}")
     for name, t in rows:
         print(f"{name:44s} {t:9.3f} {t / base:10.2f} {args.batch / t:9.2f}")
