@@ -8,11 +8,13 @@ from denserradar.metrics.budget import mean_points_above, scale_budgets, thresho
 
 
 def naive_threshold(scores, target):
-    """Try every distinct score as threshold; keep the one whose mean count is closest."""
-    pooled = np.unique(np.concatenate(scores))
-    candidates = np.concatenate([[-np.inf], pooled])
-    errs = [abs(mean_points_above(scores, t) - target) for t in candidates]
-    return candidates[int(np.argmin(errs))], min(errs)
+    """Exhaustive: every distinct score (and -inf) as threshold, counted by binary search over the
+    sorted pooled scores; the threshold whose mean count per frame is closest to the target."""
+    pooled = np.sort(np.concatenate(scores))
+    candidates = np.concatenate([[-np.inf], np.unique(pooled)])
+    means = (len(pooled) - np.searchsorted(pooled, candidates, side="right")) / len(scores)
+    errs = np.abs(means - target)
+    return candidates[int(np.argmin(errs))], float(errs.min())
 
 
 def test_hand_case():
