@@ -96,6 +96,9 @@ def test_prepare_input_layout():
     assert torch.equal(net_input[0, 1:], net_input[1, 1:])  # same coordinates for every frame
     with pytest.raises(ValueError, match="B, R, E, A"):
         prepare_input(torch.randn(5, 3, 4))
+    x[1, 2, 0, 0] = -math.inf
+    with pytest.raises(ValueError, match="non-finite"):
+        prepare_input(x)
 
 
 # ------------------------------------------------------------------ focal loss

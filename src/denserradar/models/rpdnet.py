@@ -164,6 +164,9 @@ def prepare_input(log_power_max: torch.Tensor) -> tuple[torch.Tensor, torch.Tens
         raise ValueError(f"log_power_max must be (B, R, E, A), got shape {tuple(log_power_max.shape)}")
     if not torch.is_floating_point(log_power_max):
         log_power_max = log_power_max.float()
+    if not bool(torch.isfinite(log_power_max).all()):
+        # min-max normalisation would turn one inf/NaN cell into a NaN frame
+        raise ValueError("log_power_max holds non-finite values (floor the power before taking the log)")
     radar_map = minmax_normalise(log_power_max).unsqueeze(1)  # (B, 1, R, E, A)
     b = radar_map.shape[0]
     coords = coord_channels(tuple(radar_map.shape[2:]), device=radar_map.device, dtype=radar_map.dtype)
