@@ -111,7 +111,7 @@ class RadarConfig(StrictModel):
     fov_margin_deg: float = Field(4.0, ge=0)  # scatterers this far outside the FOV still leak in
     max_footprint_scatterers: int = Field(24, ge=1)  # sub-scatterers spreading a grazing footprint
     min_scatterer_snr_db: float = -30.0  # patches this far below the noise floor are dropped (dB)
-    range_kernel_half_width_bins: int = Field(16, ge=1)  # min sinc truncation; strong targets get more
+    range_kernel_half_width_bins: int = Field(6, ge=1)  # min sinc truncation (bins); strong targets get more
     range_chunk_bins: int = Field(16, ge=1)  # range bins rendered at once (memory vs speed)
     # --- clutter and multipath
     leakage_power_db: float = 45.0  # Tx→Rx coupling at range ≈ 0, zero Doppler, over noise (dB)

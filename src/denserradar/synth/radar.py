@@ -221,17 +221,18 @@ def render_power(scatterers: Scatterers, grid: RadarGrid, response: ArrayRespons
             hr = dirichlet(x, 2 * R)
             hr[np.abs(x) > W_k[idx, None] + 0.5] = 0
             resp = torch.from_numpy(hd[idx])[:, :, None] * torch.from_numpy(hr)[:, None, :]  # (Kc, D, C)
-            U = torch.zeros((Me * Ma, D * C), dtype=torch.complex64)
-            U.index_add_(0, torch.from_numpy(cell[idx]), resp.reshape(len(idx), D * C))
-            Uf = torch.view_as_real(U).reshape(Me, Ma, 2 * D * C)
-            V = torch.matmul(ha, Uf)  # (Me, A, 2DC)
-            Y = (he @ V.reshape(Me, A * 2 * D * C)).reshape(E, A, D, C, 2)  # real view of complex
+            # real and imaginary planes side by side: (Kc, 2, D·C), so the power is two plane squares
+            resp = torch.view_as_real(resp.reshape(len(idx), D * C)).permute(0, 2, 1)
+            U = torch.zeros((Me * Ma, 2, D * C), dtype=torch.float32)
+            U.index_add_(0, torch.from_numpy(cell[idx]), resp)
+            V = torch.matmul(ha, U.reshape(Me, Ma, 2 * D * C))  # (Me, A, 2DC)
+            Y = (he @ V.reshape(Me, A * 2 * D * C)).reshape(E, A, 2, D * C)
         else:
-            Y = torch.zeros((E, A, D, C, 2), dtype=torch.float32)
+            Y = torch.zeros((E, A, 2, D * C), dtype=torch.float32)
         if noise_power > 0:  # circular complex Gaussian: each component has variance N0 / 2
-            noise = torch.randn((E, A, D, C, 2), generator=noise_gen, dtype=torch.float32)
+            noise = torch.randn((E, A, 2, D * C), generator=noise_gen, dtype=torch.float32)
             Y = torch.add(Y, noise, alpha=float(np.sqrt(noise_power / 2.0)))
-        P = (Y * Y).sum(-1)  # (E, A, D, C)
+        P = torch.addcmul(Y[:, :, 0] * Y[:, :, 0], Y[:, :, 1], Y[:, :, 1]).reshape(E, A, D, C)
         out[:, r0:r1] = P.permute(2, 3, 0, 1).numpy()
     return out
 

@@ -395,15 +395,20 @@ def generate_scene(rng: np.random.Generator, cfg: SceneConfig, *, duration_s: fl
         L, W, H = ((rng.uniform(7, 11), rng.uniform(2.3, 2.5), rng.uniform(2.8, 3.6)) if truck else
                    (rng.uniform(4.2, 4.9), rng.uniform(1.75, 1.95), rng.uniform(1.4, 1.6)))
         direction = 1 if rng.random() < 0.5 else -1
-        lane_index = rng.integers(0, cfg.lanes_per_direction)
+        # the outer right lane is for parking; traffic in the ego's lane keeps its distance
+        lanes = cfg.lanes_per_direction - 1 if direction > 0 and cfg.lanes_per_direction > 1 else \
+            cfg.lanes_per_direction
+        lane_index = int(rng.integers(0, lanes))
         lateral = -direction * (lane / 2 + lane_index * lane)
-        speed = rng.uniform(3, 14)
-        # place it so that it is near the ego for part of the sequence
-        s_meet = rng.uniform(0, ego_end + 60)
-        t_meet = rng.uniform(0, duration_s)
-        s0 = s_meet - direction * speed * t_meet
-        if direction > 0 and lateral == ego_lateral and abs(s0 - 0.0) < 12:
-            s0 += 25.0  # never spawn on top of the ego
+        if direction > 0 and lateral == ego_lateral:  # leading vehicle at the ego's mean speed
+            speed = max(mean * rng.uniform(0.95, 1.05), 0.0)
+            s0 = rng.uniform(40, 90)
+        else:
+            speed = rng.uniform(3, 14)
+            # place it so that it is near the ego for part of the sequence
+            s_meet = rng.uniform(0, ego_end + 60)
+            t_meet = rng.uniform(0, duration_s)
+            s0 = s_meet - direction * speed * t_meet
         new_object("Bus or Truck" if truck else "Sedan", (L, W, H), _vehicle_parts(L, W, H, truck), s0, lateral,
                    speed, direction)
     # pedestrians on the sidewalks
