@@ -8,6 +8,7 @@ centres) and 50k predicted points (half near surfaces, half clutter).
     python benchmarks/bench_metrics.py                 # loop baseline timed on a 5 % subsample, scaled
     python benchmarks/bench_metrics.py --full-loop     # loop baseline on all points (slow: ~20 s a round)
     python benchmarks/bench_metrics.py --n-gt 200000 --n-pred 20000 --rounds 5
+    python benchmarks/bench_metrics.py --evaluate      # + evaluate_methods seconds per frame (K-Radar grid)
 """
 
 from __future__ import annotations
@@ -66,6 +67,7 @@ def main():
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--full-loop", action="store_true", help="time the per-point loop on all points")
     ap.add_argument("--loop-fraction", type=float, default=0.05, help="subsample for the loop (scaled up)")
+    ap.add_argument("--evaluate", action="store_true", help="also time evaluate_methods on synthetic frames")
     ap.add_argument("--workers", type=int, default=-1, help="cKDTree workers of the kdtree engine (-1: all cores)")
     args = ap.parse_args()
 
@@ -139,6 +141,52 @@ def main():
                                f"per-point part timed on a {100 * args.loop_fraction:g} % sample and scaled"))
     print(f"12-threshold RPCD sweep: coverage_levels (auto engine) {best['sweep']:.3f} s vs one GT-side query per threshold "
           f"{best['sweep_naive']:.3f} s ({best['sweep_naive'] / best['sweep']:.1f}x)")
+
+    if args.evaluate:
+        bench_evaluate()
+
+
+def bench_evaluate(n_frames: int = 4, n_gt: int = 200_000, n_cand: int = 150_000) -> None:
+    """``evaluate_methods`` on K-Radar-grid frames: 2 methods, 4 budgets, the curve, all extras."""
+    import json
+    import tempfile
+    from pathlib import Path
+
+    from denserradar.geometry.grid import RadarGrid
+    from denserradar.metrics.config import EvalConfig
+    from denserradar.metrics.evaluate import evaluate_methods
+
+    native = RadarGrid.kradar()
+    fine = native.upsampled(2)
+    rng = np.random.default_rng(3)
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        (root / "gt" / "s").mkdir(parents=True)
+        (root / "gt" / "meta.json").write_text(json.dumps({"grid": fine.to_dict(), "native_grid": native.to_dict()}))
+        shape = np.array(fine.spatial_shape)
+        for name in ("A", "B"):
+            (root / name / "s").mkdir(parents=True)
+            (root / name / "columns.json").write_text(json.dumps({"columns": ["x", "y", "z", "power", "doppler",
+                                                                               "score"]}))
+        for f in range(n_frames):
+            occ = np.unique((rng.random((n_gt, 3)) * shape).astype(np.int16), axis=0)
+            np.savez(root / "gt" / "s" / f"{f:05d}.npz", occupied=occ)
+            gt_xyz = fine.index_to_cartesian(occ)
+            for name in ("A", "B"):
+                near = gt_xyz[rng.integers(0, len(gt_xyz), n_cand // 2)] + rng.normal(0, 0.3, (n_cand // 2, 3))
+                far = fine.index_to_cartesian(rng.random((n_cand - n_cand // 2, 3)) * shape)
+                arr = np.zeros((n_cand, 6), np.float32)
+                arr[:, :3] = np.concatenate([near, far])
+                arr[:, 5] = rng.random(n_cand)
+                np.save(root / name / "s" / f"{f:05d}.npy", arr)
+        for extra in (False, True):
+            t0 = time.perf_counter()
+            evaluate_methods(root / "gt", {"A": root / "A", "B": root / "B"}, root / f"out{extra}",
+                             config=EvalConfig(extra_metrics=extra), figure_frames=0)
+            dt = time.perf_counter() - t0
+            print(f"evaluate_methods, {n_frames} frames x 2 methods (~{len(occ)} GT voxels, {n_cand} candidates "
+                  f"per frame), extra_metrics={extra}: {dt:.1f} s = {dt / n_frames:.2f} s/frame "
+                  "(incl. figures of curves/bands)")
 
 
 if __name__ == "__main__":

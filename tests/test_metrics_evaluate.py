@@ -12,7 +12,7 @@ from denserradar.geometry.grid import RadarGrid
 from denserradar.metrics.config import EvalConfig
 from denserradar.metrics.evaluate import evaluate_methods, open_ground_truth, score_frame
 from denserradar.metrics.neighbours import numba_available
-from denserradar.metrics.pointcloud import rpcd_rpca
+from denserradar.metrics.pointcloud import chamfer_distance, f_score, rpcd_rpca
 
 COLUMNS = ["x", "y", "z", "power", "doppler", "score"]
 N_GT = 60  # occupied voxels per frame
@@ -81,7 +81,8 @@ def _cfg(**kw):
 def test_end_to_end_known_answers(scene):
     tmp, gts, preds, noisy = scene
     out = tmp / "eval"
-    res = evaluate_methods(tmp / "gt", preds, out, budgets=[N_GT, 2 * N_GT], config=_cfg(), figure_frames=1)
+    res = evaluate_methods(tmp / "gt", preds, out, budgets=[N_GT, 2 * N_GT], config=_cfg(chamfer=True),
+                           figure_frames=1)
     assert res.budgets == [N_GT, 2 * N_GT]
     assert len(res.frames) == 3 and res.skipped_frames == []
     p = res.budget_points["Perfect"]
@@ -104,7 +105,10 @@ def test_end_to_end_known_answers(scene):
     for r in (r for r in res.per_frame if r["method"] == "Noisy"):
         xyz, score = noisy[(r["sequence"], int(r["frame"]))]
         kept = score.astype(np.float32) > r["threshold"]
-        assert (r["rpcd"], r["rpca"]) == pytest.approx(rpcd_rpca(xyz[kept], gts[(r["sequence"], int(r["frame"]))]))
+        gt = gts[(r["sequence"], int(r["frame"]))]
+        assert (r["rpcd"], r["rpca"]) == pytest.approx(rpcd_rpca(xyz[kept], gt))
+        assert r["fscore"] == pytest.approx(f_score(xyz[kept], gt, threshold_m=0.5))
+        assert r["chamfer_m"] == pytest.approx(chamfer_distance(xyz[kept], gt))
     # the budget of the noisy method is met within 5 %
     assert all(abs(v["mean_points"] - b) <= 0.05 * b for b, v in res.budget_points["Noisy"].items())
 
@@ -182,13 +186,16 @@ def test_score_frame_counts_hand_case(engine):
     gt = np.array([[5.0, 0, 0], [25.0, 0, 0]])
     pred = np.array([[5.1, 0, 0], [25.4, 0, 0], [60.0, 0, 0]])
     score = np.array([0.9, 0.5, 0.1])
-    out = score_frame(gt, pred, score, [-np.inf, 0.3, 0.7], budget_thresholds=[0.3], engine=engine)
+    out = score_frame(gt, pred, score, [-np.inf, 0.3, 0.7], budget_thresholds=[0.3], engine=engine, chamfer=True)
     assert out["n_pred"].tolist() == [3, 2, 1]
     assert out["n_pred_accurate"].tolist() == [2, 2, 1]
     assert out["n_gt_covered"].tolist() == [1, 1, 1]  # 25.4 is 0.4 m away: accurate but not covering
     assert out["band_n_gt"].tolist() == [1, 1, 0, 0]
     assert out["band_n_pred"][0].tolist() == [1, 1, 1, 0]
     assert math.isnan(out["chamfer_m"][0]) and not math.isnan(out["chamfer_m"][1])
+    # at s = 0.3: kept 5.1 and 25.4 (both within 0.5 m of a GT point): precision 1, recall 1
+    assert out["fscore"][1] == 1.0 and out["chamfer_m"][1] == pytest.approx((0.1 + 0.4) / 2 + (0.1 + 0.4) / 2)
+    assert math.isnan(score_frame(gt, pred, score, [0.3], budget_thresholds=[0.3])["chamfer_m"][0])
 
 
 def test_cli_evaluate(scene, capsys):

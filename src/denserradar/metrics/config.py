@@ -21,7 +21,8 @@ class EvalConfig(StrictModel):
     table_aggregate: Literal["mean", "pooled"] = "mean"
     curve_points: int = Field(12, ge=2)  # extra operating points (log-spaced points/frame) on the curve
     range_band_edges_m: list[float] = [0.0, 20.0, 40.0, 80.0]  # bands [e_i, e_i+1), last one open-ended
-    extra_metrics: bool = True  # Chamfer, F-score and occupancy IoU at each budget
+    extra_metrics: bool = True  # F-score and occupancy IoU at each budget
+    chamfer: bool = False  # exact Chamfer distance at each budget (cKDTree, ~1 s per method-frame at 200k GT)
     fscore_delta_m: float = Field(0.5, gt=0)  # F-score threshold (m)
     occupancy_voxel_m: float = Field(0.4, gt=0)  # RadarOcc-style Cartesian grid (radar frame)
     occupancy_extent_m: list[float] = [0.0, 51.2, -25.6, 25.6, -2.6, 3.0]  # x min,max, y min,max, z min,max

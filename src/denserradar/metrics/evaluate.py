@@ -315,15 +315,15 @@ def score_frame(gt_xyz: np.ndarray, pred_xyz: np.ndarray, pred_score: np.ndarray
                 thresholds: Sequence[float], *, budget_thresholds: Sequence[float] = (),
                 delta_density_m: float = 0.3, delta_accuracy_m: float = 0.5,
                 band_edges_m: Sequence[float] = (0.0, 20.0, 40.0, 80.0), extra_metrics: bool = True,
-                fscore_delta_m: float = 0.5, occupancy_grid: CartesianGrid | None = None,
+                fscore_delta_m: float = 0.5, occupancy_grid: CartesianGrid | None = None, chamfer: bool = False,
                 index: GTIndex | None = None, engine: str = "auto", workers: int = -1) -> dict[str, np.ndarray]:
     """Counts of one frame at every threshold of a sweep (the inputs of every aggregate).
 
     Args:
         gt_xyz: ``(M, 3)`` GT points (m); pred_xyz ``(N, 3)`` candidates (m), pred_score ``(N,)``.
         thresholds: ``(T,)`` strictly increasing score thresholds (keep ``score > s``).
-        budget_thresholds: thresholds (a subset of ``thresholds``) where Chamfer, F-score and
-            occupancy IoU are computed too (``extra_metrics``).
+        budget_thresholds: thresholds (a subset of ``thresholds``) where F-score, occupancy IoU
+            (``extra_metrics``) and the Chamfer distance (``chamfer``, exact and slow) are computed too.
         band_edges_m: range band edges; bands ``[e_i, e_{i+1})``, the last open-ended.
         index: optional prebuilt :class:`GTIndex` of ``gt_xyz`` (shared by the methods of a frame).
         engine: neighbour search of RPCD/RPCA (:mod:`denserradar.metrics.neighbours`).
@@ -359,24 +359,28 @@ def score_frame(gt_xyz: np.ndarray, pred_xyz: np.ndarray, pred_score: np.ndarray
         "band_n_gt_covered": np.stack([((levels[None, :] > np.arange(nt)[:, None]) & (gt_band == b)).sum(1)
                                        for b in range(nb)], 1),
     }
-    chamfer = np.full(nt, np.nan)
+    chamfer_m = np.full(nt, np.nan)
     fscore = np.full(nt, np.nan)
     iou = np.full(nt, np.nan)
     if extra_metrics and budget_thresholds:
         grid = occupancy_grid or CartesianGrid()
-        d_pred = nearest_distance(pred_xyz, index.tree, workers=workers)  # all candidates → GT, once
         gt_keys = grid.voxel_keys(gt_xyz)
+        # F-score: precision and recall at fscore_delta_m for every threshold from one search
+        best_f, acc_f = match_scores(index, pred_xyz, pred_score, delta_density_m=fscore_delta_m,
+                                     delta_accuracy_m=fscore_delta_m, engine=engine, workers=workers)
+        d_pred = nearest_distance(pred_xyz, index.tree, workers=workers) if chamfer else None
         for s in budget_thresholds:
             t = int(np.searchsorted(thr, s))
             sel = kept[t]
             if len(gt_xyz) and sel.any():
-                d_gt = nearest_distance(gt_xyz, build_tree(pred_xyz[sel]), workers=workers)
-                chamfer[t] = d_pred[sel].mean() + d_gt.mean()
-                fscore[t] = f_score_from(np.mean(d_pred[sel] <= fscore_delta_m), np.mean(d_gt <= fscore_delta_m))
+                fscore[t] = f_score_from(np.mean(acc_f[sel]), np.mean(best_f > s))
+                if chamfer:  # exact, unbounded nearest distances both ways (the slow part)
+                    d_gt = nearest_distance(gt_xyz, build_tree(pred_xyz[sel]), workers=workers)
+                    chamfer_m[t] = d_pred[sel].mean() + d_gt.mean()
             pk = grid.voxel_keys(pred_xyz[sel])
             union = np.union1d(pk, gt_keys).size
             iou[t] = np.intersect1d(pk, gt_keys, assume_unique=True).size / union if union else np.nan
-    out.update(chamfer_m=chamfer, fscore=fscore, iou=iou)
+    out.update(chamfer_m=chamfer_m, fscore=fscore, iou=iou)
     return out
 
 
@@ -525,6 +529,7 @@ def evaluate_methods(gt_dir: str | Path, preds: Mapping[str, str | Path], out_di
                                   delta_density_m=cfg.delta_density_m, delta_accuracy_m=cfg.delta_accuracy_m,
                                   band_edges_m=cfg.range_band_edges_m, extra_metrics=cfg.extra_metrics,
                                   fscore_delta_m=cfg.fscore_delta_m, occupancy_grid=occ_grid,
+                                  chamfer=cfg.chamfer,
                                   index=gt_index, engine=cfg.engine, workers=cfg.workers)
                 counts[name][key] = res
                 if cache_paths[name] is not None:
