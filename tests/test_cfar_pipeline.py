@@ -55,13 +55,22 @@ def test_polar_run_writes_the_contract(dataset, tmp_path):
 
 def test_resume_and_config_mixing(dataset, tmp_path):
     out = tmp_path / "os"
-    first = run_cfar(dataset, out, method="os", domain="polar", progress=False)
-    assert first.frames_written == 4 and first.min_score == 1.0
+    first = run_cfar(dataset, out, method="os", domain="polar", pfa=0.0005, progress=False)
+    assert first.frames_written == 4 and first.min_score == 1.0  # pfa mode: the detections themselves
     (out / "1" / "00002.npy").unlink()
-    again = run_cfar(dataset, out, method="os", domain="polar", progress=False)
+    again = run_cfar(dataset, out, method="os", domain="polar", pfa=0.0005, progress=False)
     assert again.frames_resumed == 3 and again.frames_written == 1
     with pytest.raises(ConfigError, match="another config"):
         run_cfar(dataset, out, method="os", domain="polar", pfa=0.01, progress=False)
+
+
+def test_default_is_the_largest_paper_budget(dataset, tmp_path):
+    from denserradar.metrics.budget import scale_budgets
+
+    s = run_cfar(dataset, tmp_path / "default", progress=False)
+    assert s.budget == scale_budgets([50000], GRID)[0]
+    assert s.stats()["mean_at_budget"] == pytest.approx(s.budget, rel=0.05)
+    assert s.stats()["mean"] == pytest.approx(2 * s.budget, rel=0.05)
     with pytest.raises(ConfigError, match="not both"):
         run_cfar(dataset, tmp_path / "x", points=10, pfa=0.01, progress=False)
 

@@ -38,7 +38,10 @@ def cfar(
     """Run CA- or OS-CFAR on every labelled frame and write candidate point clouds.
 
     Columns x, y, z, power, doppler, score (radar frame; score = power / threshold, so `evaluate` can
-    pick the threshold for each point budget). Reruns resume; a changed config is refused.
+    pick the threshold for each point budget). Candidates: --points N writes ~2N per frame (threshold
+    solved on a few frames); --pfa P writes the detections at that false-alarm rate; with neither, N is
+    the paper's largest budget (50k on K-Radar) scaled to the grid. Reruns resume; a changed config
+    is refused.
 
     Example:
 

@@ -37,7 +37,9 @@ class CFARConfig(StrictModel):
     doppler: Literal["weighted", "argmax"] = "weighted"  # per-point radial velocity estimate
 
     # fixed point budget: candidates for `evaluate`
-    points: int | None = Field(None, gt=0)  # target mean points per frame (None: use pfa)
+    # target mean points per frame; None: detections at `pfa` (score > 1) if pfa or min_score is set,
+    # else the paper's largest budget (50k on K-Radar) scaled to the dataset's grid
+    points: int | None = Field(None, gt=0)
     candidate_factor: float = Field(2.0, ge=1.0)  # candidates ≈ candidate_factor × points per frame
     calib_frames: int = Field(16, ge=1)  # frames (evenly spaced) used to solve the candidate threshold
     min_score: float | None = Field(None, gt=0)  # explicit candidate threshold on score (pfa mode: 1)

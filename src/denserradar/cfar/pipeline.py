@@ -190,7 +190,9 @@ def run_cfar(dataset_path, out_dir, *, method: str | None = None, domain: str | 
         out_dir: PRED_DIR.
         method, domain, points, pfa, min_score: override the config (``points``: solve the candidate
             threshold for ``candidate_factor × points`` mean points on ``calib_frames`` frames;
-            ``pfa``: CA design false-alarm rate; ``min_score``: explicit candidate threshold).
+            ``pfa``: CA design false-alarm rate, candidates = detections at that rate (score > 1);
+            ``min_score``: explicit candidate threshold). With none of the three (here or in the
+            config), ``points`` = the paper's largest budget (50k) scaled to the dataset's grid.
         config: the CFAR config section (defaults otherwise).
         workers: processes (frames in parallel).
         strict: fail on the first bad frame instead of skipping and reporting it.
@@ -223,9 +225,15 @@ def run_cfar(dataset_path, out_dir, *, method: str | None = None, domain: str | 
         raise ConfigError(f"workers must be >= 1, got {workers}")
     out = Path(out_dir)
     frames = list_frames(dataset_path, sequences=sequences, max_frames=max_frames)
+    grid = frames[0][0].grid
+    if cfg.points is None and cfg.min_score is None and cfg.pfa is None:
+        # Nothing asked: candidates for the paper's largest budget (50k on K-Radar), scaled to the grid,
+        # so that `evaluate` can pick every fixed budget from them.
+        from denserradar.metrics.budget import PAPER_BUDGETS, scale_budgets
+
+        cfg = cfg.model_copy(update={"points": scale_budgets([max(PAPER_BUDGETS)], grid)[0]})
     pipe = CFARPipeline(cfg)
     chash = config_hash(cfg)
-    grid = frames[0][0].grid
     meta_path = out / META_FILE
 
     # ---- resume or start: never mix configs
