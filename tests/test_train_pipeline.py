@@ -53,6 +53,9 @@ def test_blocks_split_has_no_neighbours_across():
             assert f"{seq}/{int(idx) + d:05d}" not in train
     assert len(train) + len(val) + len(s["dropped"]) == 40
     assert s == split_frames(keys(), method="blocks", val_fraction=0.25, block_frames=5, gap_frames=2, seed=3)
+    # blocks are pooled over sequences: 3 x 60 frames in 9 blocks of 20 -> 2 val blocks (22 %, not 33 %)
+    s3 = split_frames(keys(("1", "2", "3"), 60), method="blocks", val_fraction=0.2, block_frames=20)
+    assert len(s3["val"]) == 40
 
 
 def test_sequence_and_paper_splits():

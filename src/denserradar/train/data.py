@@ -254,7 +254,7 @@ def split_frames(keys: Iterable[FrameKey], *, method: str = "blocks", val_fracti
     """Split frame keys into train and val.
 
     * ``blocks``: per sequence, frames (sorted by index) form contiguous blocks of ``block_frames``;
-      ``round(val_fraction · blocks)`` (>= 1 when there are >= 2 blocks) seeded-random blocks go to val and
+      ``round(val_fraction · blocks)`` (>= 1) seeded-random blocks of all sequences go to val and
       ``gap_frames`` train frames on each side of every val block are dropped (no near-duplicate
       neighbours across the split).
     * ``sequence``: ``round(val_fraction · sequences)`` (>= 1) seeded-random sequences go to val.
@@ -290,15 +290,16 @@ def split_frames(keys: Iterable[FrameKey], *, method: str = "blocks", val_fracti
     elif method == "blocks":
         if block_frames < 1 or gap_frames < 0:
             raise ValueError("block_frames must be >= 1 and gap_frames >= 0")
+        # blocks of all sequences are pooled, so the val share is close to val_fraction even when each
+        # sequence holds only a few blocks
+        blocks = [(s, by_seq[s][i:i + block_frames]) for s in seqs for i in range(0, len(by_seq[s]), block_frames)]
+        if len(blocks) < 2:
+            raise ConfigError(f"split 'blocks' needs >= 2 blocks of {block_frames} frames, found {len(blocks)}")
+        n_val = min(len(blocks) - 1, max(1, int(round(val_fraction * len(blocks)))))
+        val_blocks = set(rng.choice(len(blocks), size=n_val, replace=False).tolist())
         for s in seqs:
             frames = by_seq[s]
-            blocks = [frames[i:i + block_frames] for i in range(0, len(frames), block_frames)]
-            if len(blocks) < 2:
-                train.extend(frames)
-                continue
-            n_val = min(len(blocks) - 1, max(1, int(round(val_fraction * len(blocks)))))
-            val_blocks = set(rng.choice(len(blocks), size=n_val, replace=False).tolist())
-            flags = np.concatenate([np.full(len(b), j in val_blocks) for j, b in enumerate(blocks)])
+            flags = np.concatenate([np.full(len(b), j in val_blocks) for j, (bs, b) in enumerate(blocks) if bs == s])
             # train frames within gap_frames positions of a val frame are dropped
             near = np.zeros(len(frames), dtype=bool)
             for j in np.flatnonzero(flags):
