@@ -41,6 +41,7 @@ from denserradar.cfar.sweep import solve_score_threshold, top_scores
 from denserradar.config import config_hash
 from denserradar.errors import ConfigError, DataFormatError, DenserRadarError, MissingDataError
 from denserradar.geometry.cube import KRADAR_CUBE_ROI, CubeGrid
+from denserradar.geometry.grid import RadarGrid
 
 META_FILE = "meta.json"
 COLUMNS_FILE = "columns.json"
@@ -246,6 +247,9 @@ def run_cfar(dataset_path, out_dir, *, method: str | None = None, domain: str | 
         if meta.get("config_hash") != chash:
             raise ConfigError(f"{out} holds CFAR output of another config (hash {meta.get('config_hash')}, "
                               f"now {chash}); choose a new output folder or delete it")
+        if "grid" in meta and RadarGrid.from_dict(meta["grid"]) != grid:
+            raise ConfigError(f"{out} holds CFAR output of a dataset with another radar grid; "
+                              "choose a new output folder or delete it")
     if meta is not None and meta.get("min_score") is not None:
         cand = float(meta["min_score"])
         budget_thr = meta.get("budget_score_threshold")
@@ -378,7 +382,11 @@ def _do_frame_safe(seq, idx: int):
     try:
         return _do_frame(seq, idx)
     except (DenserRadarError, OSError, ValueError) as exc:
-        return exc if isinstance(exc, DenserRadarError) else DataFormatError(seq.tensor_path(idx), str(exc))
+        if isinstance(exc, DenserRadarError):
+            return exc
+        cube = seq.cube_path(idx)
+        path = cube if _WORKER["pipe"].cfg.domain == "cube" and cube.is_file() else seq.tensor_path(idx)
+        return DataFormatError(path, f"{type(exc).__name__}: {exc}")
 
 
 def _map_frames(cfg: CFARConfig, todo, cand: float, *, workers: int, progress: bool):
