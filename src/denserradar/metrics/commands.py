@@ -121,7 +121,9 @@ def evaluate(
 def _print_extras(console, result) -> None:
     from rich.table import Table
 
-    table = Table(title="Chamfer (m) / F-score / occupancy IoU at each budget")
+    with_chamfer = result.config.chamfer
+    title = ("Chamfer (m) / " if with_chamfer else "") + f"F-score@{result.config.fscore_delta_m:g} m / occupancy IoU"
+    table = Table(title=f"{title} at each budget")
     table.add_column("method", style="cyan")
     for b in result.budgets:
         table.add_column(f"∼{b}", justify="center")
@@ -130,6 +132,10 @@ def _print_extras(console, result) -> None:
         return "—" if math.isnan(v) else format(v, spec)
 
     for m in result.methods:
-        table.add_row(m, *[f"{fmt(p['chamfer_m'], '.2f')} / {fmt(p['fscore'], '.2f')} / {fmt(p['iou'], '.2f')}"
-                           for p in (result.budget_points[m][b] for b in result.budgets)])
+        cells = []
+        for p in (result.budget_points[m][b] for b in result.budgets):
+            parts = ([fmt(p["chamfer_m"], ".2f")] if with_chamfer else []) + [fmt(p["fscore"], ".2f"),
+                                                                            fmt(p["iou"], ".2f")]
+            cells.append(" / ".join(parts))
+        table.add_row(m, *cells)
     console.print(table)
