@@ -146,11 +146,9 @@ def _check_pfa(pfa: float) -> None:
 
 
 # ---------------------------------------------------------------------------------------------- box sums
-def box_sum(x: np.ndarray, half_widths: Sequence[int], *, mode: str = "mirror", cval: float = 0.0) -> np.ndarray:
-    """Sum of ``x`` over the centred box of half-widths ``half_widths`` at every cell (O(N) per axis).
-
-    ``mode`` is a scipy.ndimage boundary mode (not ``"skip"``).
-    """
+def _box_mean(x: np.ndarray, half_widths: Sequence[int], mode: str, cval: float):
+    """``(mean, size, shift)``: the running mean of ``x − shift`` over the box (a new array) and the box
+    size, so that ``box_sum = size · (mean + shift)``."""
     if mode == "skip":
         mode = "nearest"
     shift = 0.0
@@ -166,10 +164,21 @@ def box_sum(x: np.ndarray, half_widths: Sequence[int], *, mode: str = "mirror", 
         w = 2 * h + 1
         out = _running_mean(out, w, axis, mode)
         size *= w
-    out = out * size if size > 1 else x.copy()
+    if out is x:
+        out = x.copy()
+    return out, size, shift
+
+
+def box_sum(x: np.ndarray, half_widths: Sequence[int], *, mode: str = "mirror", cval: float = 0.0) -> np.ndarray:
+    """Sum of ``x`` over the centred box of half-widths ``half_widths`` at every cell (O(N) per axis).
+
+    ``mode`` is a scipy.ndimage boundary mode (``"skip"`` is treated as ``"nearest"``).
+    """
+    mean, size, shift = _box_mean(x, half_widths, mode, cval)
+    mean *= size
     if shift:
-        out += shift * size
-    return out
+        mean += shift * size
+    return mean
 
 
 _POOL = None
@@ -216,8 +225,21 @@ def _running_mean(x: np.ndarray, size: int, axis: int, mode: str) -> np.ndarray:
 
 def training_sum(x: np.ndarray, guard_cells, train_cells, *, mode: str = "mirror", cval: float = 0.0) -> np.ndarray:
     """Sum over the training cells (outer box minus guard box) at every cell."""
+    return weighted_training_sum(x, guard_cells, train_cells, weight=1.0, mode=mode, cval=cval)
+
+
+def weighted_training_sum(x: np.ndarray, guard_cells, train_cells, *, weight: float, mode: str = "mirror",
+                          cval: float = 0.0) -> np.ndarray:
+    """``weight ·`` :func:`training_sum`, combined in place (fewer passes over the array)."""
     outer = tuple(g + t for g, t in zip(guard_cells, train_cells))
-    return box_sum(x, outer, mode=mode, cval=cval) - box_sum(x, guard_cells, mode=mode, cval=cval)
+    mo, so, shift = _box_mean(x, outer, mode, cval)
+    mg, sg, _ = _box_mean(x, guard_cells, mode, cval)
+    np.multiply(mo, so * weight, out=mo)
+    np.multiply(mg, sg * weight, out=mg)
+    np.subtract(mo, mg, out=mo)
+    if shift:
+        mo += shift * (so - sg) * weight
+    return mo
 
 
 def _interior(shape, margins) -> tuple[slice, ...]:
@@ -265,7 +287,7 @@ def ca_cfar(power, *, guard_cells=None, train_cells=None, pfa: float | None = No
         return thr
     guard, train, n = _window(x, guard_cells, train_cells)
     a = ca_alpha(pfa, n) if alpha is None else _positive(alpha, "alpha")
-    thr = training_sum(x, guard, train, mode=mode, cval=cval) * (a / n)
+    thr = weighted_training_sum(x, guard, train, weight=a / n, mode=mode, cval=cval)
     if mode == "skip":
         _skip_borders(thr, [g + t for g, t in zip(guard, train)])
     return thr

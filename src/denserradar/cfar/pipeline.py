@@ -342,8 +342,9 @@ def _write_columns(out: Path, pipe: CFARPipeline, cand: float, budget_thr) -> No
                             "score at s = scaling the threshold by s)",
         "units": {"x": "m", "y": "m", "z": "m", "power": "linear", "doppler": "m/s", "score": "1"},
         "frame": "radar (x forward, y left, z up)",
-        "doppler": ("NaN: cube read from file, no tensor Doppler" if cfg.domain == "cube" and cfg.cube_source != "tensor"
-                    else f"{cfg.doppler} over the Doppler bins"),
+        "doppler": (f"{cfg.doppler} over the Doppler bins" if cfg.domain == "polar" else
+                    "power-weighted mean over the Doppler bins, resampled like the cube (cube built from the "
+                    "tensor); NaN for frames whose cube is read from a radar_zyx_cube file"),
         "candidate_min_score": cand, "design_pfa": cfg.design_pfa if cfg.method == "ca" else None,
         "os_quantile": 1.0 - cfg.os_rate if cfg.method == "os" else None, "n_train": pipe.n_train,
         "budget": cfg.points, "budget_score_threshold": budget_thr,
