@@ -380,17 +380,15 @@ def _empty_scatterers() -> Scatterers:
 def frame_paths(root: str | Path, sim: SequenceSimulator, frame: int) -> dict[str, Path]:
     """The files that make frame ``frame`` complete (written in this order; labels last, so a
     half-written frame is never a *labelled* frame for readers)."""
-    from denserradar.io.kradar import KRadarSequence
+    from denserradar.io.kradar import LABEL_DIR, LIDAR_DIR, RADAR_DIR
     from denserradar.io.labels import label_file_name
 
     seq_root = Path(root) / sim.sequence
-    view = KRadarSequence.__new__(KRadarSequence)  # path helpers only; the folder may not exist yet
-    view.root = seq_root
     ri, li = sim.radar_index(frame), sim.lidar_index(frame)
     return {"surface": seq_root / TRUTH_DIR / f"surface_{ri:05d}.npy",
-            "lidar": view.lidar_path(li),
-            "radar": view.tensor_path(ri),
-            "labels": seq_root / "info_label" / label_file_name(ri, li)}
+            "lidar": seq_root / LIDAR_DIR / f"{LIDAR_DIR}_{li:05d}.pcd",
+            "radar": seq_root / RADAR_DIR / f"tesseract_{ri:05d}.mat",
+            "labels": seq_root / LABEL_DIR / label_file_name(ri, li)}
 
 
 def frame_complete(root: str | Path, sim: SequenceSimulator, frame: int) -> bool:
@@ -502,7 +500,6 @@ def prepare_dataset(out: str | Path, cfg: SynthConfig) -> list[SequenceSimulator
             raise ConfigError(f"{out} was simulated with another config (hash {old.get('config_hash')} ≠ {h}); "
                               "use a new output folder")
     sims = [SequenceSimulator(cfg, sequence_index=i) for i in range(cfg.sequences)]
-    sims[0].grid.save_mat(out) if not (out / "info_arr.mat").is_file() else None
     for sim in sims:
         open_writer(out, sim)
     write_json(meta_path, {"generator": "denserradar synth", "config": cfg_dict, "config_hash": h,
