@@ -174,3 +174,80 @@ def test_cli_synth_and_info_with_workers(tmp_path):
     assert "problems" not in r.output.lower() or "no problems" in r.output.lower()
     r = runner.invoke(app, ["synth", str(out), "--preset", "huge"])
     assert r.exit_code != 0
+
+
+# ---------------------------------------------------------------------------------- multipath, Doppler, weather
+def _scatterers(sim, t=0.0, seed=0):
+    T = sim.scene.lidar_pose(t)
+    return sim.radar_scatterers(T, sim.scene.primitives_at(t), t, np.random.default_rng(seed))[0]
+
+
+def _sub_angles(sim, sc):
+    g, resp = sim.grid, sim.response
+    _, el, _ = g.index_to_polar(0, resp.sub_elevation.positions[sc.sub_elevation], 0)
+    _, _, az = g.index_to_polar(0, 0, resp.sub_azimuth.positions[sc.sub_azimuth])
+    return el, az
+
+
+def test_ground_bounce_ghosts_are_below_the_horizon_and_attenuated():
+    from denserradar.synth.sequence import KIND_GROUND_GHOST
+
+    cfg = small_config()
+    sim = SequenceSimulator(cfg, scene=straight_scene(wall=False), calibration=CALIB)
+    sc = _scatterers(sim)
+    car = (sc.kind == KIND_SURFACE) & (sc.range_m > 17.5) & (sc.range_m < 22.5)
+    ghost = sc.kind == KIND_GROUND_GHOST
+    assert ghost.sum() > 5
+    el_car, _ = _sub_angles(sim, sc.select(car))
+    el_ghost, _ = _sub_angles(sim, sc.select(ghost))
+    # the car body is 0.25..1.5 m high seen from 1.2 m: its mirror (−0.25..−1.5 m) is lower
+    assert np.median(el_ghost) < np.median(el_car) - 1.0
+    assert np.all(el_ghost < 0.5)
+    # attenuated by the ground reflection (-8 dB) and a slightly longer path
+    ratio_db = 10 * np.log10(sc.power[ghost].sum() / sc.power[car & (sc.power > 10 * cfg.radar.noise_power)].sum())
+    assert -12.0 < ratio_db < cfg.radar.ground_bounce_gain_db + 0.5
+
+
+def test_wall_mirror_ghost_appears_behind_the_wall():
+    from denserradar.synth.sequence import KIND_WALL_GHOST
+
+    scene = straight_scene(wall=False, car_s=20.0)
+    # a long building wall along the road, 6 m to the left
+    wall = Primitives(np.array([[15.0, 6.0, 3.0]]), np.array([[40.0, 0.5, 6.0]]), np.zeros(1),
+                      np.array([CONCRETE]), np.array([-1]), np.zeros((0, 3)), np.zeros(0), np.zeros(0),
+                      np.zeros(0, np.int64), np.zeros(0, np.int64))
+    scene.static = wall
+    sim = SequenceSimulator(small_config(), scene=scene, calibration=CALIB)
+    sc = _scatterers(sim)
+    ghost = sc.select(sc.kind == KIND_WALL_GHOST)
+    assert len(ghost) > 3
+    el, az = _sub_angles(sim, ghost)
+    # the car (world y ≈ 0) mirrored in the wall face (y = 5.75) sits at y ≈ 11.5: left of the car
+    y = ghost.range_m * np.cos(np.deg2rad(el)) * np.sin(np.deg2rad(az))
+    assert np.median(y) == pytest.approx(11.5, abs=1.5)
+
+
+def test_static_world_doppler_follows_ego_motion_and_wraps():
+    cfg = small_config()
+    scene = straight_scene(wall=True)
+    v_ego = 5.0
+    scene.ego_s_table = np.array([-v_ego, 100 * v_ego])  # s = v t on t = -1..100
+    sim = SequenceSimulator(cfg, scene=scene, calibration=CALIB)
+    sc = _scatterers(sim, t=1.0)
+    wall = (sc.kind == KIND_SURFACE) & (sc.range_m > 9.0) & (sc.range_m < 11.0)
+    el, az = _sub_angles(sim, sc.select(wall))
+    # approaching a static wall: v_r = -v_ego · cos(el) cos(az) (radar moves along +x)
+    expected = -v_ego * np.cos(np.deg2rad(el)) * np.cos(np.deg2rad(az))
+    np.testing.assert_allclose(sc.radial_velocity_mps[wall], expected, atol=0.05 * v_ego)
+    wrapped = sim.grid.wrap_doppler(sc.radial_velocity_mps[wall])
+    assert np.all(np.abs(wrapped) <= sim.grid.doppler_max_mps)
+
+
+def test_rain_attenuates_the_radar_only_mildly():
+    cfg = small_config()
+    normal = SequenceSimulator(cfg, scene=straight_scene(wall=False), calibration=CALIB)
+    rain = SequenceSimulator(cfg, scene=straight_scene(wall=False), calibration=CALIB, weather="rain")
+    r = np.array([10.0, 50.0])
+    att_db = 10 * np.log10(normal._received_power(np.ones(2), r) / rain._received_power(np.ones(2), r))
+    np.testing.assert_allclose(att_db, 2 * cfg.weather_for("rain").radar_attenuation_db_per_km * r / 1000)
+    assert att_db[1] < 1.0  # under 1 dB at 50 m
