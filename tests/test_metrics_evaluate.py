@@ -217,3 +217,34 @@ def test_cli_evaluate(scene, capsys):
     assert not list((out / "figures").glob("bev_*.png"))
     bad = CliRunner().invoke(app, ["evaluate", "--gt", str(tmp / "gt"), "--pred", "nodir", str(out)])
     assert bad.exit_code != 0 and "METHOD=DIR" in bad.output
+
+
+def test_stitched_gt_and_method_without_score(tmp_path):
+    from denserradar.io.pcd import write_pcd
+
+    rng = np.random.default_rng(5)
+    _, gts = write_gt(tmp_path / "gt", rng)
+    stitched = {}
+    for (seq, idx), xyz in gts.items():
+        # the stitched cloud: the voxel centres shifted by 0.4 m (outside δd of the voxel centres)
+        stitched[(seq, idx)] = (xyz + [0.0, 0.0, 0.4]).astype(np.float32)
+        write_pcd(tmp_path / "gt" / seq / "stitched" / f"{idx:05d}.pcd", stitched[(seq, idx)].astype(np.float64),
+                  fields=("x", "y", "z"))
+    cols = ["x", "y", "z", "power", "doppler"]  # no score column: every point is kept
+    root = tmp_path / "p"
+    root.mkdir()
+    (root / "columns.json").write_text(json.dumps({"columns": cols, "method": "noscore"}))
+    for (seq, idx), xyz in gts.items():
+        (root / seq).mkdir(exist_ok=True)
+        np.save(root / seq / f"{idx:05d}.npy", np.c_[xyz, np.zeros((len(xyz), 2))].astype(np.float32))
+    res_vox = evaluate_methods(tmp_path / "gt", {"P": root}, None, budgets=[N_GT], config=_cfg())
+    res_st = evaluate_methods(tmp_path / "gt", {"P": root}, None, budgets=[N_GT], config=_cfg(gt_points="stitched"))
+    assert res_vox.table()["P"][N_GT] == (1.0, 1.0)
+    rpcd, rpca = res_st.table()["P"][N_GT]
+    assert rpcd == pytest.approx(np.mean([rpcd_rpca(gts[k], stitched[k])[0] for k in gts]))
+    assert rpca == 1.0 and rpcd < 1.0  # 0.4 m: accurate (δa 0.5) but mostly not covering (δd 0.3)
+    assert res_vox.budget_points["P"][N_GT]["threshold"] == -np.inf  # no score: nothing to solve
+    assert res_vox.off_tolerance()["P"] == []  # N_GT points per frame: the budget happens to be met
+    res_big = evaluate_methods(tmp_path / "gt", {"P": root}, None, budgets=[10 * N_GT],
+                               config=_cfg(gt_points="stitched"))
+    assert res_big.off_tolerance()["P"] == [10 * N_GT]
