@@ -214,11 +214,11 @@ def _running_mean(x: np.ndarray, size: int, axis: int, mode: str) -> np.ndarray:
     n = x.shape[split]
     parts = [tuple(slice(i * n // threads, (i + 1) * n // threads) if d == split else slice(None)
                    for d in range(x.ndim)) for i in range(threads)]
-    if _POOL is None:
+    if _POOL is None or _POOL[0] != os.getpid():  # (re)create after a fork: threads do not survive it
         from concurrent.futures import ThreadPoolExecutor
 
-        _POOL = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="cfar-box")
-    list(_POOL.map(lambda sl: uniform_filter1d(x[sl], size, axis=axis, mode=mode, cval=0.0, output=out[sl]),
+        _POOL = (os.getpid(), ThreadPoolExecutor(max_workers=threads, thread_name_prefix="cfar-box"))
+    list(_POOL[1].map(lambda sl: uniform_filter1d(x[sl], size, axis=axis, mode=mode, cval=0.0, output=out[sl]),
                    parts))
     return out
 
