@@ -1,0 +1,10 @@
+"""Evaluation: RPCD / RPCA and friends, the fixed-point-budget protocol, and `denserradar evaluate`.
+
+- :mod:`~denserradar.metrics.pointcloud` — ``rpcd_rpca``, ``match_points``, Chamfer, F-score, range
+  bands, ``coverage_levels`` (RPCD over a threshold sweep); the empty-set convention.
+- :mod:`~denserradar.metrics.neighbours` — the fixed-radius search behind them (numba hash grid or
+  cKDTree, identical answers).
+- :mod:`~denserradar.metrics.occupancy` — Cartesian occupancy IoU on a RadarOcc-style grid.
+- :mod:`~denserradar.metrics.budget` — ``threshold_for_budget``, ``scale_budgets``.
+- :mod:`~denserradar.metrics.evaluate` — ``evaluate_methods`` (GT_DIR + PRED_DIRs → results folder).
+"""
