@@ -212,6 +212,7 @@ def test_cli_evaluate(scene, capsys):
     assert "RPCD / RPCA" in result.output and "Perfect" in result.output
     assert "without prediction" in result.output  # the missing frame of "Partial" is reported
     assert (out / "table.md").is_file() and (out / "table_ablation.md").is_file()
+    assert "RPCD / RPCA" in (out / "console.txt").read_text()
     ablation = (out / "table_ablation.md").read_text()
     assert ablation.index("| Noisy") < ablation.index("| Perfect") and "Partial" not in ablation.split("\n\n")[1]
     assert not list((out / "figures").glob("bev_*.png"))

@@ -92,7 +92,7 @@ def evaluate(
     if unknown:
         raise typer.BadParameter(f"--ablation names {unknown} not given with --pred ({list(preds)})")
 
-    console = Console()
+    console = Console(record=True)  # the printed summary is also saved as OUT/console.txt
     result = evaluate_methods(gt, preds, out, config=cfg, frames=_parse_frames(frames), strict=strict,
                               overwrite=overwrite, figure_frames=frames_figure, progress=True)
     if ablation_rows:
@@ -115,7 +115,10 @@ def evaluate(
         console.print(f"[red]skipped {frame}: {reason}[/red]")
     if len(result.skipped_frames) > 10:
         console.print(f"[red]... and {len(result.skipped_frames) - 10} more skipped frames (summary.json)[/red]")
-    console.print(f"results in {out} (table.md, per_frame.csv, summary.json, figures/)")
+    console.print(f"results in {out} (table.md, per_frame.csv, summary.json, console.txt, figures/)")
+    from denserradar.io.atomic import write_text
+
+    write_text(out / "console.txt", console.export_text())
 
 
 def _print_extras(console, result) -> None:

@@ -13,7 +13,10 @@ Protocol:
 
 1. Frames = the GT frames (or a given subset). A missing prediction counts as an empty prediction
    and is reported; a corrupt prediction or GT file drops that frame for every method (so all
-   methods are scored on the same frames) and is reported (``strict=True`` raises instead).
+   methods are scored on the same frames) and is reported (``strict=True`` raises instead). Files
+   are checked before the thresholds are solved (GT indices, prediction shapes and scores); a
+   problem found only while scoring (NaN coordinates, a garbled stitched PCD) drops the frame from
+   the scores but not from the threshold solve.
 2. Budgets (K-Radar points/frame, default 5k/10k/20k/50k) are scaled to the dataset's native grid
    with :func:`~denserradar.metrics.budget.scale_budgets` (``budget · R·E·A / (256·37·107)``).
 3. Per method and budget, :func:`~denserradar.metrics.budget.threshold_for_budget` finds the score
