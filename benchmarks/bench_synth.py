@@ -101,7 +101,7 @@ def main():
         for write in (False, True):
             r = time_frames(p, args.frames, write)
             st = " ".join(f"{k}={v:.3f}" for k, v in r["stages"].items())
-            print(f"{p:8s} {str(write):5s} {r['wall_s']:8.3f} {r['cpu_s']:8.3f} {target[p]:7.1f} "
+            print(f"{p:8s} {write!s:5s} {r['wall_s']:8.3f} {r['cpu_s']:8.3f} {target[p]:7.1f} "
                   f"{r['wall_s'] / target[p]:6.2f}  {st}  (K={r['scatterers']}, lidar={r['lidar_points']}, "
                   f"surface={r['surface_points']})")
     if not args.no_baseline:

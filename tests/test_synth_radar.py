@@ -6,8 +6,8 @@ import torch
 
 from denserradar.geometry.grid import RadarGrid
 from denserradar.synth.radar import (
-    ArrayResponse,
     AngularSubgrid,
+    ArrayResponse,
     Scatterers,
     array_factor,
     backscatter_coefficient,
@@ -28,8 +28,8 @@ def tiny_grid():
 
 
 def tiny_response(grid, **kw):
-    args = dict(azimuth_elements=16, elevation_elements=8, azimuth_sidelobe_db=25, elevation_sidelobe_db=20,
-                element_pattern_exponent=1.0, subgrid_deg=1.0, margin_deg=3.0)
+    args = {"azimuth_elements": 16, "elevation_elements": 8, "azimuth_sidelobe_db": 25, "elevation_sidelobe_db": 20,
+            "element_pattern_exponent": 1.0, "subgrid_deg": 1.0, "margin_deg": 3.0}
     args.update(kw)
     return ArrayResponse.build(grid, **args)
 

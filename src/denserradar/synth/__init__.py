@@ -9,4 +9,4 @@ Public API::
 from denserradar.synth.config import WEATHER_CONDITIONS, SynthConfig
 from denserradar.synth.sequence import SequenceSimulator, SimFrame, synthesize_dataset
 
-__all__ = ["SynthConfig", "SequenceSimulator", "SimFrame", "synthesize_dataset", "WEATHER_CONDITIONS"]
+__all__ = ["WEATHER_CONDITIONS", "SequenceSimulator", "SimFrame", "SynthConfig", "synthesize_dataset"]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -14,11 +13,11 @@ def synth(
     frames: int = typer.Option(40, "--frames", "-f", min=1, help="Labelled frames per sequence (10 Hz)."),
     preset: str = typer.Option("mini", "--preset", "-p", help="Radar grid + LiDAR preset: mini or kradar."),
     seed: int = typer.Option(0, "--seed", help="Random seed (same seed, same files)."),
-    weather: Optional[str] = typer.Option(None, "--weather", "-w",
+    weather: str | None = typer.Option(None, "--weather", "-w",
                                           help="normal, overcast, fog, rain, sleet, lightsnow, heavysnow or mixed "
                                                "(default: the config's, normal)."),
     workers: int = typer.Option(1, "--workers", "-j", min=1, help="Worker processes."),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML with a `synth:` section of overrides."),
+    config: Path | None = typer.Option(None, "--config", "-c", help="YAML with a `synth:` section of overrides."),
     strict: bool = typer.Option(False, "--strict", help="Stop at the first failing frame."),
 ):
     """Simulate street sequences (LiDAR, 4D radar tensors, labels, exact surface truth) in K-Radar's layout.

@@ -79,9 +79,12 @@ class AngularSubgrid:
     positions: np.ndarray  # (M,) fractional stored index of each sub-cell centre
 
     @classmethod
-    def build(cls, n_bins: int, bin_step_deg: float, *, subgrid_deg: float, margin_deg: float) -> "AngularSubgrid":
-        q = max(1, int(math.ceil(abs(bin_step_deg) / subgrid_deg - 1e-9)))
-        margin = int(math.ceil(margin_deg / abs(bin_step_deg) - 1e-9))
+    def build(cls, n_bins: int, bin_step_deg: float, *, subgrid_deg: float, margin_deg: float) -> AngularSubgrid:
+        if n_bins < 1 or bin_step_deg == 0 or subgrid_deg <= 0 or margin_deg < 0:
+            raise ValueError(f"bad sub-grid: n_bins={n_bins}, bin_step_deg={bin_step_deg}, "
+                             f"subgrid_deg={subgrid_deg}, margin_deg={margin_deg}")
+        q = max(1, math.ceil(abs(bin_step_deg) / subgrid_deg - 1e-9))
+        margin = math.ceil(margin_deg / abs(bin_step_deg) - 1e-9)
         m = np.arange(q * (n_bins + 2 * margin))
         return cls(q, margin, -margin - 0.5 + (m + 0.5) / q)
 
@@ -114,7 +117,7 @@ class ArrayResponse:
     @classmethod
     def build(cls, grid: RadarGrid, *, azimuth_elements: int, elevation_elements: int, azimuth_sidelobe_db: float,
               elevation_sidelobe_db: float, element_pattern_exponent: float, subgrid_deg: float,
-              margin_deg: float) -> "ArrayResponse":
+              margin_deg: float) -> ArrayResponse:
         _, _, E, A = grid.shape
         sub_e = AngularSubgrid.build(E, grid.elevation_step_deg, subgrid_deg=subgrid_deg, margin_deg=margin_deg)
         sub_a = AngularSubgrid.build(A, grid.azimuth_step_deg, subgrid_deg=subgrid_deg, margin_deg=margin_deg)
@@ -157,11 +160,11 @@ class Scatterers:
         return len(self.range_m)
 
     @classmethod
-    def concat(cls, parts: list["Scatterers"]) -> "Scatterers":
+    def concat(cls, parts: list[Scatterers]) -> Scatterers:
         names = ("range_m", "radial_velocity_mps", "sub_elevation", "sub_azimuth", "power", "kind")
         return cls(*[np.concatenate([getattr(p, n) for p in parts]) for n in names])
 
-    def select(self, mask: np.ndarray) -> "Scatterers":
+    def select(self, mask: np.ndarray) -> Scatterers:
         return Scatterers(self.range_m[mask], self.radial_velocity_mps[mask], self.sub_elevation[mask],
                           self.sub_azimuth[mask], self.power[mask], self.kind[mask])
 

@@ -38,7 +38,7 @@ class Road:
 
     @classmethod
     def generate(cls, rng: np.random.Generator, *, curvature_max_per_m: float, curvature_period_m: float,
-                 s_min: float = -200.0, s_max: float = 1200.0, step_m: float = 0.5) -> "Road":
+                 s_min: float = -200.0, s_max: float = 1200.0, step_m: float = 0.5) -> Road:
         s = np.arange(s_min, s_max + step_m, step_m)
         k0 = rng.uniform(-0.3, 0.3) * curvature_max_per_m
         k1 = rng.uniform(0.3, 0.7) * curvature_max_per_m
@@ -75,7 +75,7 @@ class Ground:
 
     @classmethod
     def generate(cls, rng: np.random.Generator, *, slope_max: float, roughness_m: float,
-                 waves: int = 6) -> "Ground":
+                 waves: int = 6) -> Ground:
         k = rng.uniform(0.3, 3.0, waves)[:, None] * _unit_angles(rng.uniform(0, 2 * np.pi, waves))
         amp = roughness_m * np.sqrt(2.0 / waves) if waves else 0.0
         return cls(0.0, float(rng.uniform(-slope_max, slope_max)), float(rng.uniform(-slope_max, slope_max)),
@@ -156,13 +156,13 @@ class Primitives:
             self.cyl_yaw_rate = np.zeros(len(self.cyl_radius))
 
     @classmethod
-    def empty(cls) -> "Primitives":
+    def empty(cls) -> Primitives:
         z3, z1 = np.zeros((0, 3)), np.zeros(0)
         zi = np.zeros(0, dtype=np.int64)
         return cls(z3, z3, z1, zi, zi, z3, z1, z1, zi, zi)
 
     @classmethod
-    def concat(cls, parts: list["Primitives"]) -> "Primitives":
+    def concat(cls, parts: list[Primitives]) -> Primitives:
         names = ["box_center", "box_size", "box_yaw", "box_material", "box_object", "cyl_base", "cyl_radius",
                  "cyl_height", "cyl_material", "cyl_object", "box_velocity", "cyl_velocity", "box_yaw_rate",
                  "cyl_yaw_rate"]

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from denserradar.geometry.grid import RadarGrid, polar_to_cartesian
-from denserradar.geometry.se3 import Calibration, invert, make_pose, yaw_of
+from denserradar.geometry.se3 import Calibration, invert, yaw_of
 from denserradar.io.types import Box3D, Labels, LidarScan, RadarFrame
 from denserradar.synth.config import WEATHER_CONDITIONS, SynthConfig
 from denserradar.synth.lidar import simulate_lidar
