@@ -100,8 +100,6 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
     batch_size = dcfg.get("batch_size", 2) if batch_size is None else batch_size
     grid = RadarGrid.from_dict(ckpt["grid"])
     factor = int(ckpt["output_factor"])
-    if max_points is None:
-        max_points = dcfg.get("max_points") or default_max_points(grid)
     rows = tuple(ckpt["elevation_rows"]) if ckpt.get("elevation_rows") is not None else None
 
     dev = pick_device(device)
@@ -114,6 +112,9 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
     cache, keys, report = build_cache(data, cache_root, elevation_rows=rows, strict=strict, progress=progress)
     if cache.grid != grid:
         raise ConfigError(f"{data}: radar grid {cache.grid!r} differs from the model's {grid!r}")
+    if max_points is None:  # budgets scale with the full (uncropped) radar grid, as evaluate's do
+        full_grid = RadarGrid.from_dict(cache.meta.get("full_grid", cache.meta["grid"]))
+        max_points = dcfg.get("max_points") or default_max_points(full_grid)
     split = ckpt.get("split", {})
     used = {parse_key(k) for k in split.get("train", []) + split.get("dropped", [])}
     if frames == "auto":
