@@ -251,3 +251,20 @@ def test_rain_attenuates_the_radar_only_mildly():
     att_db = 10 * np.log10(normal._received_power(np.ones(2), r) / rain._received_power(np.ones(2), r))
     np.testing.assert_allclose(att_db, 2 * cfg.weather_for("rain").radar_attenuation_db_per_km * r / 1000)
     assert att_db[1] < 1.0  # under 1 dB at 50 m
+
+
+def test_labels_are_boxes_with_lidar_points_and_stable_ids():
+    cfg = small_config(frames=4, seed=2)
+    sim = SequenceSimulator(cfg, sequence_index=0)
+    frames = [sim.simulate_frame(i) for i in (0, 3)]
+    for f in frames:
+        xyz = f.lidar.xyz
+        for b in f.labels.boxes:
+            ch, sh = np.cos(b.heading_rad), np.sin(b.heading_rad)
+            rel = xyz - b.center
+            local = np.stack([rel[:, 0] * ch + rel[:, 1] * sh, -rel[:, 0] * sh + rel[:, 1] * ch, rel[:, 2]], 1)
+            assert np.all(np.abs(local) <= b.size / 2 + 0.05, axis=1).sum() >= 3
+    # the same object keeps its id and class from frame to frame
+    by_id = [{b.track_id: b.class_name for b in f.labels.boxes} for f in frames]
+    common = set(by_id[0]) & set(by_id[1])
+    assert common and all(by_id[0][k] == by_id[1][k] for k in common)

@@ -15,6 +15,11 @@ and an angular position quantised to a sub-grid cell ``(m_e, m_a)`` (spacing ≤
   grid's degree bins, so beams widen ∝ 1/cos(angle) off boresight, times a cos^n element pattern.
 * noise: circular complex Gaussian per cell → noise-only power is exponential (mean = std = N0).
 
+Approximations (documented, not hidden): angles are quantised to the sub-grid (≤ half a beam);
+the planar array is treated as two separable linear arrays (azimuth steering ``sin(az)`` instead of
+``cos(el)·sin(az)``: ≤ 5 % error in sine space inside ±18° elevation); the range sinc is cut where
+its sidelobe falls 10 dB under the noise floor (at least ``range_half_width_bins``).
+
 Power is ``P_k = K · σ_k / R_k⁴ · attenuation`` with ``K`` fixed by the anchor target of
 :class:`~denserradar.synth.config.RadarConfig`. The cube is rendered in range chunks: per chunk the
 range/Doppler responses of the scatterers are accumulated per angular sub-cell (``index_add``),

@@ -1,6 +1,11 @@
 """A simulated K-Radar sequence: one frame at a time (:meth:`SequenceSimulator.simulate_frame`), or a
 whole dataset written in K-Radar's layout (:func:`synthesize_dataset`).
 
+Radar-visible truth: the radar's scene-sampling rays (jittered, ``rays_per_bin`` per grid bin and
+axis, first hit = occlusion) give both the scatterers and ``sim_truth/surface_RRRRR.npy`` (their hit
+points inside the grid's range and field of view: ground included, ghosts and clutter excluded).
+Labels: objects near the radar's field of view with at least 3 LiDAR points in their box.
+
 Randomness: every draw comes from ``np.random.default_rng([seed, sequence_index, stream])``
 (stream 0 = the scene, ``1 + i`` = frame ``i``), so a frame is the same whatever order, process or
 rerun produced it.
@@ -175,12 +180,18 @@ class SequenceSimulator:
         radar = RadarFrame(power, self.grid, self.sequence, ri)
         timings["render"] = time.perf_counter() - t3
 
-        labels = Labels(self.sequence, ri, li, self.labels_at(T_lidar, t), version="v2.0", timestamp=t)
+        labels = Labels(self.sequence, ri, li, self.labels_at(T_lidar, t, lidar_xyz=scan.xyz), version="v2.0",
+                        timestamp=t)
         timings["total"] = time.perf_counter() - t0
         return SimFrame(self.sequence, li, ri, t, radar, scan, labels, surface, T_lidar, scatterers, timings)
 
-    def labels_at(self, T_lidar: np.ndarray, t: float) -> list[Box3D]:
-        """Boxes (LiDAR frame) of the objects near the radar's field of view at time ``t``."""
+    def labels_at(self, T_lidar: np.ndarray, t: float, *, lidar_xyz: np.ndarray | None = None,
+                  min_points: int = 3) -> list[Box3D]:
+        """Boxes (LiDAR frame) of the objects near the radar's field of view at time ``t``.
+
+        With ``lidar_xyz`` (``(N, 3)`` scan points, LiDAR frame), only objects with at least
+        ``min_points`` points inside their box are labelled (annotators label what they can see).
+        """
         inv = invert(T_lidar)
         yaw = yaw_of(T_lidar)
         to_radar = self.calibration.lidar_to_radar
@@ -196,6 +207,13 @@ class SequenceSimulator:
             if r > self.grid.max_range_m + 5.0 or abs(az) > max_az or c_r[0] < -2.0:
                 continue
             heading = float(np.angle(np.exp(1j * (float(h) - yaw))))
+            if lidar_xyz is not None:
+                ch, sh = np.cos(heading), np.sin(heading)
+                rel = lidar_xyz - c
+                local = np.stack([rel[:, 0] * ch + rel[:, 1] * sh, -rel[:, 0] * sh + rel[:, 1] * ch, rel[:, 2]], 1)
+                inside = np.all(np.abs(local) <= np.asarray(obj.size) / 2 + 0.05, axis=1)
+                if inside.sum() < min_points:
+                    continue
             boxes.append(Box3D(obj.track_id, obj.class_name, c, heading, np.array(obj.size)))
         return boxes
 
