@@ -17,7 +17,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 MINI = (16, 128, 16, 48)  # D, R, E, A of RadarGrid.mini()
 KRADAR = (64, 256, 20, 107)  # K-Radar with 20 of 37 elevation rows (the official crop)

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_train_helpers import write_dataset  # noqa: E402
+from test_train_helpers import write_dataset
 
 pytestmark = pytest.mark.slow
 

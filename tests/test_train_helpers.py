@@ -69,7 +69,7 @@ def write_dataset(root: Path, gt_dir: Path, *, grid: RadarGrid | None = None, se
             occ, vis = gt_arrays(grid, cells, factor)
             (gt_dir / seq).mkdir(exist_ok=True)
             np.savez_compressed(gt_dir / seq / f"{i:05d}.npz", occupied=occ, visible_until=vis,
-                                meta=json.dumps({"occupied": int(len(occ))}))
+                                meta=json.dumps({"occupied": len(occ)}))
     return grid
 
 
@@ -87,8 +87,8 @@ def tiny_config(tmp_overrides: dict | None = None):
 
 # ---------------------------------------------------------------------------------------------- checks
 def test_fixture_gt_matches_contract(tmp_path):
-    from denserradar.train.data import GTStore
     from denserradar.io.types import FrameKey
+    from denserradar.train.data import GTStore
 
     grid = write_dataset(tmp_path / "data", tmp_path / "gt", sequences=("1",), frames=2)
     store = GTStore(tmp_path / "gt")

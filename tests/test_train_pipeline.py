@@ -11,12 +11,18 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_train_helpers import tiny_config, tiny_grid, write_dataset  # noqa: E402
+from test_train_helpers import tiny_config, tiny_grid, write_dataset
 
-from denserradar.errors import ConfigError  # noqa: E402
-from denserradar.io.types import FrameKey  # noqa: E402
-from denserradar.train.data import (GTStore, RadarCache, RadarGTDataset, build_cache,  # noqa: E402
-                                    compute_normalisation, log_power_db, split_frames)
+from denserradar.errors import ConfigError
+from denserradar.io.types import FrameKey
+from denserradar.train.data import (
+    GTStore,
+    RadarGTDataset,
+    build_cache,
+    compute_normalisation,
+    log_power_db,
+    split_frames,
+)
 
 torch.set_num_threads(1)
 

@@ -3,20 +3,19 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
 
 def train(
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML of partial config overrides."),
+    config: Path | None = typer.Option(None, "--config", "-c", help="YAML of partial config overrides."),
     data: Path = typer.Option(..., "--data", help="Dataset root (K-Radar layout, real or simulated)."),
     gt: Path = typer.Option(..., "--gt", help="GT folder from `denserradar gt` (factor 2; factor 1 for rpdnet)."),
     out: Path = typer.Option(..., "--out", help="Run folder (checkpoints, logs, config, split)."),
-    model: Optional[str] = typer.Option(None, "--model", help="denserradar | rpdnet (overrides model.name)."),
+    model: str | None = typer.Option(None, "--model", help="denserradar | rpdnet (overrides model.name)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out exactly."),
-    cache: Optional[Path] = typer.Option(None, "--cache", help="Radar cache root (default OUT/cache)."),
-    steps: Optional[int] = typer.Option(None, "--steps", help="Override train.steps."),
+    cache: Path | None = typer.Option(None, "--cache", help="Radar cache root (default OUT/cache)."),
+    steps: int | None = typer.Option(None, "--steps", help="Override train.steps."),
     device: str = typer.Option("auto", "--device", help="auto | cpu | cuda."),
     strict: bool = typer.Option(False, "--strict", help="Fail on the first bad frame instead of skipping it."),
 ):
@@ -44,14 +43,14 @@ def detect(
     data: Path = typer.Argument(..., help="Dataset root (K-Radar layout)."),
     out: Path = typer.Argument(..., help="Output PRED_DIR."),
     checkpoint: Path = typer.Option(..., "--checkpoint", help="checkpoint.pt of `denserradar train`."),
-    threshold: Optional[float] = typer.Option(None, "--threshold", help="Keep voxels with probability > T."),
-    points: Optional[int] = typer.Option(None, "--points", help="Keep the top N voxels per frame."),
-    max_points: Optional[int] = typer.Option(None, "--max-points",
+    threshold: float | None = typer.Option(None, "--threshold", help="Keep voxels with probability > T."),
+    points: int | None = typer.Option(None, "--points", help="Keep the top N voxels per frame."),
+    max_points: int | None = typer.Option(None, "--max-points",
                                              help="Candidate cap per frame (default 2x the largest scaled budget)."),
-    min_score: Optional[float] = typer.Option(None, "--min-score", help="Candidate probability floor (0.01)."),
+    min_score: float | None = typer.Option(None, "--min-score", help="Candidate probability floor (0.01)."),
     frames: str = typer.Option("auto", "--frames", help="auto (all but training frames) | all | val."),
-    cache: Optional[Path] = typer.Option(None, "--cache", help="Radar cache root (default beside the checkpoint)."),
-    batch_size: Optional[int] = typer.Option(None, "--batch-size", help="Frames per forward pass."),
+    cache: Path | None = typer.Option(None, "--cache", help="Radar cache root (default beside the checkpoint)."),
+    batch_size: int | None = typer.Option(None, "--batch-size", help="Frames per forward pass."),
     device: str = typer.Option("auto", "--device", help="auto | cpu | cuda."),
     strict: bool = typer.Option(False, "--strict", help="Fail on the first bad frame."),
 ):

@@ -78,7 +78,7 @@ class RadarCache:
 
     @classmethod
     def create(cls, root: str | Path, *, source: str, full_grid: RadarGrid,
-               elevation_rows: tuple[int, int] | None = None) -> "RadarCache":
+               elevation_rows: tuple[int, int] | None = None) -> RadarCache:
         """Open (or start) the cache of ``source`` under ``root`` (a subfolder per key)."""
         key = cls.cache_key(source, full_grid, elevation_rows)
         folder = Path(root) / key
@@ -336,7 +336,7 @@ def compute_normalisation(cache: RadarCache, keys: Sequence[FrameKey], *, max_fr
     mean = s1 / n
     std = np.sqrt(np.maximum(s2 / n - mean ** 2, 0.0))
     std = np.where(std > 1e-6, std, 1.0)
-    return {"mean_db": mean.tolist(), "std_db": std.tolist(), "frames": int(len(idx))}
+    return {"mean_db": mean.tolist(), "std_db": std.tolist(), "frames": len(idx)}
 
 
 def normalise(log_power: np.ndarray, normalisation: dict) -> np.ndarray:

@@ -192,4 +192,4 @@ def _write_frame(out_dir: Path, key: FrameKey, pts: np.ndarray, *, write_pcd: bo
     save_npy(folder / f"{key.stem}.npy", pts)  # the .npy last: its presence marks the frame done
 
 
-__all__ = ["detect", "select_candidates", "points_from_prediction", "COLUMNS"]
+__all__ = ["COLUMNS", "detect", "points_from_prediction", "select_candidates"]

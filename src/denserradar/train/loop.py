@@ -28,8 +28,15 @@ from denserradar.io.atomic import write_json, write_text
 from denserradar.io.types import FrameKey
 from denserradar.train import ddp
 from denserradar.train.checkpoint import load_checkpoint, save_checkpoint
-from denserradar.train.data import (GTStore, RadarGTDataset, build_cache, compute_normalisation,
-                                    finish_batch, parse_key, split_frames)
+from denserradar.train.data import (
+    GTStore,
+    RadarGTDataset,
+    build_cache,
+    compute_normalisation,
+    finish_batch,
+    parse_key,
+    split_frames,
+)
 
 LAST = "checkpoint_last.pt"
 FINAL = "checkpoint.pt"
@@ -374,4 +381,4 @@ def _summary(name, step, split, metrics, report, no_gt, task) -> None:
         Console().print(f"[yellow]skipped {key}: {problem}[/yellow]")
 
 
-__all__ = ["train", "validate", "amp_dtype_for", "lr_lambda", "FrameKey"]
+__all__ = ["FrameKey", "amp_dtype_for", "lr_lambda", "train", "validate"]
