@@ -141,6 +141,7 @@ class ArrayResponse:
 
 
 # ------------------------------------------------------------------------------- rendering
+SINGLE_THREAD_CELLS = 4_000_000  # cubes smaller than this render on one torch thread
 @dataclass
 class Scatterers:
     """Point scatterers of one frame (radar frame).
@@ -194,7 +195,7 @@ def render_power(scatterers: Scatterers, grid: RadarGrid, response: ArrayRespons
     if noise_power < 0:
         raise ValueError(f"noise_power must be >= 0, got {noise_power}")
     D, R, E, A = grid.shape
-    Me, Ma = response.sub_elevation.size, response.sub_azimuth.size
+    Ma = response.sub_azimuth.size
     K = len(scatterers)
     ok = (scatterers.sub_elevation >= 0) & (scatterers.sub_azimuth >= 0) & (scatterers.power > 0)
     rho = grid.range_index(scatterers.range_m)
@@ -216,6 +217,24 @@ def render_power(scatterers: Scatterers, grid: RadarGrid, response: ArrayRespons
     if noise_power > 0:
         W_k = np.clip(np.ceil(np.sqrt(10.0 * sc.power / noise_power) / np.pi), range_half_width_bins, 2 * R)
 
+    # Small cubes (mini: 1.6 M cells) run faster on one thread: the per-chunk products are too small
+    # to amortise thread hand-offs, and oversubscribed cores make it much worse.
+    threads = torch.get_num_threads()
+    if D * R * E * A < SINGLE_THREAD_CELLS and threads > 1:
+        torch.set_num_threads(1)
+    try:
+        return _render_chunks(hd, rho, W_k, cell, grid, response, noise_power, rng, range_chunk_bins)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _render_chunks(hd, rho, W_k, cell, grid, response, noise_power, rng, range_chunk_bins) -> np.ndarray:
+    """Range-chunked accumulation (see the module docstring): ``hd`` (K, D) Doppler responses × amplitude,
+    ``rho`` (K,) range indices, ``W_k`` (K,) range truncation, ``cell`` (K,) angular sub-cells."""
+    import torch
+
+    D, R, E, A = grid.shape
+    Me, Ma = response.sub_elevation.size, response.sub_azimuth.size
     noise_gen = torch.Generator().manual_seed(int(rng.integers(0, 2 ** 62)))
     he = torch.from_numpy(response.elevation)  # (E, Me)
     ha = torch.from_numpy(response.azimuth)  # (A, Ma)
