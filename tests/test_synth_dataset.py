@@ -100,12 +100,8 @@ def test_frame_contents_and_determinism():
 
 
 def _digest(root):
-    """Content hash of every file. MAT files skip their 116-byte text header, which scipy's savemat
-    fills with the creation time (the only byte difference between reruns; reported to the I/O owner)."""
-    def body(p):
-        data = p.read_bytes()
-        return data[116:] if p.suffix == ".mat" else data
-    return {str(p.relative_to(root)): hashlib.sha256(body(p)).hexdigest()
+    """Content hash of every file, headers included (MAT files are written with a fixed header text)."""
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted(root.rglob("*")) if p.is_file()}
 
 

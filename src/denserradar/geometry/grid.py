@@ -158,20 +158,19 @@ class RadarGrid:
 
     def save_mat(self, folder: str | Path) -> None:
         """Write ``info_arr.mat`` and ``arr_doppler.mat`` (K-Radar's keys and dtypes) into ``folder``."""
-        import scipy.io
-
         from denserradar.io.atomic import atomic_path
+        from denserradar.io.tensor import savemat_deterministic
 
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         integral = all(np.allclose(a, np.round(a)) for a in (self.arr_elevation_deg, self.arr_azimuth_deg))
         adt = np.int16 if integral else np.float64
         with atomic_path(folder / INFO_ARR_FILE) as tmp:
-            scipy.io.savemat(tmp, {"arrRange": self.range_m[None, :],
+            savemat_deterministic(tmp, {"arrRange": self.range_m[None, :],
                                    "arrElevation": self.arr_elevation_deg.astype(adt)[None, :],
                                    "arrAzimuth": self.arr_azimuth_deg.astype(adt)[None, :]})
         with atomic_path(folder / ARR_DOPPLER_FILE) as tmp:
-            scipy.io.savemat(tmp, {"arr_doppler": self.doppler_mps[None, :]})
+            savemat_deterministic(tmp, {"arr_doppler": self.doppler_mps[None, :]})
 
     def to_dict(self) -> dict:
         return {"range_m": self.range_m.tolist(), "arr_elevation_deg": self.arr_elevation_deg.tolist(),

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import os
 import struct
-import time
 from pathlib import Path
 
 import numpy as np
@@ -505,9 +504,21 @@ def _write_array(path, arr: np.ndarray, *, key: str, mat_version: str, dtype) ->
         if mat_version == "v7.3":
             _write_hdf5_mat(tmp, arr, key=key)
         else:
-            import scipy.io
+            savemat_deterministic(tmp, {key: arr}, do_compression=(mat_version == "v7"))
 
-            scipy.io.savemat(tmp, {key: arr}, do_compression=(mat_version == "v7"), oned_as="row")
+
+# scipy writes the creation time into the 116-byte text header of a Level-5 MAT file; a fixed text
+# makes the same data give the same bytes (the simulator's "same seed -> identical files").
+_FIXED_MAT5_TEXT = b"MATLAB 5.0 MAT-file, Platform: denserradar, Created on: (fixed for reproducible files)"
+
+
+def savemat_deterministic(path, mdict: dict, *, do_compression: bool = False) -> None:
+    """``scipy.io.savemat`` (row vectors for 1-D) with a fixed header text instead of the time of writing."""
+    import scipy.io
+
+    scipy.io.savemat(path, mdict, do_compression=do_compression, oned_as="row")
+    with open(path, "r+b") as fh:
+        fh.write(_FIXED_MAT5_TEXT.ljust(116, b" ")[:116])
 
 
 def _write_hdf5_mat(path: Path, arr: np.ndarray, *, key: str) -> None:
@@ -523,8 +534,7 @@ def _write_hdf5_mat(path: Path, arr: np.ndarray, *, key: str) -> None:
     with h5py.File(path, "w", userblock_size=512, libver="earliest") as fh:
         ds = fh.create_dataset(key, data=np.ascontiguousarray(arr.T))  # column-major, as MATLAB stores it
         ds.attrs["MATLAB_class"] = np.bytes_(matlab_class)
-    created = time.strftime("%a %b %d %H:%M:%S %Y", time.gmtime())
-    text = f"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: {created} HDF5 schema 1.00 .".encode()
+    text = b"MATLAB 7.3 MAT-file, Platform: denserradar, Created on: (fixed) HDF5 schema 1.00 ."
     header = text.ljust(116, b" ") + b"\x00" * 8 + struct.pack("<H", 0x0200) + b"IM"
     with open(path, "r+b") as fh:
         fh.write(header.ljust(512, b"\x00"))
