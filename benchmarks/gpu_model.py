@@ -2,6 +2,7 @@
 
     python benchmarks/gpu_model.py            # ~2-4 min unattended; prints a table, writes $OUT/gpu_model.json
     python benchmarks/gpu_model.py --no-compile
+    python benchmarks/gpu_model.py --dry-run  # the same code paths on the CPU with a tiny model (a check)
 
 Model: widths 64-128-256-512, (5,3,3) kernels, attention gates, GroupNorm, deep supervision, on K-Radar's
 64 x 256 x 20 x 107 input (the official code's 20 of 37 elevation rows) -> 512 x 40 x 214 output.
@@ -24,14 +25,32 @@ SHAPE = (64, 256, 20, 107)
 WIDTHS = (64, 128, 256, 512)
 
 
+class _FakeCuda:
+    """Stand-in for torch.cuda in --dry-run (no device)."""
+
+    def synchronize(self):
+        pass
+
+    def reset_peak_memory_stats(self):
+        pass
+
+    def max_memory_allocated(self):
+        return 0
+
+    def empty_cache(self):
+        pass
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--no-compile", action="store_true")
     ap.add_argument("--elevation", type=int, default=20, help="elevation rows (37 = the full K-Radar tensor)")
+    ap.add_argument("--dry-run", action="store_true", help="tiny model on the CPU, to check the script")
     args = ap.parse_args()
     import torch
 
-    if not torch.cuda.is_available():
+    dry = args.dry_run
+    if not dry and not torch.cuda.is_available():
         print("no CUDA device: nothing to measure")
         return
     from denserradar.models.denserradar import DenserRadarNet
@@ -40,25 +59,27 @@ def main() -> None:
     torch.backends.cudnn.benchmark = True
     torch.backends.cuda.matmul.allow_tf32 = True
     torch.backends.cudnn.allow_tf32 = True
-    dev = torch.device("cuda")
-    shape = (SHAPE[0], SHAPE[1], args.elevation, SHAPE[3])
-    results: dict = {"device": torch.cuda.get_device_name(0), "torch": torch.__version__, "input": shape,
-                     "widths": WIDTHS}
+    dev = torch.device("cpu" if dry else "cuda")
+    widths = (2, 2, 4, 4) if dry else WIDTHS
+    shape = (4, 16, 4, 8) if dry else (SHAPE[0], SHAPE[1], args.elevation, SHAPE[3])
+    cuda = torch.cuda if not dry else _FakeCuda()
+    results: dict = {"device": "cpu (dry run)" if dry else torch.cuda.get_device_name(0), "torch": torch.__version__,
+                     "input": shape, "widths": widths}
     print(f"device {results['device']}, torch {torch.__version__}, input (D, R, E, A) = {shape}")
 
     def sync_time(fn, reps: int, warm: int) -> float:
         for _ in range(warm):
             fn()
-        torch.cuda.synchronize()
+        cuda.synchronize()
         t0 = time.perf_counter()
         for _ in range(reps):
             fn()
-        torch.cuda.synchronize()
+        cuda.synchronize()
         return (time.perf_counter() - t0) / reps
 
     def build(checkpointing=False):
         torch.manual_seed(0)
-        m = DenserRadarNet(shape[0], widths=WIDTHS, grad_checkpointing=checkpointing).to(dev)
+        m = DenserRadarNet(shape[0], widths=widths, grad_checkpointing=checkpointing).to(dev)
         return m.to(memory_format=torch.channels_last_3d)
 
     def batch(b):
@@ -70,21 +91,21 @@ def main() -> None:
     for ckpt in (False, True):
         model = build(ckpt)
         results["params"] = sum(p.numel() for p in model.parameters())
-        opt = torch.optim.AdamW(model.parameters(), lr=1e-4, fused=True)
+        opt = torch.optim.AdamW(model.parameters(), lr=1e-4, fused=not dry)
         x, t = batch(1)
 
         def step():
-            with torch.autocast("cuda", dtype=torch.bfloat16):
+            with torch.autocast(dev.type, dtype=torch.bfloat16):
                 logits = model(x)
             loss, _ = hybrid_loss(logits, t)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
 
-        torch.cuda.reset_peak_memory_stats()
+        cuda.reset_peak_memory_stats()
         try:
             dt = sync_time(step, reps=5, warm=2)
-            peak = torch.cuda.max_memory_allocated() / 2 ** 30
+            peak = cuda.max_memory_allocated() / 2 ** 30
             key = "train_ckpt" if ckpt else "train"
             results[key] = {"s_per_step": dt, "peak_gib": peak}
             print(f"train batch 1{' + grad checkpointing' if ckpt else ''}: {dt * 1e3:.1f} ms/step, "
@@ -92,7 +113,7 @@ def main() -> None:
         except torch.cuda.OutOfMemoryError:
             print(f"train batch 1{' + ckpt' if ckpt else ''}: out of memory")
         del model, opt
-        torch.cuda.empty_cache()
+        cuda.empty_cache()
 
     # ---- inference (eager, then compiled)
     model = build().eval()
@@ -100,12 +121,12 @@ def main() -> None:
         x, _ = batch(b)
 
         def fwd():
-            with torch.no_grad(), torch.autocast("cuda", dtype=torch.bfloat16):
+            with torch.no_grad(), torch.autocast(dev.type, dtype=torch.bfloat16):
                 torch.sigmoid(model(x)[0].float())
 
-        torch.cuda.reset_peak_memory_stats()
+        cuda.reset_peak_memory_stats()
         dt = sync_time(fwd, reps=10, warm=3)
-        results[f"infer_b{b}"] = {"frames_per_s": b / dt, "peak_gib": torch.cuda.max_memory_allocated() / 2 ** 30}
+        results[f"infer_b{b}"] = {"frames_per_s": b / dt, "peak_gib": cuda.max_memory_allocated() / 2 ** 30}
         print(f"inference eager batch {b}: {b / dt:.1f} frames/s (goal >= 10), "
               f"peak {results[f'infer_b{b}']['peak_gib']:.2f} GiB")
     if not args.no_compile:
@@ -115,11 +136,11 @@ def main() -> None:
             x, _ = batch(1)
 
             def cfwd():
-                with torch.no_grad(), torch.autocast("cuda", dtype=torch.bfloat16):
+                with torch.no_grad(), torch.autocast(dev.type, dtype=torch.bfloat16):
                     torch.sigmoid(compiled(x)[0].float())
 
             cfwd()
-            torch.cuda.synchronize()
+            cuda.synchronize()
             compile_s = time.perf_counter() - t0
             dt = sync_time(cfwd, reps=10, warm=2)
             eager = results["infer_b1"]["frames_per_s"]
