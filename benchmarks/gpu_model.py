@@ -94,7 +94,7 @@ def main() -> None:
         opt = torch.optim.AdamW(model.parameters(), lr=1e-4, fused=not dry)
         x, t = batch(1)
 
-        def step():
+        def step(model=model, opt=opt, x=x, t=t):
             with torch.autocast(dev.type, dtype=torch.bfloat16):
                 logits = model(x)
             loss, _ = hybrid_loss(logits, t)
@@ -120,7 +120,7 @@ def main() -> None:
     for b in (1, 4):
         x, _ = batch(b)
 
-        def fwd():
+        def fwd(x=x):
             with torch.no_grad(), torch.autocast(dev.type, dtype=torch.bfloat16):
                 torch.sigmoid(model(x)[0].float())
 
