@@ -218,3 +218,16 @@ def test_overfits_one_tiny_batch_within_seconds():
     k = int(batch["target"].sum())
     precision_at_k = batch["target"].flatten()[torch.topk(p, k).indices].mean()
     assert precision_at_k > 0.8  # the planted objects' sub-cells rank on top
+
+
+def test_logits_are_float32_under_bf16_autocast_so_scores_do_not_tie():
+    """The budget protocol needs distinct scores: bf16 logits would leave a few dozen distinct values."""
+    from denserradar.models.denserradar import DenserRadarNet
+
+    torch.manual_seed(0)
+    net = DenserRadarNet(4, widths=[4, 4, 4, 4]).eval()
+    x = torch.randn(1, 4, 8, 4, 8)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        logits = net(x)[0]
+    assert logits.dtype == torch.float32
+    assert torch.unique(logits).numel() > 0.5 * logits.numel()  # bf16 logits: ~100 distinct values

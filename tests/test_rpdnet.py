@@ -534,3 +534,15 @@ def test_ddp_ranks_stay_in_sync(tmp_path, use_gan=True):
     start = torch.cat([p.detach().flatten() for m in _task(use_gan=use_gan).modules().values()
                        for p in m.parameters()])
     assert not torch.equal(a, start)  # and they did train
+
+
+def test_generator_logits_are_float32_under_bf16_autocast():
+    import torch
+
+    from denserradar.models.rpdnet import RPDNetGenerator
+
+    torch.manual_seed(0)
+    gen = RPDNetGenerator(in_channels=4, base_width=4, levels=2).eval()
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        logits = gen(torch.randn(1, 4, 8, 4, 8))
+    assert logits.dtype == torch.float32 and torch.unique(logits).numel() > 0.9 * logits.numel()

@@ -150,6 +150,17 @@ class UpBlock(nn.Module):
         return self.conv(torch.cat([skip, up], dim=1))
 
 
+def float32_logits(conv: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """Apply a model's final logit convolution in float32, outside any autocast region.
+
+    Under bf16 autocast a logit keeps only 8 mantissa bits: a whole frame's voxels then share a few
+    dozen distinct probabilities, and the fixed-point-budget protocol (one score threshold per budget)
+    cannot reach its target for the ties. The last 1×1×1 convolution is cheap, so it always runs in float32.
+    """
+    with torch.autocast(device_type=x.device.type, enabled=False):
+        return conv(x.float())
+
+
 class OutputHead(nn.Module):
     """×``factor`` transposed conv, ReLU, 1×1×1 conv to one logit channel: (B, C, R, E, A) ->
     (B, 1, f·R, f·E, f·A) occupancy logits (sigmoid gives the probability)."""
@@ -162,4 +173,4 @@ class OutputHead(nn.Module):
         self.out = nn.Conv3d(mid, 1, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.out(F.relu(self.up(x)))
+        return float32_logits(self.out, F.relu(self.up(x)))

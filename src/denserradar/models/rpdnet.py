@@ -83,6 +83,7 @@ import torch.nn.functional as F
 from pydantic import BaseModel, ValidationError, field_validator
 from torch import nn
 
+from denserradar.models.blocks import float32_logits
 from denserradar.config import StrictModel
 from denserradar.errors import ConfigError
 from denserradar.train.task import Task
@@ -306,7 +307,7 @@ class RPDNetGenerator(nn.Module):
             # trilinear up to the skip's exact size (handles odd sizes; the original pads)
             x = F.interpolate(x, size=skip.shape[2:], mode="trilinear", align_corners=False)
             x = self.up[i](torch.cat([skip, x], dim=1))
-        return self.head(x).squeeze(1)  # (B, R, E, A)
+        return float32_logits(self.head, x).squeeze(1)  # (B, R, E, A), float32 even under autocast
 
 
 class RPDNetCritic(nn.Module):
