@@ -18,12 +18,17 @@ def train(
     steps: int | None = typer.Option(None, "--steps", help="Override train.steps."),
     device: str = typer.Option("auto", "--device", help="auto | cpu | cuda."),
     strict: bool = typer.Option(False, "--strict", help="Fail on the first bad frame instead of skipping it."),
+    no_gan: bool = typer.Option(False, "--no-gan", help="rpdnet: focal loss only, no adversarial critic."),
 ):
     """Train a point-cloud detector on radar tensors + dense GT.
 
     Example (CPU, the mini simulated grid):
 
       denserradar train --config configs/mini.yaml --data data/sim --gt data/gt --out runs/mini
+
+    RPD-Net (native-grid, single-frame GT: `denserradar gt DATA GT1 --window 0 --factor 1`):
+
+      denserradar train --model rpdnet [--no-gan] --data data/sim --gt GT1 --out runs/rpdnet
 
     Distributed (2 processes; gloo on CPU, NCCL on GPUs):
 
@@ -32,8 +37,12 @@ def train(
     from denserradar.config import load_project_config
     from denserradar.train.loop import train as run_train
 
-    overrides = {"train": {"steps": steps}} if steps is not None else None
-    cfg = load_project_config(config, overrides)
+    overrides: dict = {}
+    if steps is not None:
+        overrides["train"] = {"steps": steps}
+    if no_gan:
+        overrides["model"] = {"rpdnet": {"use_gan": False}}
+    cfg = load_project_config(config, overrides or None)
     ckpt = run_train(cfg, data=data, gt_dir=gt, out_dir=out, resume=resume, model=model, cache_dir=cache,
                      device=device, strict=strict)
     typer.echo(f"checkpoint: {ckpt}")

@@ -1,0 +1,14 @@
+# The demo's training settings for the `mini` simulated grid (16 x 128 x 16 x 48 -> GT 256 x 32 x 96),
+# for use from the CLI:  denserradar train --config configs/mini.yaml --data DATA --gt GT --out RUN
+# (tests/test_pipeline.py checks that it matches `denserradar demo`).
+model:
+  loss:
+    focal_weight: 20.0   # the paper's 700 loses RPCD at small budgets on this grid (benchmarks/model.md)
+train:
+  steps: 240
+  batch_size: 2
+  lr: 0.002
+  val_every: 0
+  checkpoint_every: 120
+  log_every: 20
+  tensorboard: false
