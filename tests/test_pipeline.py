@@ -1,0 +1,59 @@
+"""The front door: `denserradar demo --quick` end to end, and the experiment config."""
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from denserradar.config import ConfigError
+from denserradar.pipeline.config import load_experiment_config
+from denserradar.pipeline.demo import DEMO, demo_config
+from denserradar.pipeline.runner import gt_variants
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_paper_config_validates_and_plans_every_run():
+    cfg = load_experiment_config(REPO / "configs" / "paper.yaml")
+    assert set(cfg.experiment.runs) == {"denserradar", "no_attention", "focal_last", "single_frame_gt", "rpdnet"}
+    assert cfg.gt.window == 10 and cfg.model.widths == [64, 128, 256, 512]
+    assert cfg.train.data.split == "paper" and cfg.model.loss.focal_weight == 700
+    variants = gt_variants(cfg)
+    assert (variants["single"].window, variants["single"].factor) == (0, 2)
+    assert (variants["single_native"].window, variants["single_native"].factor) == (0, 1)
+    assert cfg.experiment.runs["no_attention"].model == {"attention": "none"}
+
+
+def test_experiment_config_rejects_unknown_keys(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("experiment:\n  nproc_per_nod: 2\n")
+    with pytest.raises(ConfigError, match="nproc_per_nod"):
+        load_experiment_config(bad)
+    bad.write_text("experiment:\n  runs:\n    a: {label: A, gt: triple}\n")
+    with pytest.raises(ConfigError, match="gt"):
+        load_experiment_config(bad)
+
+
+def test_mini_config_file_matches_the_demo():
+    mini = yaml.safe_load((REPO / "configs" / "mini.yaml").read_text())
+    assert mini["train"] == DEMO["train"] and mini["model"] == DEMO["model"]
+    cfg = demo_config()
+    assert set(cfg.experiment.runs) == {"denserradar", "rpdnet"} and cfg.synth.preset == "mini"
+
+
+@pytest.mark.slow
+def test_demo_quick_end_to_end(tmp_path):
+    from denserradar.pipeline.demo import run_demo
+
+    res = run_demo(tmp_path / "demo", quick=True)
+    out = tmp_path / "demo"
+    table = (out / "results" / "comparison" / "table.md").read_text()
+    for method in ("DenserRadar", "RPD-Net", "CA-CFAR", "OS-CFAR"):
+        assert method in table
+    assert list((out / "results" / "comparison").rglob("*.png")), "figures written"
+    summary = (out / "summary.md").read_text()
+    assert "Table II" in summary and "Step timings" in summary
+    assert set(res.comparison.methods) == {"DenserRadar", "RPD-Net", "CA-CFAR", "OS-CFAR"}
+    # A rerun reuses every cached step.
+    again = run_demo(out, quick=True)
+    assert again.timings["train denserradar"] < res.timings["train denserradar"]
