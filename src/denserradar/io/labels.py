@@ -24,6 +24,7 @@ Lines starting ``#`` (2D boxes) are skipped; CRLF endings and a missing final ne
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from pathlib import Path
 
@@ -284,17 +285,7 @@ def resolve_track_chains(labels_in_order: list[Labels]) -> list[Labels]:
                 stable = next_id
                 next_id += 1
             cur_map[box.track_id] = stable
-            boxes.append(
-                Box3D(
-                    track_id=stable,
-                    class_name=box.class_name,
-                    center=box.center.copy(),
-                    heading_rad=box.heading_rad,
-                    size=box.size.copy(),
-                    visibility=box.visibility,
-                    prev_index=box.prev_index,
-                )
-            )
+            boxes.append(_renumbered(box, track_id=stable, prev_index=box.prev_index))
         prev_map = cur_map
         out.append(
             Labels(
@@ -310,6 +301,12 @@ def resolve_track_chains(labels_in_order: list[Labels]) -> list[Labels]:
     return out
 
 
+def _renumbered(box: Box3D, *, track_id: int, prev_index: int) -> Box3D:
+    """A copy of ``box`` (own arrays) with other track bookkeeping."""
+    return dataclasses.replace(box, track_id=track_id, prev_index=prev_index, center=box.center.copy(),
+                               size=box.size.copy())
+
+
 def chain_track_ids(labels_in_order: list[Labels]) -> list[Labels]:
     """The inverse of :func:`resolve_track_chains`: stable ids → v1.0 chains.
 
@@ -321,17 +318,7 @@ def chain_track_ids(labels_in_order: list[Labels]) -> list[Labels]:
     for labels in labels_in_order:
         boxes, cur_pos = [], {}
         for i, box in enumerate(labels.boxes):
-            boxes.append(
-                Box3D(
-                    track_id=i,
-                    class_name=box.class_name,
-                    center=box.center.copy(),
-                    heading_rad=box.heading_rad,
-                    size=box.size.copy(),
-                    visibility=box.visibility,
-                    prev_index=prev_pos.get(box.track_id, -1),
-                )
-            )
+            boxes.append(_renumbered(box, track_id=i, prev_index=prev_pos.get(box.track_id, -1)))
             cur_pos[box.track_id] = i
         prev_pos = cur_pos
         out.append(
