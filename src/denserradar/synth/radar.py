@@ -22,8 +22,9 @@ its sidelobe falls 10 dB under the noise floor (at least ``range_half_width_bins
 
 Power is ``P_k = K · σ_k / R_k⁴ · attenuation`` with ``K`` fixed by the anchor target of
 :class:`~denserradar.synth.config.RadarConfig`. The cube is rendered in range chunks: per chunk the
-range/Doppler responses of the scatterers are accumulated per angular sub-cell (``index_add``),
-then the two angular responses are applied as real matrix products over all sub-cells at once.
+range/Doppler responses of the scatterers are accumulated per *occupied* angular sub-cell
+(``index_add``), then the two angular responses are applied as real matrix products over the occupied
+sub-cells only (empty sub-cells contribute exact zeros, so skipping them leaves the result unchanged).
 """
 
 from __future__ import annotations
@@ -234,10 +235,10 @@ def _render_chunks(hd, rho, W_k, cell, grid, response, noise_power, rng, range_c
     import torch
 
     D, R, E, A = grid.shape
-    Me, Ma = response.sub_elevation.size, response.sub_azimuth.size
+    Ma = response.sub_azimuth.size
     noise_gen = torch.Generator().manual_seed(int(rng.integers(0, 2 ** 62)))
-    he = torch.from_numpy(response.elevation)  # (E, Me)
-    ha = torch.from_numpy(response.azimuth)  # (A, Ma)
+    he_np = response.elevation  # (E, Me)
+    ha_np = response.azimuth  # (A, Ma)
     out = np.empty((D, R, E, A), dtype=np.float32)
     for r0 in range(0, R, range_chunk_bins):
         r1 = min(R, r0 + range_chunk_bins)
@@ -248,18 +249,29 @@ def _render_chunks(hd, rho, W_k, cell, grid, response, noise_power, rng, range_c
             hr = dirichlet(x, 2 * R)
             hr[np.abs(x) > W_k[idx, None] + 0.5] = 0
             resp = torch.from_numpy(hd[idx])[:, :, None] * torch.from_numpy(hr)[:, None, :]  # (Kc, D, C)
-            # real and imaginary planes side by side: (Kc, 2, D·C), so the power is two plane squares
-            resp = torch.view_as_real(resp.reshape(len(idx), D * C)).permute(0, 2, 1)
-            U = torch.zeros((Me * Ma, 2, D * C), dtype=torch.float32)
-            U.index_add_(0, torch.from_numpy(cell[idx]), resp)
-            V = torch.matmul(ha, U.reshape(Me, Ma, 2 * D * C))  # (Me, A, 2DC)
-            Y = (he @ V.reshape(Me, A * 2 * D * C)).reshape(E, A, 2, D * C)
+            # real and imaginary parts interleaved: (Kc, D·C·2), contiguous (fast index_add)
+            resp = torch.view_as_real(resp).reshape(len(idx), 2 * D * C)
+            # accumulate per *occupied* angular sub-cell only (sums in index order, as before)
+            cells, inv = np.unique(cell[idx], return_inverse=True)
+            U = torch.zeros((len(cells), 2 * D * C), dtype=torch.float32)
+            U.index_add_(0, torch.from_numpy(inv.astype(np.int64)), resp)
+            u_e, u_a = np.divmod(cells, Ma)  # sorted by (elevation, azimuth) sub-cell
+            e_starts = np.flatnonzero(np.r_[True, u_e[1:] != u_e[:-1]])
+            e_bounds = np.r_[e_starts, len(u_e)]
+            # azimuth response per occupied elevation sub-cell, over its occupied azimuth sub-cells
+            V = torch.empty((len(e_starts), A, 2 * D * C), dtype=torch.float32)
+            for j in range(len(e_starts)):
+                s0, s1 = e_bounds[j], e_bounds[j + 1]
+                torch.matmul(torch.from_numpy(ha_np[:, u_a[s0:s1]]), U[s0:s1], out=V[j])
+            he_c = torch.from_numpy(he_np[:, u_e[e_starts]])
+            Y = (he_c @ V.reshape(len(e_starts), A * 2 * D * C)).reshape(E, A, D * C, 2)
         else:
-            Y = torch.zeros((E, A, 2, D * C), dtype=torch.float32)
+            Y = torch.zeros((E, A, D * C, 2), dtype=torch.float32)
         if noise_power > 0:  # circular complex Gaussian: each component has variance N0 / 2
+            # drawn in the (…, re/im, D·C) order as always (same stream), added to the interleaved cube
             noise = torch.randn((E, A, 2, D * C), generator=noise_gen, dtype=torch.float32)
-            Y = torch.add(Y, noise, alpha=float(np.sqrt(noise_power / 2.0)))
-        P = torch.addcmul(Y[:, :, 0] * Y[:, :, 0], Y[:, :, 1], Y[:, :, 1]).reshape(E, A, D, C)
+            Y = torch.add(Y, noise.permute(0, 1, 3, 2), alpha=float(np.sqrt(noise_power / 2.0)))
+        P = torch.addcmul(Y[..., 0] * Y[..., 0], Y[..., 1], Y[..., 1]).reshape(E, A, D, C)
         out[:, r0:r1] = P.permute(2, 3, 0, 1).numpy()
     return out
 
