@@ -11,8 +11,10 @@ Two engines give identical answers ("within" is inclusive: ``‖p − g‖ ≤ �
 ``sqrt(dx² + dy² + dz²)`` like the naive reference):
 
 * ``"grid"`` — a uniform hash grid of the GT (cell = max(δd, δa), points sorted by cell) scanned
-  from each predicted point's 27 neighbouring cells in a numba kernel. Needs numba (optional; the
-  CFAR part uses it too).
+  from each predicted point's 27 neighbouring cells in a numba kernel. The kernel releases the GIL;
+  from ``_MIN_PARALLEL_QUERIES`` queries on it runs on ``numba.get_num_threads()`` Python threads,
+  each over interleaved query blocks, the extra threads with private ``best`` rows merged by max
+  (exact: max is order-free). Needs numba (optional; the CFAR part uses it too).
 * ``"kdtree"`` — scipy ``cKDTree`` queries from the prediction side: ``k = 1`` with a distance bound
   for RPCA, then the ``k`` nearest within ``δd`` (k = 32, 4× more for balls that were full) for RPCD,
   only for the predictions that have a GT point within ``δd`` at all.
@@ -24,6 +26,7 @@ Python call per point of a dense GT.
 
 from __future__ import annotations
 
+import threading
 from functools import lru_cache
 
 import numpy as np
@@ -32,6 +35,19 @@ ENGINES = ("auto", "grid", "kdtree")
 
 # kd-tree engine: neighbours fetched per query at first; full balls are asked again with 4× as many
 _K_NEIGHBOURS = 32
+
+# grid engine: queries are dealt to threads in interleaved blocks of this many (load balance)
+_BLOCK = 256
+# below this many queries the grid kernel runs on one thread (a private score row costs O(M))
+_MIN_PARALLEL_QUERIES = 4096
+
+
+def _n_threads(n_queries: int) -> int:
+    if n_queries < _MIN_PARALLEL_QUERIES:
+        return 1
+    import numba
+
+    return max(1, int(numba.get_num_threads()))
 
 
 @lru_cache(maxsize=1)
@@ -158,8 +174,26 @@ def match_scores(index: GTIndex, pred_xyz: np.ndarray, pred_score: np.ndarray, *
     if engine == "grid":
         sxyz, sidx, keys, starts, origin, dims, dense = index.grid(max(delta_density_m, delta_accuracy_m))
         acc_sorted = np.zeros(n_pred, dtype=np.bool_)
-        _grid_kernel()(sxyz, sidx, keys, starts, origin, dims, dense, float(max(delta_density_m, delta_accuracy_m)),
-                       q_xyz, q_score, float(delta_density_m), float(delta_accuracy_m), best, acc_sorted)
+        cell = float(max(delta_density_m, delta_accuracy_m))
+        n_threads = _n_threads(n_pred)
+        scan = _grid_kernel()
+        args = (sxyz, sidx, keys, starts, origin, dims, dense, cell, q_xyz, q_score, float(delta_density_m),
+                float(delta_accuracy_m))
+        if n_threads == 1:
+            scan(*args, best, acc_sorted, 0, 1)
+        else:
+            # the kernel releases the GIL: thread t scans query blocks t, t + T, … (disjoint ``accurate``
+            # entries); thread 0 writes into ``best``, the others into private rows merged (max) after
+            rows = [best] + [np.full(n_gt, -np.inf) for _ in range(n_threads - 1)]
+            threads = [threading.Thread(target=scan, args=(*args, rows[t], acc_sorted, t, n_threads))
+                       for t in range(1, n_threads)]
+            for th in threads:
+                th.start()
+            scan(*args, best, acc_sorted, 0, n_threads)
+            for th in threads:
+                th.join()
+            for row in rows[1:]:
+                np.maximum(best, row, out=best)
     else:
         acc_sorted = _kdtree_match(index.tree, n_gt, q_xyz, q_score, delta_density_m, delta_accuracy_m, best,
                                    workers)
@@ -197,49 +231,53 @@ def _grid_kernel():
     from numba import njit
 
     @njit(cache=True, nogil=True)
-    def kernel(sxyz, sidx, keys, starts, origin, dims, dense, cell, q_xyz, q_score, dd, da, best, accurate):
+    def scan(sxyz, sidx, keys, starts, origin, dims, dense, cell, q_xyz, q_score, dd, da, best, accurate,
+             t, n_threads):
+        """Queries of blocks ``t, t + n_threads, …`` (blocks of ``_BLOCK`` queries), into ``best``."""
         dd_lim = dd * dd * (1.0 + 1e-9)  # cheap square test first, exact sqrt test at the edge
         da_lim = da * da * (1.0 + 1e-9)
         n_keys = keys.shape[0]
-        for i in range(q_xyz.shape[0]):
-            px, py, pz = q_xyz[i, 0], q_xyz[i, 1], q_xyz[i, 2]
-            fx = math.floor((px - origin[0]) / cell)
-            fy = math.floor((py - origin[1]) / cell)
-            fz = math.floor((pz - origin[2]) / cell)
-            if fx < -1 or fy < -1 or fz < -1 or fx > dims[0] or fy > dims[1] or fz > dims[2]:
-                continue  # farther than one cell from every GT point
-            cx, cy, cz = int(fx), int(fy), int(fz)
-            s = q_score[i]
-            acc = False
-            z0, z1 = max(cz - 1, 0), min(cz + 2, dims[2])
-            if z0 >= z1:
-                continue
-            for ix in range(max(cx - 1, 0), min(cx + 2, dims[0])):
-                for iy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
-                    base = (ix * dims[1] + iy) * dims[2]
-                    # the z-neighbours are consecutive keys: one contiguous run of sorted points
-                    if dense:
-                        j0, j1 = starts[base + z0], starts[base + z1]
-                    else:
-                        a = np.searchsorted(keys, base + z0)
-                        b = a
-                        while b < n_keys and keys[b] < base + z1:
-                            b += 1
-                        j0, j1 = starts[a], starts[b]
-                    for j in range(j0, j1):
-                        dx = sxyz[j, 0] - px
-                        dy = sxyz[j, 1] - py
-                        dz = sxyz[j, 2] - pz
-                        d2 = dx * dx + dy * dy + dz * dz
-                        if d2 <= da_lim and not acc and math.sqrt(d2) <= da:
-                            acc = True
-                        if d2 <= dd_lim and math.sqrt(d2) <= dd:
-                            g = sidx[j]
-                            if s > best[g]:
-                                best[g] = s
-            accurate[i] = acc
+        n = q_xyz.shape[0]
+        for b0 in range(t * _BLOCK, n, n_threads * _BLOCK):
+            for i in range(b0, min(b0 + _BLOCK, n)):
+                px, py, pz = q_xyz[i, 0], q_xyz[i, 1], q_xyz[i, 2]
+                fx = math.floor((px - origin[0]) / cell)
+                fy = math.floor((py - origin[1]) / cell)
+                fz = math.floor((pz - origin[2]) / cell)
+                if fx < -1 or fy < -1 or fz < -1 or fx > dims[0] or fy > dims[1] or fz > dims[2]:
+                    continue  # farther than one cell from every GT point
+                cx, cy, cz = int(fx), int(fy), int(fz)
+                s = q_score[i]
+                acc = False
+                z0, z1 = max(cz - 1, 0), min(cz + 2, dims[2])
+                if z0 >= z1:
+                    continue
+                for ix in range(max(cx - 1, 0), min(cx + 2, dims[0])):
+                    for iy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+                        base = (ix * dims[1] + iy) * dims[2]
+                        # the z-neighbours are consecutive keys: one contiguous run of sorted points
+                        if dense:
+                            j0, j1 = starts[base + z0], starts[base + z1]
+                        else:
+                            a = np.searchsorted(keys, base + z0)
+                            b = a
+                            while b < n_keys and keys[b] < base + z1:
+                                b += 1
+                            j0, j1 = starts[a], starts[b]
+                        for j in range(j0, j1):
+                            dx = sxyz[j, 0] - px
+                            dy = sxyz[j, 1] - py
+                            dz = sxyz[j, 2] - pz
+                            d2 = dx * dx + dy * dy + dz * dz
+                            if d2 <= da_lim and not acc and math.sqrt(d2) <= da:
+                                acc = True
+                            if d2 <= dd_lim and math.sqrt(d2) <= dd:
+                                g = sidx[j]
+                                if s > best[g]:
+                                    best[g] = s
+                accurate[i] = acc
 
-    return kernel
+    return scan
 
 
 @lru_cache(maxsize=1)
