@@ -16,7 +16,7 @@ demo: install
 	$(PY) -m denserradar demo
 
 test: install
-	$(PY) -m pytest -q -n 2 --dist loadfile tests
+	$(PY) -m pytest -n 2 --dist loadfile tests
 
 bench: install
 	$(PY) benchmarks/run_all.py
