@@ -287,17 +287,7 @@ def resolve_track_chains(labels_in_order: list[Labels]) -> list[Labels]:
             cur_map[box.track_id] = stable
             boxes.append(_renumbered(box, track_id=stable, prev_index=box.prev_index))
         prev_map = cur_map
-        out.append(
-            Labels(
-                sequence=labels.sequence,
-                radar_index=labels.radar_index,
-                lidar_index=labels.lidar_index,
-                boxes=boxes,
-                version=labels.version,
-                timestamp=labels.timestamp,
-                provisional_ids=False,
-            )
-        )
+        out.append(dataclasses.replace(labels, boxes=boxes, provisional_ids=False))
     return out
 
 
@@ -321,17 +311,7 @@ def chain_track_ids(labels_in_order: list[Labels]) -> list[Labels]:
             boxes.append(_renumbered(box, track_id=i, prev_index=prev_pos.get(box.track_id, -1)))
             cur_pos[box.track_id] = i
         prev_pos = cur_pos
-        out.append(
-            Labels(
-                sequence=labels.sequence,
-                radar_index=labels.radar_index,
-                lidar_index=labels.lidar_index,
-                boxes=boxes,
-                version="v1.0",
-                timestamp=labels.timestamp,
-                provisional_ids=True,
-            )
-        )
+        out.append(dataclasses.replace(labels, boxes=boxes, version="v1.0", provisional_ids=True))
     return out
 
 
