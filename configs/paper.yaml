@@ -27,6 +27,7 @@ eval:
 experiment:
   data: null
   out: runs/paper
+  sequences: ["1", "2", "3", "4", "5"]   # the paper uses the first five K-Radar sequences
   cfar_methods: [ca, os]
   cfar_domain: polar
   figure_frames: 4

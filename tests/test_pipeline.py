@@ -8,7 +8,7 @@ import yaml
 from denserradar.config import ConfigError
 from denserradar.pipeline.config import load_experiment_config
 from denserradar.pipeline.demo import DEMO, demo_config
-from denserradar.pipeline.runner import gt_variants
+from denserradar.pipeline.runner import gt_variants, run_config
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -22,6 +22,10 @@ def test_paper_config_validates_and_plans_every_run():
     assert (variants["single"].window, variants["single"].factor) == (0, 2)
     assert (variants["single_native"].window, variants["single_native"].factor) == (0, 1)
     assert cfg.experiment.runs["no_attention"].model == {"attention": "none"}
+    # the paper's first five sequences restrict training (and GT, detect, CFAR) of every run
+    assert cfg.experiment.sequences == ["1", "2", "3", "4", "5"]
+    rc = run_config(cfg, cfg.experiment.runs["no_attention"])
+    assert rc["train"]["data"]["sequences"] == ["1", "2", "3", "4", "5"] and rc["model"]["attention"] == "none"
 
 
 def test_experiment_config_rejects_unknown_keys(tmp_path):

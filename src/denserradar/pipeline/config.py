@@ -40,6 +40,7 @@ def default_runs() -> dict[str, RunSpec]:
 class ExperimentSection(StrictModel):
     data: Optional[Path] = None  # K-Radar-layout root; None = simulate one into `out/data` (synth section)
     out: Path = Path("runs/experiment")  # results folder (every step resumable inside it)
+    sequences: Optional[list[str]] = None  # restrict every step (GT, training, detect, CFAR) to these sequences
     runs: dict[str, RunSpec] = Field(default_factory=default_runs)
     cfar_methods: list[Literal["ca", "os"]] = ["ca", "os"]
     cfar_domain: Literal["polar", "cube"] = "polar"

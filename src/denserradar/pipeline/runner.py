@@ -71,6 +71,8 @@ def run_config(cfg, run) -> dict:
     """The project config of one run: the base sections with the run's partial overrides."""
     base = cfg.model_dump(mode="json")
     merged = {"model": deep_merge(base["model"], run.model), "train": deep_merge(base["train"], run.train)}
+    if cfg.experiment.sequences is not None:
+        merged["train"]["data"]["sequences"] = list(cfg.experiment.sequences)
     return merged
 
 
@@ -129,7 +131,7 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
     for variant, gcfg in gt_variants(cfg).items():
         gt_dirs[variant] = out / "gt" / variant
         with _step(f"ground truth: {variant} (window {gcfg.window}, factor {gcfg.factor})", t):
-            run_gt(gcfg, data, gt_dirs[variant], workers=exp.workers, save_stitched=False)
+            run_gt(gcfg, data, gt_dirs[variant], workers=exp.workers, save_stitched=False, sequences=exp.sequences)
 
     # 3-4. learned methods ------------------------------------------------------------------------
     from denserradar.train.detect import detect
@@ -141,7 +143,7 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
             ckpt = _train_run(cfg, name, run, data, gt_dirs[run.gt], run_dir, t)
         with _step(f"detect {name}", t):
             preds[name] = out / "pred" / name
-            detect(ckpt, data, preds[name], frames="auto")
+            detect(ckpt, data, preds[name], frames="auto", sequences=exp.sequences, progress=not quiet)
 
     # 5. CFAR baselines ---------------------------------------------------------------------------
     from denserradar.cfar.pipeline import run_cfar
@@ -155,7 +157,7 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
         with _step(f"{method.upper()}-CFAR ({exp.cfar_domain})", t):
             preds[name] = out / "pred" / name
             run_cfar(data, preds[name], method=method, domain=exp.cfar_domain, config=cfg.cfar,
-                     points=largest_budget, workers=exp.workers, progress=not quiet)
+                     points=largest_budget, workers=exp.workers, sequences=exp.sequences, progress=not quiet)
 
     # 6. evaluation -------------------------------------------------------------------------------
     from denserradar.metrics.evaluate import evaluate_methods

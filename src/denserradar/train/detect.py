@@ -76,7 +76,8 @@ def points_from_prediction(prob: np.ndarray, log_power_db: np.ndarray, grid: Rad
 def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, threshold: float | None = None,
            points: int | None = None, min_score: float | None = None, max_points: int | None = None,
            frames: str = "auto", cache_dir: str | Path | None = None, batch_size: int | None = None,
-           device: str = "auto", strict: bool = False, progress: bool = True, write_pcd: bool = True) -> dict:
+           device: str = "auto", strict: bool = False, progress: bool = True, write_pcd: bool = True,
+           sequences: list[str] | None = None) -> dict:
     """Run a checkpoint over the labelled frames of ``data`` and write PRED_DIR ``out_dir``.
 
     Args:
@@ -109,7 +110,8 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
     task.eval_mode()
 
     cache_root = Path(cache_dir) if cache_dir is not None else checkpoint.parent / "cache"
-    cache, keys, report = build_cache(data, cache_root, elevation_rows=rows, strict=strict, progress=progress)
+    cache, keys, report = build_cache(data, cache_root, elevation_rows=rows, sequences=sequences, strict=strict,
+                                      progress=progress)
     if cache.grid != grid:
         raise ConfigError(f"{data}: radar grid {cache.grid!r} differs from the model's {grid!r}")
     if max_points is None:  # budgets scale with the full (uncropped) radar grid, as evaluate's do
