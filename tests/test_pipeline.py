@@ -61,3 +61,29 @@ def test_demo_quick_end_to_end(tmp_path):
     # A rerun reuses every cached step.
     again = run_demo(out, quick=True)
     assert again.timings["train denserradar"] < res.timings["train denserradar"]
+
+
+@pytest.mark.slow
+def test_experiment_end_to_end_writes_both_tables(tmp_path):
+    """A tiny protocol: two ablation runs + one CFAR -> Table II and Table III."""
+    from denserradar.pipeline.runner import run_protocol
+
+    cfg_path = tmp_path / "tiny.yaml"
+    cfg_path.write_text(
+        "synth: {preset: mini, sequences: 2, frames: 14, seed: 5}\n"
+        "gt: {window: 1}\n"
+        "train: {steps: 2, batch_size: 1, val_every: 0, checkpoint_every: 2, log_every: 1, tensorboard: false}\n"
+        "experiment:\n"
+        "  workers: 1\n  figure_frames: 0\n  cfar_methods: [ca]\n"
+        "  runs:\n"
+        "    a: {label: A, table: both}\n"
+        "    b: {label: 'B: no attention', model: {attention: none}}\n")
+    cfg = load_experiment_config(cfg_path)
+    assert set(cfg.experiment.runs) == {"a", "b"}  # a YAML `runs` replaces the default five
+    res = run_protocol(cfg, out=tmp_path / "exp", quiet=True)
+    comparison = (tmp_path / "exp" / "results" / "comparison" / "table.md").read_text()
+    ablation = (tmp_path / "exp" / "results" / "ablation" / "table.md").read_text()
+    assert "A" in comparison and "CA-CFAR" in comparison and "no attention" not in comparison
+    assert "B: no attention" in ablation and "CA-CFAR" not in ablation
+    assert "Table III" in (tmp_path / "exp" / "summary.md").read_text()
+    assert res.ablation is not None
