@@ -18,7 +18,7 @@ def demo(
     Simulates 3 `mini` sequences, builds dense (t = 10) and single-frame GT, trains a small DenserRadar
     and RPD-Net on the CPU, runs CA-/OS-CFAR, and evaluates all at point budgets scaled to the grid.
 
-    Example: denserradar demo            (about 10 minutes on a 2-core CPU)
+    Example: denserradar demo            (about 4-5 minutes on a 2-core CPU)
              denserradar demo --quick    (smoke test)
     """
     from denserradar.config import read_yaml
