@@ -87,3 +87,7 @@ def test_experiment_end_to_end_writes_both_tables(tmp_path):
     assert "B: no attention" in ablation and "CA-CFAR" not in ablation
     assert "Table III" in (tmp_path / "exp" / "summary.md").read_text()
     assert res.ablation is not None
+    # A changed run config never reuses the old checkpoint silently.
+    cfg.experiment.runs["b"] = cfg.experiment.runs["b"].model_copy(update={"train": {"lr": 0.5}})
+    with pytest.raises(ConfigError, match="another config"):
+        run_protocol(cfg, out=tmp_path / "exp", quiet=True)

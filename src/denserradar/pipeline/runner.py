@@ -28,6 +28,7 @@ from pathlib import Path
 from rich.console import Console
 
 from denserradar.config import config_hash, deep_merge, save_config
+from denserradar.errors import ConfigError
 
 console = Console(stderr=True)
 
@@ -80,10 +81,19 @@ def _train_run(cfg, name: str, run, data: Path, gt_dir: Path, run_dir: Path, tim
     from denserradar.config import load_project_config
 
     final = run_dir / "checkpoint.pt"
-    if final.is_file():
-        console.print(f"{name}: checkpoint exists, reused ({final})")
-        return final
     run_cfg = load_project_config(overrides=run_config(cfg, run))
+    if final.is_file():
+        # Reuse a finished run only if it was trained with this very config (as `train --resume` checks).
+        from denserradar.train.checkpoint import load_checkpoint
+
+        want = config_hash({"model": run_cfg.model.model_dump(mode="json"),
+                            "train": run_cfg.train.model_dump(mode="json")})
+        have = load_checkpoint(final)["config_hash"]
+        if have != want:
+            raise ConfigError(f"{final}: run {name!r} was trained with another config (hash {have}, now {want}); "
+                              "use another --out or delete that run folder")
+        console.print(f"{name}: checkpoint exists with the same config, reused ({final})")
+        return final
     resume = (run_dir / "checkpoint_last.pt").is_file()
     nproc = cfg.experiment.nproc_per_node
     if nproc > 1:
