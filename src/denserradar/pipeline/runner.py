@@ -18,6 +18,7 @@ Layout of ``OUT`` (every step skips what is already complete, so a rerun resumes
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -36,24 +37,23 @@ console = Console(stderr=True)
 @dataclass
 class ProtocolResult:
     out: Path
+    config_hash: str = ""
     comparison: object | None = None  # EvalResult of Table II
     ablation: object | None = None  # EvalResult of Table III
     timings: dict[str, float] = field(default_factory=dict)
     tables: dict[str, str] = field(default_factory=dict)
 
 
+@contextlib.contextmanager
 def _step(name: str, timings: dict[str, float]):
-    class _Timer:
-        def __enter__(self):
-            console.rule(f"[bold]{name}")
-            self.t0 = time.perf_counter()
-
-        def __exit__(self, *exc):
-            timings[name] = time.perf_counter() - self.t0
-            if exc[0] is None:
-                console.print(f"[green]✓[/] {name} ({timings[name]:.1f} s)")
-
-    return _Timer()
+    """Announce a step, time it into ``timings`` and confirm it when it succeeds."""
+    console.rule(f"[bold]{name}")
+    t0 = time.perf_counter()
+    try:
+        yield
+    finally:
+        timings[name] = time.perf_counter() - t0
+    console.print(f"[green]✓[/] {name} ({timings[name]:.1f} s)")
 
 
 def gt_variants(cfg) -> dict[str, object]:
@@ -77,7 +77,7 @@ def run_config(cfg, run) -> dict:
     return merged
 
 
-def _train_run(cfg, name: str, run, data: Path, gt_dir: Path, run_dir: Path, timings: dict) -> Path:
+def _train_run(cfg, name: str, run, data: Path, gt_dir: Path, run_dir: Path) -> Path:
     from denserradar.config import load_project_config
 
     final = run_dir / "checkpoint.pt"
@@ -85,9 +85,9 @@ def _train_run(cfg, name: str, run, data: Path, gt_dir: Path, run_dir: Path, tim
     if final.is_file():
         # Reuse a finished run only if it was trained with this very config (as `train --resume` checks).
         from denserradar.train.checkpoint import load_checkpoint
+        from denserradar.train.loop import training_config
 
-        want = config_hash({"model": run_cfg.model.model_dump(mode="json"),
-                            "train": run_cfg.train.model_dump(mode="json")})
+        want = config_hash(training_config(run_cfg.model, run_cfg.train))
         have = load_checkpoint(final)["config_hash"]
         if have != want:
             raise ConfigError(f"{final}: run {name!r} was trained with another config (hash {have}, now {want}); "
@@ -118,8 +118,7 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
     exp = cfg.experiment
     out = Path(out if out is not None else exp.out)
     out.mkdir(parents=True, exist_ok=True)
-    save_config(cfg, out)
-    res = ProtocolResult(out=out)
+    res = ProtocolResult(out=out, config_hash=save_config(cfg, out))
     t = res.timings
 
     # 1. data -------------------------------------------------------------------------------------
@@ -150,7 +149,7 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
     for name, run in exp.runs.items():
         run_dir = out / "runs" / name
         with _step(f"train {name}", t):
-            ckpt = _train_run(cfg, name, run, data, gt_dirs[run.gt], run_dir, t)
+            ckpt = _train_run(cfg, name, run, data, gt_dirs[run.gt], run_dir)
         with _step(f"detect {name}", t):
             preds[name] = out / "pred" / name
             detect(ckpt, data, preds[name], frames="auto", sequences=exp.sequences, progress=not quiet)
@@ -188,7 +187,7 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
             res.ablation = evaluate_methods(gt_dirs["dense"], {labels[n]: preds[n] for n in ablation},
                                             out / "results" / "ablation", config=cfg.eval, frames=test_frames,
                                             figure_frames=0, overwrite=True, progress=not quiet)
-    _write_summary(res, cfg)
+    _write_summary(res)
     return res
 
 
@@ -196,17 +195,17 @@ def _frames_of(pred_dir: Path) -> list[str]:
     return [f"{p.parent.name}/{p.stem}" for p in Path(pred_dir).glob("*/*.npy")]
 
 
-def _write_summary(res: ProtocolResult, cfg) -> None:
+def _write_summary(res: ProtocolResult) -> None:
     from denserradar.io.atomic import write_text
 
-    lines = ["# denserradar protocol results", "", f"config hash: `{config_hash(cfg)}`", ""]
-    for title, r in (("Table II — comparison (RPCD/RPCA)", res.comparison), ("Table III — ablation", res.ablation)):
-        if r is None:
+    lines = ["# denserradar protocol results", "", f"config hash: `{res.config_hash}`", ""]
+    for title, folder, result in (("Table II — comparison (RPCD/RPCA)", "comparison", res.comparison),
+                                  ("Table III — ablation", "ablation", res.ablation)):
+        if result is None:
             continue
-        md = (res.out / "results" / ("comparison" if r is res.comparison else "ablation") / "table.md")
-        text = md.read_text() if md.is_file() else ""
-        res.tables[title] = text
-        lines += [f"## {title}", "", text, ""]
+        md = res.out / "results" / folder / "table.md"
+        res.tables[title] = md.read_text() if md.is_file() else ""
+        lines += [f"## {title}", "", res.tables[title], ""]
     lines += ["## Step timings", "", "| step | seconds |", "|---|---:|"]
     lines += [f"| {k} | {v:.1f} |" for k, v in res.timings.items()]
     lines += [f"| **total** | {sum(res.timings.values()):.1f} |", ""]

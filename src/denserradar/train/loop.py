@@ -173,6 +173,11 @@ def validate(task, dataset: RadarGTDataset, *, max_frames: int | None, budget_po
     return out
 
 
+def training_config(model_cfg, train_cfg) -> dict:
+    """The part of the config a checkpoint is trained with (stored in it; its hash guards resume and reuse)."""
+    return {"model": model_cfg.model_dump(mode="json"), "train": train_cfg.model_dump(mode="json")}
+
+
 def train(config=None, *, data: str | Path, gt_dir: str | Path, out_dir: str | Path, resume: bool = False,
           model: str | None = None, cache_dir: str | Path | None = None, device: str = "auto",
           strict: bool = False, progress: bool = True, overrides: dict | None = None) -> Path:
@@ -204,7 +209,7 @@ def _train(model_cfg, train_cfg, info: ddp.DistInfo, *, data: Path, gt_dir: Path
     from denserradar.metrics.budget import scale_budgets
     from denserradar.models.registry import build_task
 
-    cfg_dict = {"model": model_cfg.model_dump(mode="json"), "train": train_cfg.model_dump(mode="json")}
+    cfg_dict = training_config(model_cfg, train_cfg)
     cfg_hash = config_hash(cfg_dict)
     out_dir.mkdir(parents=True, exist_ok=True)
     last = out_dir / LAST
