@@ -34,6 +34,14 @@ class FrameKey:
     def stem(self) -> str:
         return f"{self.radar_index:05d}"
 
+    @classmethod
+    def parse(cls, text: str) -> "FrameKey":
+        """The inverse of ``str()``: ``"seq/00012"`` → ``FrameKey("seq", 12)``."""
+        seq, sep, idx = str(text).strip().rpartition("/")
+        if not sep or not seq or not idx.isdigit():
+            raise ValueError(f"frame must look like 'seq/00012', got {text!r}")
+        return cls(seq, int(idx))
+
 
 @dataclass
 class RadarFrame:

@@ -129,16 +129,7 @@ def _read_pcd_xyz(path: Path) -> np.ndarray:
 
 def parse_frame_keys(frames: Iterable[FrameKey | str]) -> list[FrameKey]:
     """Frame keys from ``FrameKey`` objects or ``"seq/RRRRR"`` strings."""
-    out = []
-    for f in frames:
-        if isinstance(f, FrameKey):
-            out.append(f)
-            continue
-        seq, sep, idx = str(f).strip().rpartition("/")
-        if not sep or not seq or not idx.isdigit():
-            raise ValueError(f"frame must look like 'seq/00012', got {f!r}")
-        out.append(FrameKey(seq, int(idx)))
-    return out
+    return [f if isinstance(f, FrameKey) else FrameKey.parse(f) for f in frames]
 
 
 def open_ground_truth(gt_dir: str | Path, *, frames: Iterable[FrameKey | str] | None = None) -> GroundTruth:

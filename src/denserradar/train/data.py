@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,19 +26,11 @@ import numpy as np
 from denserradar.errors import ConfigError, DataFormatError, DenserRadarError, MissingDataError
 from denserradar.geometry.grid import RadarGrid
 from denserradar.io.atomic import save_npy, write_json
+from denserradar.io.kradar import natural_key
 from denserradar.io.types import FrameKey
 
 CACHE_VERSION = 1
 POWER_FLOOR = 1e-10  # linear power floor before the log (-100 dB)
-
-
-def natural_key(text: str):
-    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", text)]
-
-
-def parse_key(text: str) -> FrameKey:
-    seq, _, idx = str(text).rpartition("/")
-    return FrameKey(seq, int(idx))
 
 
 def log_power_db(power: np.ndarray) -> np.ndarray:
@@ -360,7 +351,7 @@ class RadarGTDataset:
                  gt: GTStore | None = None, output_factor: int = 2, defer_normalisation: bool = False):
         self.defer_normalisation = defer_normalisation
         self.cache = cache
-        self.keys = [parse_key(k) if isinstance(k, str) else k for k in keys]
+        self.keys = [FrameKey.parse(k) if isinstance(k, str) else k for k in keys]
         self.normalisation = normalisation
         self.gt = gt
         self.output_factor = output_factor

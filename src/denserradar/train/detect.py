@@ -88,7 +88,7 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
     Returns a summary dict (frames written / skipped / failed, mean points).
     """
     from denserradar.train.checkpoint import load_checkpoint, task_from_checkpoint
-    from denserradar.train.data import RadarGTDataset, build_cache, finish_batch, parse_key
+    from denserradar.train.data import RadarGTDataset, build_cache, finish_batch
     from denserradar.train.ddp import pick_device
     from denserradar.train.loop import amp_dtype_for, collate
 
@@ -118,11 +118,11 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
         full_grid = RadarGrid.from_dict(cache.meta.get("full_grid", cache.meta["grid"]))
         max_points = dcfg.get("max_points") or default_max_points(full_grid)
     split = ckpt.get("split", {})
-    used = {parse_key(k) for k in split.get("train", []) + split.get("dropped", [])}
+    used = {FrameKey.parse(k) for k in split.get("train", []) + split.get("dropped", [])}
     if frames == "auto":
         keys = [k for k in keys if k not in used]
     elif frames == "val":
-        val = {parse_key(k) for k in split.get("val", [])}
+        val = {FrameKey.parse(k) for k in split.get("val", [])}
         keys = [k for k in keys if k in val]
 
     settings = {"checkpoint_config_hash": ckpt["config_hash"], "checkpoint_step": int(ckpt["step"]),
@@ -168,7 +168,7 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
         batch = finish_batch(collate(items), ckpt["normalisation"], dev)
         prob = task.predict(batch).float().cpu().numpy()
         for p, key_str in zip(prob, batch["key"]):
-            key = parse_key(key_str)
+            key = FrameKey.parse(key_str)
             pts = points_from_prediction(p, cache.read(key), grid, factor, threshold=threshold, points=points,
                                          min_score=min_score, max_points=max_points)
             _write_frame(out_dir, key, pts, write_pcd=write_pcd)

@@ -34,7 +34,6 @@ from denserradar.train.data import (
     build_cache,
     compute_normalisation,
     finish_batch,
-    parse_key,
     split_frames,
 )
 
@@ -246,7 +245,7 @@ def _train(model_cfg, train_cfg, info: ddp.DistInfo, *, data: Path, gt_dir: Path
     else:
         split = split_frames(keys, method=dc.split, val_fraction=dc.val_fraction, block_frames=dc.block_frames,
                              gap_frames=dc.gap_frames, paper_sequences=dc.paper_sequences, seed=dc.split_seed)
-        norm = compute_normalisation(cache, [parse_key(k) for k in split["train"]], max_frames=dc.stats_frames)
+        norm = compute_normalisation(cache, [FrameKey.parse(k) for k in split["train"]], max_frames=dc.stats_frames)
 
     # ---- task
     torch.manual_seed(train_cfg.seed)
