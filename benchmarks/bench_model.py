@@ -132,7 +132,7 @@ def cache_read(spec: dict) -> dict:
 
     from denserradar.geometry.grid import RadarGrid
     from denserradar.io.types import FrameKey
-    from denserradar.train.data import RadarCache
+    from denserradar.train.cache import RadarCache
 
     d, r, e, a = spec["shape"]
     grid = RadarGrid.uniform(n_range=r, range_step_m=0.46, n_elevation=e, elevation_step_deg=1, n_azimuth=a,

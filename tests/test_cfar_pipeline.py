@@ -36,7 +36,7 @@ def test_polar_run_writes_the_contract(dataset, tmp_path):
     s = run_cfar(dataset, out, method="ca", domain="polar", points=15, progress=False)
     assert s.frames_written == 4 and not s.frames_failed
     cols = json.loads((out / "columns.json").read_text())
-    assert cols["columns"] == ["x", "y", "z", "power", "doppler", "score"] and cols["score"] == "score"
+    assert cols["columns"] == ["x", "y", "z", "power", "doppler", "score"] and cols["score_column"] == "score"
     meta = json.loads((out / "meta.json").read_text())
     assert meta["config"]["points"] == 15 and meta["config_hash"] == s.config_hash
     assert RadarGrid.from_dict(meta["grid"]) == GRID

@@ -14,6 +14,7 @@ from denserradar.gt.runner import run_gt
 from denserradar.gt.store import frame_path, load_gt, read_meta
 from denserradar.gt.synthetic import raycast, street_world, toy_grid, write_world
 from denserradar.io.kradar import open_dataset
+from denserradar.io.sim_truth import ego_poses_path, write_surface
 
 N_FRAMES = 8
 
@@ -105,8 +106,7 @@ def test_single_frame_native_grid_and_quality_against_truth(sequence, data_root,
     # the simulator's exact surfaces: frame k's own non-ground returns, in the radar frame
     xyz, _, hit = raycast(world, 5)
     surf = (pipe.lidar_to_radar(sequence) @ np.c_[xyz[hit >= 0], np.ones((hit >= 0).sum())].T).T[:, :3]
-    path = data_root / "1" / "sim_truth" / f"surface_{k:05d}.npy"
-    np.save(path, surf.astype(np.float32))
+    path = write_surface(data_root / "1", k, surf.astype(np.float32))
     try:
         frame = pipe.process_frame(sequence, k)
     finally:
@@ -218,7 +218,7 @@ def test_parallel_run_equals_serial(data_root, tmp_path):
 def test_truth_odometry_without_truth_poses_fails_each_frame_once_with_the_reason(world, tmp_path):
     root = tmp_path / "data"
     write_world(world, root, "1", write_radar=False)
-    (root / "1" / "sim_truth" / "ego_poses.npz").unlink()
+    ego_poses_path(root / "1").unlink()
     summary = run_gt(_cfg(window=1), root, tmp_path / "gt", progress=False)
     assert len(summary.failures()) == N_FRAMES and "ego_poses.npz" in summary.failures()[0].error
     with pytest.raises(Exception, match="ego_poses.npz"):

@@ -9,8 +9,11 @@ import pytest
 
 from denserradar.errors import ConfigError, DataFormatError
 from denserradar.geometry.grid import RadarGrid
+from denserradar.gt.store import GTStore, save_gt
+from denserradar.io.types import FrameKey
 from denserradar.metrics.config import EvalConfig
-from denserradar.metrics.evaluate import evaluate_methods, open_ground_truth, score_frame
+from denserradar.metrics.evaluate import evaluate_methods
+from denserradar.metrics.frame import score_frame
 from denserradar.metrics.neighbours import numba_available
 from denserradar.metrics.pointcloud import chamfer_distance, f_score, rpcd_rpca
 
@@ -22,9 +25,7 @@ FRAMES = [("seqA", 0), ("seqA", 3), ("seqB", 7)]
 def write_gt(root, rng, *, empty_frame=None):
     native = RadarGrid.mini()
     fine = native.upsampled(2)
-    root.mkdir(parents=True)
-    (root / "meta.json").write_text(json.dumps({"config": {}, "config_hash": "test", "grid": fine.to_dict(),
-                                                "native_grid": native.to_dict(), "window": 3}))
+    store = GTStore.create(root, native_grid=native, factor=2, config_hash="test", window=3)
     _, E, A = fine.spatial_shape
     gts = {}
     for seq, idx in FRAMES:
@@ -33,9 +34,7 @@ def write_gt(root, rng, *, empty_frame=None):
         occ = np.stack(np.unravel_index(flat, (10, E, A)), 1) + [10, 0, 0]
         if (seq, idx) == empty_frame:
             occ = occ[:0]
-        (root / seq).mkdir(exist_ok=True)
-        np.savez_compressed(root / seq / f"{idx:05d}.npz", occupied=occ.astype(np.int16),
-                            visible_until=np.zeros((E, A), np.int16), meta=json.dumps({"n": len(occ)}))
+        store.write(FrameKey(seq, idx), occ, np.zeros((E, A), np.int16), {"n": len(occ)})
         gts[(seq, idx)] = fine.index_to_cartesian(occ)
     return fine, gts
 
@@ -164,14 +163,14 @@ def test_frames_subset_and_empty_gt(tmp_path):
     sub = evaluate_methods(tmp_path / "gt", {"P": tmp_path / "p"}, None, budgets=[N_GT], config=_cfg(),
                            frames=["seqB/00007"])
     assert [str(k) for k in sub.frames] == ["seqB/00007"]
-    gt = open_ground_truth(tmp_path / "gt")
-    assert [str(k) for k in gt.frames] == ["seqA/00000", "seqA/00003", "seqB/00007"]
+    assert [str(k) for k in GTStore(tmp_path / "gt").frames()] == ["seqA/00000", "seqA/00003", "seqB/00007"]
 
 
 def test_gt_and_columns_validation(tmp_path):
     rng = np.random.default_rng(2)
     write_gt(tmp_path / "gt", rng)
-    np.savez(tmp_path / "gt" / "seqA" / "00000.npz", occupied=np.array([[9999, 0, 0]], np.int16))
+    _, E, A = RadarGrid.mini().upsampled(2).spatial_shape
+    save_gt(tmp_path / "gt" / "seqA" / "00000.npz", np.array([[9999, 0, 0]]), np.zeros((E, A)), {})
     write_pred(tmp_path / "p", {})
     with pytest.raises(DataFormatError, match="outside the fine grid"):
         evaluate_methods(tmp_path / "gt", {"P": tmp_path / "p"}, None, budgets=[10], config=_cfg(), strict=True)

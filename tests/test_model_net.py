@@ -187,8 +187,8 @@ def test_overfits_one_tiny_batch_within_seconds():
     from test_train_helpers import gt_arrays, make_frame, tiny_grid
 
     from denserradar.models.registry import build_task
+    from denserradar.train.cache import log_power_db
     from denserradar.train.config import TrainConfig
-    from denserradar.train.data import log_power_db
 
     grid = tiny_grid(n_range=8, n_elevation=4, n_azimuth=8)
     rng = np.random.default_rng(0)

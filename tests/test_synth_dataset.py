@@ -9,12 +9,11 @@ import torch
 from denserradar.errors import ConfigError
 from denserradar.geometry.grid import RadarGrid
 from denserradar.geometry.se3 import Calibration
+from denserradar.io.sim_truth import read_ego_poses
 from denserradar.synth.config import SynthConfig
 from denserradar.synth.scene import CONCRETE, Ground, Primitives, Road, Scene, SceneObject, _vehicle_parts
 from denserradar.synth.sequence import (
-    EGO_POSES_FILE,
     KIND_SURFACE,
-    TRUTH_DIR,
     SequenceSimulator,
     frame_paths,
     synthesize_dataset,
@@ -132,9 +131,9 @@ def test_dataset_round_trip_resume_and_identical_files(tmp_path):
     for got, want in zip(labels.boxes, frame.labels.boxes):
         np.testing.assert_allclose(got.center, want.center, atol=1e-3)
         np.testing.assert_allclose(got.size, want.size, atol=1e-3)
-    poses = np.load(out / "2" / TRUTH_DIR / EGO_POSES_FILE)
-    np.testing.assert_allclose(poses["poses"][1], frame.pose)
-    assert list(poses["lidar_index"]) == [sim.lidar_index(0), sim.lidar_index(1)]
+    lidar_index, poses = read_ego_poses(out / "2")
+    np.testing.assert_allclose(poses[1], frame.pose)
+    assert list(lidar_index) == [sim.lidar_index(0), sim.lidar_index(1)]
     np.testing.assert_array_equal(np.load(frame_paths(out, sim, 1)["surface"]), frame.surface)
 
     # resume: a missing file makes exactly that frame be redone, identically

@@ -8,14 +8,14 @@ is learnable in a few dozen steps.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from denserradar.geometry.grid import RadarGrid
 from denserradar.geometry.se3 import Calibration
-from denserradar.io.types import Labels, RadarFrame
+from denserradar.gt.store import GTStore
+from denserradar.io.types import FrameKey, Labels, RadarFrame
 
 # fine sub-cells (of the 2x2x2 children of a native cell) that the GT marks occupied
 SUBCELLS = np.array([[0, 0, 0], [1, 1, 1], [1, 0, 1]])
@@ -56,10 +56,7 @@ def write_dataset(root: Path, gt_dir: Path, *, grid: RadarGrid | None = None, se
 
     grid = grid or tiny_grid()
     rng = np.random.default_rng(seed)
-    fine = grid.upsampled(factor)
-    gt_dir.mkdir(parents=True, exist_ok=True)
-    (gt_dir / "meta.json").write_text(json.dumps({"config": {}, "config_hash": "test", "grid": fine.to_dict(),
-                                                  "native_grid": grid.to_dict(), "window": 0, "factor": factor}))
+    store = GTStore.create(gt_dir, native_grid=grid, factor=factor, config_hash="test")
     for seq in sequences:
         w = KRadarWriter(root, seq, grid=grid, calibration=Calibration(frame_diff=0))
         for i in range(1, frames + 1):
@@ -67,9 +64,7 @@ def write_dataset(root: Path, gt_dir: Path, *, grid: RadarGrid | None = None, se
             w.write_radar(RadarFrame(power, grid, seq, i))
             w.write_labels(Labels(seq, i, i, boxes=[]))
             occ, vis = gt_arrays(grid, cells, factor)
-            (gt_dir / seq).mkdir(exist_ok=True)
-            np.savez_compressed(gt_dir / seq / f"{i:05d}.npz", occupied=occ, visible_until=vis,
-                                meta=json.dumps({"occupied": len(occ)}))
+            store.write(FrameKey(seq, i), occ, vis, {"occupied": len(occ)})
     return grid
 
 
@@ -87,9 +82,6 @@ def tiny_config(tmp_overrides: dict | None = None):
 
 # ---------------------------------------------------------------------------------------------- checks
 def test_fixture_gt_matches_contract(tmp_path):
-    from denserradar.io.types import FrameKey
-    from denserradar.train.data import GTStore
-
     grid = write_dataset(tmp_path / "data", tmp_path / "gt", sequences=("1",), frames=2)
     store = GTStore(tmp_path / "gt")
     assert store.factor == 2 and store.fine_grid == grid.upsampled(2)

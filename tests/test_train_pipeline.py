@@ -14,15 +14,12 @@ sys.path.insert(0, str(Path(__file__).parent))
 from test_train_helpers import tiny_config, tiny_grid, write_dataset
 
 from denserradar.errors import ConfigError
+from denserradar.gt.store import GTStore
 from denserradar.io.types import FrameKey
-from denserradar.train.data import (
-    GTStore,
-    RadarGTDataset,
-    build_cache,
-    compute_normalisation,
-    log_power_db,
-    split_frames,
-)
+from denserradar.train.cache import build_cache, log_power_db
+from denserradar.train.data import RadarGTDataset
+from denserradar.train.normalisation import compute_normalisation
+from denserradar.train.split import split_frames
 
 torch.set_num_threads(1)
 
@@ -237,7 +234,7 @@ def test_detect_writes_contract_files_and_resumes(trained, dataset, tmp_path):
     pts = np.load(files[0])
     assert pts.dtype == np.float32 and pts.shape[1] == 6 and len(pts) <= s["max_points"]
     assert np.all(np.diff(pts[:, 5]) <= 0) and np.all((pts[:, 5] > 0.01) & (pts[:, 5] <= 1))
-    assert json.loads((out / "columns.json").read_text())["columns"] == COLUMNS
+    assert json.loads((out / "columns.json").read_text())["columns"] == list(COLUMNS)
     assert grid.upsampled(2).fov_mask(pts[:, :3]).all()
     s2 = detect(trained, root / "data", out, progress=False)
     assert s2["written"] == 0 and s2["skipped"] == expected
@@ -248,8 +245,8 @@ def test_detect_writes_contract_files_and_resumes(trained, dataset, tmp_path):
 
 
 def test_deferred_normalisation_matches_cpu_path(dataset, tmp_path):
-    from denserradar.train.data import finish_batch
     from denserradar.train.loop import collate
+    from denserradar.train.normalisation import finish_batch
 
     root, _ = dataset
     cache, ks, _ = build_cache(root / "data", tmp_path / "c", progress=False)

@@ -29,6 +29,7 @@ import numpy as np
 from denserradar.cfar.detectors import ca_cfar, cfar_score, os_cfar
 from denserradar.geometry.cube import DEVKIT_CA_OFFSET_M, DEVKIT_OS_OFFSET_M, CubeGrid
 from denserradar.geometry.grid import RadarGrid
+from denserradar.io.predictions import COLUMNS as PREDICTION_COLUMNS
 
 DEVKIT_NORMALIZER = 1e13
 DEVKIT_GUARD_CELLS_ZYX = (1, 2, 4)
@@ -37,7 +38,7 @@ DEVKIT_PFA = 0.001
 DEVKIT_OS_RATE = 0.02
 INVALID_VALUE = -1.0
 FLOAT32_MAX = float(np.finfo(np.float32).max)
-POINT_COLUMNS = ("x", "y", "z", "power", "doppler", "score")
+POINT_COLUMNS = PREDICTION_COLUMNS  # the PRED_DIR format's columns (denserradar.io.predictions)
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,6 @@ from denserradar.cfar.config import CFARConfig
 from denserradar.cfar.detectors import cfar_score, num_training_cells
 from denserradar.cfar.kradar import (
     INVALID_VALUE,
-    POINT_COLUMNS,
     CubeCFARParams,
     build_cube,
     cube_cfar_points,
@@ -42,9 +41,10 @@ from denserradar.config import config_hash
 from denserradar.errors import ConfigError, DataFormatError, DenserRadarError, MissingDataError
 from denserradar.geometry.cube import KRADAR_CUBE_ROI, CubeGrid
 from denserradar.geometry.grid import RadarGrid
+from denserradar.io import predictions
+from denserradar.io.types import FrameKey
 
 META_FILE = "meta.json"
-COLUMNS_FILE = "columns.json"
 SUMMARY_FILE = "summary.json"
 # Floor of the candidate threshold when the budget exceeds every positive score.
 _MIN_SCORE_FLOOR = 1e-9
@@ -175,11 +175,6 @@ def _evenly_spaced(n: int, k: int) -> list[int]:
     return sorted({int(round(v)) for v in np.linspace(0, n - 1, k)})
 
 
-def _frame_paths(out: Path, seq_name: str, radar_index: int) -> tuple[Path, Path]:
-    stem = out / seq_name / f"{radar_index:05d}"
-    return stem.with_suffix(".npy"), stem.with_suffix(".pcd")
-
-
 def run_cfar(dataset_path, out_dir, *, method: str | None = None, domain: str | None = None,
              points: int | None = None, pfa: float | None = None, min_score: float | None = None,
              config: CFARConfig | None = None, workers: int = 1, strict: bool = False,
@@ -268,8 +263,8 @@ def run_cfar(dataset_path, out_dir, *, method: str | None = None, domain: str | 
                              budget_score_threshold=budget_thr)
     todo = []
     for seq, idx in frames:
-        npy, pcd = _frame_paths(out, seq.name, idx)
-        if npy.is_file() and (pcd.is_file() or not cfg.write_pcd):
+        npy = predictions.frame_path(out, FrameKey(seq.name, idx))
+        if predictions.frame_done(out, FrameKey(seq.name, idx), with_pcd=cfg.write_pcd):
             summary.frames_resumed += 1
             try:
                 arr = np.load(npy, mmap_mode="r")
@@ -333,22 +328,17 @@ def _candidate_threshold(pipe: CFARPipeline, frames, *, progress: bool, strict: 
 
 
 def _write_columns(out: Path, pipe: CFARPipeline, cand: float, budget_thr) -> None:
-    from denserradar.io.atomic import write_json
-
     cfg = pipe.cfg
-    write_json(out / COLUMNS_FILE, {
-        "columns": list(POINT_COLUMNS), "method": pipe.method_name, "score": "score",
-        "score_definition": "power / CFAR threshold (> 1: detected at the design setting; thresholding the "
-                            "score at s = scaling the threshold by s)",
-        "units": {"x": "m", "y": "m", "z": "m", "power": "linear", "doppler": "m/s", "score": "1"},
-        "frame": "radar (x forward, y left, z up)",
-        "doppler": (f"{cfg.doppler} over the Doppler bins" if cfg.domain == "polar" else
-                    "power-weighted mean over the Doppler bins, resampled like the cube (cube built from the "
-                    "tensor); NaN for frames whose cube is read from a radar_zyx_cube file"),
-        "candidate_min_score": cand, "design_pfa": cfg.design_pfa if cfg.method == "ca" else None,
-        "os_quantile": 1.0 - cfg.os_rate if cfg.method == "os" else None, "n_train": pipe.n_train,
-        "budget": cfg.points, "budget_score_threshold": budget_thr,
-    })
+    predictions.write_columns(
+        out, method=pipe.method_name,
+        score_description="power / CFAR threshold (> 1: detected at the design setting; thresholding the "
+                          "score at s = scaling the threshold by s)",
+        doppler_description=(f"{cfg.doppler} over the Doppler bins" if cfg.domain == "polar" else
+                             "power-weighted mean over the Doppler bins, resampled like the cube (cube built "
+                             "from the tensor); NaN for frames whose cube is read from a radar_zyx_cube file"),
+        candidate_min_score=cand, design_pfa=cfg.design_pfa if cfg.method == "ca" else None,
+        os_quantile=1.0 - cfg.os_rate if cfg.method == "os" else None, n_train=pipe.n_train,
+        budget=cfg.points, budget_score_threshold=budget_thr)
 
 
 # ---------------------------------------------------------------------------------------------- workers
@@ -366,15 +356,9 @@ def _init_worker(cfg_json: str, out: str, cand: float, budget_thr, single_thread
 
 def _do_frame(seq, idx: int):
     """Process and write one frame in the current process; returns ``(n_points, n_at_budget)``."""
-    from denserradar.io.atomic import save_npy
-    from denserradar.io.pcd import write_pcd
-
     pipe, out, cand, budget_thr = _WORKER["pipe"], _WORKER["out"], _WORKER["cand"], _WORKER["budget_thr"]
     pts = pipe.process_frame(seq, idx, min_score=cand)
-    npy, pcd = _frame_paths(out, seq.name, idx)
-    save_npy(npy, np.ascontiguousarray(pts, dtype=np.float32))
-    if pipe.cfg.write_pcd:
-        write_pcd(pcd, pts, POINT_COLUMNS, binary=True)
+    predictions.write_frame(out, FrameKey(seq.name, idx), pts, write_pcd=pipe.cfg.write_pcd)
     n_budget = None if budget_thr is None else int(np.count_nonzero(pts[:, 5] > budget_thr))
     return int(pts.shape[0]), n_budget
 

@@ -23,8 +23,7 @@ import numpy as np
 
 from denserradar.errors import DataFormatError, MissingDataError
 from denserradar.geometry.se3 import invert
-
-TRUTH_POSES_FILE = Path("sim_truth") / "ego_poses.npz"
+from denserradar.io.sim_truth import ego_poses_path, read_pose_file
 
 
 class LoamIcpOdometry:
@@ -165,12 +164,10 @@ class PoseTable:
         path = Path(path)
         if not path.is_file():
             raise MissingDataError(path, "pose file not found")
+        if path.suffix == ".npz":
+            lidar_index, poses = read_pose_file(path)
+            return cls(lidar_index, poses, source=str(path))
         try:
-            if path.suffix == ".npz":
-                with np.load(path) as z:
-                    if "poses" not in z or "lidar_index" not in z:
-                        raise DataFormatError(path, f"needs arrays 'lidar_index' and 'poses', has {sorted(z.files)}")
-                    return cls(z["lidar_index"], z["poses"], source=str(path))
             poses = np.load(path)
         except (ValueError, OSError) as exc:
             raise DataFormatError(path, f"cannot read poses ({exc})") from exc
@@ -182,8 +179,8 @@ class PoseTable:
         ``file:PATH`` — a file, a folder holding ``<seq>.npz``/``<seq>.npy``, or a path with ``{seq}``."""
         if spec == "truth":
             if sequence_root is None:
-                raise MissingDataError(Path(sequence_name) / TRUTH_POSES_FILE, "sequence folder unknown")
-            return cls.load(Path(sequence_root) / TRUTH_POSES_FILE)
+                raise MissingDataError(ego_poses_path(sequence_name), "sequence folder unknown")
+            return cls.load(ego_poses_path(sequence_root))
         if not spec.startswith("file:"):
             raise ValueError(f"not a pose-table spec: {spec!r}")
         path = Path(spec[5:].replace("{seq}", sequence_name))

@@ -33,13 +33,12 @@ from denserradar.gt.config import GTConfig
 from denserradar.gt.features import Features, extract_features, voxel_thin
 from denserradar.gt.gate import apply_gate, gate_cells_from_power, parse_gate
 from denserradar.gt.ground import GroundRemover
-from denserradar.gt.odometry import TRUTH_POSES_FILE, KissIcpOdometry, LoamIcpOdometry, PoseTable
+from denserradar.gt.odometry import KissIcpOdometry, LoamIcpOdometry, PoseTable
 from denserradar.gt.split import split_scan
 from denserradar.gt.stitch import stitch_dynamic, stitch_static, transform_f32
 from denserradar.gt.visibility import first_return, visible_until
 from denserradar.gt.voxelize import fov_prefilter, point_cells, unique_cells
-
-SURFACE_FILE = "surface_{:05d}.npy"
+from denserradar.io import sim_truth
 
 
 @dataclass
@@ -354,11 +353,11 @@ class GTPipeline:
         """Voxel precision/recall (exact and ±1 cell) against ``sim_truth/surface_RRRRR.npy`` if present."""
         from denserradar.gt.quality import voxel_precision_recall
 
-        path = Path(sequence.root) / "sim_truth" / SURFACE_FILE.format(radar_index)
-        if not path.is_file():
+        surface = sim_truth.read_surface(sequence.root, radar_index)
+        if surface is None:
             return {}
         grid = self.fine_grid(sequence)
-        truth = unique_cells(point_cells(np.load(path).astype(np.float32).reshape(-1, 3), grid), grid.spatial_shape)
+        truth = unique_cells(point_cells(surface, grid), grid.spatial_shape)
         out = {}
         for name, occ in (("ungated", occupied_ungated), ("gated", occupied)):
             for tol in (0, 1):
@@ -412,7 +411,7 @@ class GTPipeline:
         from denserradar.gt.quality import trajectory_errors
 
         st = self.state(sequence)
-        truth_file = Path(sequence.root) / TRUTH_POSES_FILE
+        truth_file = sim_truth.ego_poses_path(sequence.root)
         if not truth_file.is_file() or len(st.poses) < 2:
             return {}
         truth = PoseTable.load(truth_file)

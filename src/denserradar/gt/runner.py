@@ -90,10 +90,10 @@ class RunSummary:
 def gt_meta(config: GTConfig, native_grid) -> dict:
     """The ``meta.json`` of a GT folder (``docs/contracts.md``)."""
     from denserradar.gt.pipeline import GTPipeline
+    from denserradar.gt.store import gt_meta as store_meta
 
-    return {"config": config.model_dump(mode="json"), "config_hash": GTPipeline(config).config_hash(native_grid),
-            "grid": native_grid.upsampled(config.factor).to_dict(), "native_grid": native_grid.to_dict(),
-            "window": config.window, "factor": config.factor}
+    return store_meta(config=config.model_dump(mode="json"), config_hash=GTPipeline(config).config_hash(native_grid),
+                      native_grid=native_grid, factor=config.factor, window=config.window)
 
 
 def _chunks(todo: list[int], n_chunks: int, min_frames: int) -> list[list[int]]:

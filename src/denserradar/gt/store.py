@@ -1,20 +1,32 @@
-"""The GT folder on disk (``docs/contracts.md``): ``meta.json`` and one ``<seq>/<RRRRR>.npz`` per frame.
+"""The GT folder on disk (``docs/contracts.md``): the one reader and writer of ``GT_DIR``.
 
-:func:`load_gt` and :func:`densify` are the helpers the training code uses.
+* ``GT_DIR/meta.json``: ``config``, ``config_hash``, ``grid`` (the fine GT grid), ``native_grid``, ``window``,
+  ``factor`` (all required by :class:`GTStore`; nothing is defaulted).
+* ``GT_DIR/<seq>/<RRRRR>.npz``: ``occupied`` ``(M, 3)`` int16 fine-grid (range, elevation, azimuth) indices,
+  ``visible_until`` ``(fE, fA)`` int16, ``meta`` (JSON string); optional ``<seq>/stitched/<RRRRR>.pcd``.
+
+The GT part writes with :func:`save_gt` / :func:`prepare_gt_dir`; training, evaluation and the tests read
+through :class:`GTStore` (:meth:`GTStore.dense` = :func:`~denserradar.gt.voxelize.densify` +
+:func:`~denserradar.gt.visibility.observed_mask`, the only implementations of both).
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 
-from denserradar.errors import ConfigError, DataFormatError, MissingDataError
+from denserradar.errors import ConfigError, DataFormatError, DenserRadarError, MissingDataError
+from denserradar.geometry.grid import RadarGrid
+from denserradar.gt.visibility import observed_mask
 from denserradar.gt.voxelize import densify
 from denserradar.io.atomic import save_npz, write_json
+from denserradar.io.types import FrameKey
 
 META_FILE = "meta.json"
+REQUIRED_META = ("config_hash", "grid", "native_grid", "factor")
 
 
 def frame_path(gt_dir: str | Path, sequence: str, radar_index: int) -> Path:
@@ -23,6 +35,12 @@ def frame_path(gt_dir: str | Path, sequence: str, radar_index: int) -> Path:
 
 def stitched_path(gt_dir: str | Path, sequence: str, radar_index: int) -> Path:
     return Path(gt_dir) / sequence / "stitched" / f"{int(radar_index):05d}.pcd"
+
+
+def gt_meta(*, config: dict, config_hash: str, native_grid: RadarGrid, factor: int, window: int) -> dict:
+    """The ``meta.json`` of a GT folder."""
+    return {"config": config, "config_hash": config_hash, "grid": native_grid.upsampled(factor).to_dict(),
+            "native_grid": native_grid.to_dict(), "window": int(window), "factor": int(factor)}
 
 
 def save_gt(path: str | Path, occupied: np.ndarray, visible_until: np.ndarray, meta: dict) -> None:
@@ -38,7 +56,7 @@ def save_gt(path: str | Path, occupied: np.ndarray, visible_until: np.ndarray, m
 
 
 def load_gt(path: str | Path) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Read one GT frame.
+    """Read one GT frame (shapes checked, not the grid: see :meth:`GTStore.load`).
 
     Returns:
         ``(occupied (M, 3) int16, visible_until (E, A) int16, meta dict)``; indices on the GT grid
@@ -49,13 +67,20 @@ def load_gt(path: str | Path) -> tuple[np.ndarray, np.ndarray, dict]:
         raise MissingDataError(path, "GT frame not found")
     try:
         with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in ("occupied", "visible_until", "meta") if k not in z.files]
+            if missing:
+                raise DataFormatError(path, f"not a GT frame: no {missing} (has {sorted(z.files)})")
             occupied = z["occupied"]
             visible = z["visible_until"]
             meta = json.loads(str(z["meta"]))
-    except (KeyError, ValueError, OSError, json.JSONDecodeError) as exc:
+    except DenserRadarError:
+        raise
+    except Exception as exc:  # zipfile / numpy / json raise several types on damaged files
         raise DataFormatError(path, f"not a GT frame ({exc})") from exc
-    if occupied.ndim != 2 or occupied.shape[1] != 3 or visible.ndim != 2:
-        raise DataFormatError(path, f"bad shapes: occupied {occupied.shape}, visible_until {visible.shape}")
+    if occupied.ndim != 2 or occupied.shape[1] != 3 or not np.issubdtype(occupied.dtype, np.integer) \
+            or visible.ndim != 2:
+        raise DataFormatError(path, f"bad arrays: occupied {occupied.shape} {occupied.dtype}, "
+                                    f"visible_until {visible.shape}")
     return occupied, visible, meta
 
 
@@ -91,4 +116,145 @@ def prepare_gt_dir(gt_dir: str | Path, meta: dict) -> bool:
     return False
 
 
-__all__ = ["densify", "frame_path", "load_gt", "prepare_gt_dir", "read_meta", "save_gt", "stitched_path"]
+class GTStore:
+    """An opened GT folder: its grids (from ``meta.json``) and the frames it holds.
+
+    Attributes:
+        folder: ``GT_DIR``.
+        meta: ``meta.json``.
+        fine_grid: the GT grid (``native_grid.upsampled(factor)``).
+        native_grid: the radar's grid.
+        factor: the up-sampling factor (2 for DenserRadar, 1 for the native grid).
+    """
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        meta_path = self.folder / META_FILE
+        if not meta_path.is_file():
+            raise MissingDataError(meta_path, "GT folder has no meta.json (is this a `denserradar gt` output?)")
+        try:
+            self.meta = json.loads(meta_path.read_text())
+            missing = [k for k in REQUIRED_META if k not in self.meta]
+            if missing:
+                raise DataFormatError(meta_path, f"GT meta.json lacks {missing}; rebuild it with `denserradar gt`")
+            self.fine_grid = RadarGrid.from_dict(self.meta["grid"])
+            self.native_grid = RadarGrid.from_dict(self.meta["native_grid"])
+            self.factor = int(self.meta["factor"])
+        except DenserRadarError:
+            raise
+        except (json.JSONDecodeError, ValueError, KeyError, TypeError) as exc:
+            raise DataFormatError(meta_path, f"invalid GT meta.json ({exc!r})") from exc
+        if self.fine_grid.spatial_shape != self.native_grid.upsampled(self.factor).spatial_shape:
+            raise DataFormatError(meta_path, f"grid {self.fine_grid.spatial_shape} is not native_grid "
+                                             f"{self.native_grid.spatial_shape} up-sampled x{self.factor}")
+
+    @property
+    def root(self) -> Path:
+        return self.folder
+
+    # ------------------------------------------------------------------ paths
+    def path(self, key: FrameKey) -> Path:
+        return frame_path(self.folder, key.sequence, key.radar_index)
+
+    frame_path = path
+
+    def stitched_path(self, key: FrameKey) -> Path:
+        return stitched_path(self.folder, key.sequence, key.radar_index)
+
+    def has(self, key: FrameKey) -> bool:
+        return self.path(key).is_file()
+
+    def frames(self) -> list[FrameKey]:
+        """Every frame with a ``.npz``, sorted by (sequence, radar index)."""
+        keys = (FrameKey(p.parent.name, int(p.stem)) for p in self.folder.glob("*/*.npz") if p.stem.isdigit())
+        return sorted(keys, key=lambda k: (k.sequence, k.radar_index))
+
+    def select(self, frames: Iterable[FrameKey | str] | None = None) -> list[FrameKey]:
+        """The requested frames (all when ``None``), each checked to be present."""
+        present = self.frames()
+        if frames is not None:
+            wanted = [f if isinstance(f, FrameKey) else FrameKey.parse(f) for f in frames]
+            have = set(present)
+            absent = [str(k) for k in wanted if k not in have]
+            if absent:
+                raise MissingDataError(self.folder, f"requested frames not in GT_DIR: {absent[:5]}"
+                                       + (" ..." if len(absent) > 5 else ""))
+            present = wanted
+        if not present:
+            raise MissingDataError(self.folder, "no GT frames (<seq>/<RRRRR>.npz) found")
+        return present
+
+    # ------------------------------------------------------------------ reading
+    def load(self, key: FrameKey) -> tuple[np.ndarray, np.ndarray]:
+        """``occupied`` (M, 3) int64 fine indices and ``visible_until`` (fE, fA) int64, checked against the grid."""
+        path = self.path(key)
+        occ, vis, _ = load_gt(path)
+        occ, vis = np.asarray(occ, dtype=np.int64), np.asarray(vis, dtype=np.int64)
+        shape = self.fine_grid.spatial_shape
+        if occ.size and (occ.min() < 0 or np.any(occ.max(0) >= shape)):
+            raise DataFormatError(path, f"'occupied' indices outside the fine grid {shape}")
+        if vis.shape != shape[1:]:
+            raise DataFormatError(path, f"visible_until has shape {vis.shape}, expected {shape[1:]}")
+        return occ, vis
+
+    def load_occupied(self, key: FrameKey) -> np.ndarray:
+        """``(M, 3)`` int64 occupied fine-grid indices, validated against the fine grid."""
+        return self.load(key)[0]
+
+    def dense(self, key: FrameKey, *, elevation_rows: tuple[int, int] | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """(target, observed): bool ``(fR, fE', fA)`` on the GT grid cropped to ``elevation_rows``×factor.
+
+        ``observed[r, e, a] = r < visible_until[e, a] or target[r, e, a]``.
+        """
+        occ, vis = self.load(key)
+        shape = self.fine_grid.spatial_shape
+        target = densify(occ, shape)
+        observed = observed_mask(vis, shape[0])
+        observed |= target
+        if elevation_rows is not None:
+            f = self.factor
+            sl = slice(f * elevation_rows[0], f * elevation_rows[1])
+            target, observed = target[:, sl], observed[:, sl]
+        return target, observed
+
+    def load_points(self, key: FrameKey, *, source: str = "voxels") -> np.ndarray:
+        """``(M, 3)`` float64 GT points of one frame (radar frame, m).
+
+        ``source="voxels"``: centres of the occupied fine-grid voxels; ``"stitched"``: the stitched
+        LiDAR cloud. Raises :class:`DataFormatError` / :class:`MissingDataError` naming the file.
+        """
+        if source == "voxels":
+            return self.fine_grid.index_to_cartesian(self.load_occupied(key))
+        if source == "stitched":
+            return self.load_stitched(key)
+        raise ValueError(f"source must be 'voxels' or 'stitched', got {source!r}")
+
+    def load_stitched(self, key: FrameKey) -> np.ndarray:
+        """``(N, 3)`` float64 stitched cloud (radar frame, m) of a frame."""
+        path = self.stitched_path(key)
+        if not path.is_file():
+            raise MissingDataError(path, "stitched GT cloud not found (run gt with stitched output, or use voxels)")
+        from denserradar.io.pcd import read_pcd
+
+        pts = np.asarray(read_pcd(path).points, dtype=np.float64)  # LidarScan: x, y, z first
+        if pts.ndim != 2 or pts.shape[1] < 3 or not np.all(np.isfinite(pts[:, :3])):
+            raise DataFormatError(path, f"expected finite (N, >=3) x y z points, got {pts.shape}")
+        return pts[:, :3]
+
+    # ------------------------------------------------------------------ writing
+    def write(self, key: FrameKey, occupied: np.ndarray, visible_until: np.ndarray, meta: dict | None = None) -> None:
+        """Write one frame (see :func:`save_gt`)."""
+        save_gt(self.path(key), occupied, visible_until, meta or {})
+
+    @classmethod
+    def create(cls, folder: str | Path, *, native_grid: RadarGrid, factor: int, config: dict | None = None,
+               config_hash: str = "", window: int = 0) -> GTStore:
+        """Create (or reopen, same hash) a GT folder with its ``meta.json``."""
+        prepare_gt_dir(folder, gt_meta(config=config or {}, config_hash=config_hash, native_grid=native_grid,
+                                       factor=factor, window=window))
+        return cls(folder)
+
+
+__all__ = ["GTStore", "densify", "frame_path", "gt_meta", "load_gt", "observed_mask", "prepare_gt_dir",
+           "read_meta", "save_gt", "stitched_path"]

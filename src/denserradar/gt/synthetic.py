@@ -185,7 +185,7 @@ def write_world(world: World, root: str | Path, sequence: str = "1", *, grid: Ra
                      else np.random.default_rng(k).exponential(1.0, grid.shape).astype(np.float32))
             writer.write_radar(RadarFrame(np.asarray(power, np.float32), grid, sequence, ri))
         lidar_idx.append(li)
-    truth = Path(root) / sequence / "sim_truth"
-    truth.mkdir(parents=True, exist_ok=True)
-    np.savez(truth / "ego_poses.npz", lidar_index=np.array(lidar_idx, dtype=np.int64), poses=world.ego_poses)
+    from denserradar.io.sim_truth import write_ego_poses
+
+    write_ego_poses(Path(root) / sequence, np.array(lidar_idx, dtype=np.int64), world.ego_poses)
     return Path(root) / sequence

@@ -6,5 +6,7 @@
   cKDTree, identical answers).
 - :mod:`~denserradar.metrics.occupancy` — Cartesian occupancy IoU on a RadarOcc-style grid.
 - :mod:`~denserradar.metrics.budget` — ``threshold_for_budget``, ``scale_budgets``.
-- :mod:`~denserradar.metrics.evaluate` — ``evaluate_methods`` (GT_DIR + PRED_DIRs → results folder).
+- :mod:`~denserradar.metrics.evaluate` — ``evaluate_methods`` (GT_DIR + PRED_DIRs → results folder), with
+  :mod:`~denserradar.metrics.frame` (the per-frame kernel ``score_frame``) and
+  :mod:`~denserradar.metrics.results` (aggregates, CSV / JSON / Markdown / figures).
 """

@@ -169,10 +169,11 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
                      points=largest_budget, workers=exp.workers, sequences=exp.sequences, progress=not quiet)
 
     # 6. evaluation -------------------------------------------------------------------------------
+    from denserradar.io.predictions import list_frames as list_prediction_frames
     from denserradar.metrics.evaluate import evaluate_methods
 
     first = next(iter(exp.runs))
-    test_frames = sorted(_frames_of(preds[first]))
+    test_frames = [str(k) for k in list_prediction_frames(preds[first])]
     labels = {name: run.label for name, run in exp.runs.items()}
     labels.update({f"{m}_cfar": f"{m.upper()}-CFAR" for m in exp.cfar_methods})
     comparison = [n for n, r in exp.runs.items() if r.table in ("comparison", "both")]
@@ -189,10 +190,6 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
                                             figure_frames=0, overwrite=True, progress=not quiet)
     _write_summary(res)
     return res
-
-
-def _frames_of(pred_dir: Path) -> list[str]:
-    return [f"{p.parent.name}/{p.stem}" for p in Path(pred_dir).glob("*/*.npy")]
 
 
 def _write_summary(res: ProtocolResult) -> None:

@@ -29,6 +29,7 @@ import numpy as np
 
 from denserradar.geometry.grid import RadarGrid, polar_to_cartesian
 from denserradar.geometry.se3 import Calibration, invert, yaw_of
+from denserradar.io import sim_truth
 from denserradar.io.types import Box3D, Labels, LidarScan, RadarFrame
 from denserradar.synth.config import WEATHER_CONDITIONS, SynthConfig
 from denserradar.synth.lidar import simulate_lidar
@@ -43,8 +44,6 @@ from denserradar.synth.radar import (
 from denserradar.synth.raycast import cast_rays
 from denserradar.synth.scene import ASPHALT, CONCRETE, MATERIALS, Scene, generate_scene
 
-TRUTH_DIR = "sim_truth"
-EGO_POSES_FILE = "ego_poses.npz"
 KIND_SURFACE, KIND_GROUND_GHOST, KIND_WALL_GHOST, KIND_DOUBLE_BOUNCE, KIND_CLUTTER, KIND_LEAKAGE = range(6)
 
 
@@ -403,7 +402,7 @@ def frame_paths(root: str | Path, sim: SequenceSimulator, frame: int) -> dict[st
 
     seq_root = Path(root) / sim.sequence
     ri, li = sim.radar_index(frame), sim.lidar_index(frame)
-    return {"surface": seq_root / TRUTH_DIR / f"surface_{ri:05d}.npy",
+    return {"surface": sim_truth.surface_path(seq_root, ri),
             "lidar": seq_root / LIDAR_DIR / f"{LIDAR_DIR}_{li:05d}.pcd",
             "radar": seq_root / RADAR_DIR / f"tesseract_{ri:05d}.mat",
             "labels": seq_root / LABEL_DIR / label_file_name(ri, li)}
@@ -415,7 +414,6 @@ def frame_complete(root: str | Path, sim: SequenceSimulator, frame: int) -> bool
 
 def open_writer(root: str | Path, sim: SequenceSimulator):
     """The K-Radar writer of ``sim``'s sequence; also writes the ego poses and time stamps."""
-    from denserradar.io.atomic import save_npz
     from denserradar.io.kradar import KRadarWriter
 
     cfg = sim.cfg
@@ -423,8 +421,7 @@ def open_writer(root: str | Path, sim: SequenceSimulator):
                           description=sim.description, mat_version="v5",
                           tensor_dtype=np.dtype(cfg.tensor_dtype), lidar_binary=cfg.lidar_binary)
     lidar_index, poses = sim.ego_poses()
-    save_npz(Path(root) / sim.sequence / TRUTH_DIR / EGO_POSES_FILE, compressed=False, lidar_index=lidar_index,
-             poses=poses)
+    sim_truth.write_ego_poses(Path(root) / sim.sequence, lidar_index, poses)
     times = [(sim.lidar_index(i), sim.frame_time(i)) for i in range(sim.num_frames)]
     writer.write_time_info("os2-64", times)
     writer.write_time_info("radar", [(sim.radar_index(i), t) for i, (_, t) in enumerate(times)])
@@ -433,9 +430,7 @@ def open_writer(root: str | Path, sim: SequenceSimulator):
 
 def write_frame(writer, root: str | Path, frame: SimFrame) -> None:
     """Write one simulated frame (each file atomically; labels last)."""
-    from denserradar.io.atomic import save_npy
-
-    save_npy(Path(root) / frame.sequence / TRUTH_DIR / f"surface_{frame.radar_index:05d}.npy", frame.surface)
+    sim_truth.write_surface(Path(root) / frame.sequence, frame.radar_index, frame.surface)
     writer.write_lidar(frame.lidar)
     writer.write_radar(frame.radar)
     writer.write_labels(frame.labels)

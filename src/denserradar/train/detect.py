@@ -19,10 +19,10 @@ import numpy as np
 from denserradar.config import config_hash
 from denserradar.errors import ConfigError, DenserRadarError
 from denserradar.geometry.grid import RadarGrid
-from denserradar.io.atomic import save_npy, write_json
+from denserradar.io import predictions
+from denserradar.io.atomic import write_json
+from denserradar.io.predictions import COLUMNS
 from denserradar.io.types import FrameKey
-
-COLUMNS = ["x", "y", "z", "power", "doppler", "score"]
 
 
 def default_max_points(grid: RadarGrid) -> int:
@@ -87,10 +87,12 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
     Resumable (frames with an output are skipped); a different configuration in ``out_dir`` is refused.
     Returns a summary dict (frames written / skipped / failed, mean points).
     """
+    from denserradar.train.cache import build_cache
     from denserradar.train.checkpoint import load_checkpoint, task_from_checkpoint
-    from denserradar.train.data import RadarGTDataset, build_cache, finish_batch
+    from denserradar.train.data import RadarGTDataset
     from denserradar.train.ddp import pick_device
     from denserradar.train.loop import amp_dtype_for, collate
+    from denserradar.train.normalisation import finish_batch
 
     checkpoint, out_dir = Path(checkpoint), Path(out_dir)
     if frames not in ("auto", "all", "val"):
@@ -141,11 +143,10 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
     write_json(meta_path, {"config": settings, "config_hash": h, "checkpoint": str(checkpoint.resolve()),
                            "task": ckpt["task"], "grid": grid.upsampled(factor).to_dict(),
                            "native_grid": grid.to_dict(), "frames": frames})
-    write_json(out_dir / "columns.json", {"columns": COLUMNS, "method": ckpt["task"], "score": "probability",
-                                          "units": {"x": "m", "y": "m", "z": "m", "power": "linear",
-                                                    "doppler": "m/s", "score": "1"}})
+    predictions.write_columns(out_dir, method=ckpt["task"], score_description="probability",
+                              doppler_description="Doppler bin of the strongest power of the native cell")
 
-    todo = [k for k in keys if not (out_dir / k.sequence / f"{k.stem}.npy").is_file()]
+    todo = [k for k in keys if not predictions.frame_done(out_dir, k)]
     ds = RadarGTDataset(cache, todo, ckpt["normalisation"], gt=None, output_factor=factor,
                         defer_normalisation=dev.type == "cuda")
     from tqdm.auto import tqdm
@@ -171,7 +172,7 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
             key = FrameKey.parse(key_str)
             pts = points_from_prediction(p, cache.read(key), grid, factor, threshold=threshold, points=points,
                                          min_score=min_score, max_points=max_points)
-            _write_frame(out_dir, key, pts, write_pcd=write_pcd)
+            predictions.write_frame(out_dir, key, pts, write_pcd=write_pcd)
             written += 1
             npts.append(len(pts))
         bar.update(min(len(todo), s + batch_size) - s)
@@ -180,18 +181,6 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
                "failed": failed + list(report.failed), "mean_points": float(np.mean(npts)) if npts else 0.0,
                "max_points": max_points, "out_dir": str(out_dir)}
     return summary
-
-
-def _write_frame(out_dir: Path, key: FrameKey, pts: np.ndarray, *, write_pcd: bool) -> None:
-    folder = out_dir / key.sequence
-    if write_pcd:
-        try:
-            from denserradar.io.pcd import write_pcd as _write_pcd
-
-            _write_pcd(folder / f"{key.stem}.pcd", pts, COLUMNS, binary=True)
-        except ImportError:
-            pass
-    save_npy(folder / f"{key.stem}.npy", pts)  # the .npy last: its presence marks the frame done
 
 
 __all__ = ["COLUMNS", "detect", "points_from_prediction", "select_candidates"]

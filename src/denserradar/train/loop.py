@@ -24,18 +24,15 @@ import torch
 
 from denserradar.config import config_hash
 from denserradar.errors import ConfigError, MissingDataError
+from denserradar.gt.store import GTStore
 from denserradar.io.atomic import write_json, write_text
 from denserradar.io.types import FrameKey
 from denserradar.train import ddp
+from denserradar.train.cache import build_cache
 from denserradar.train.checkpoint import load_checkpoint, save_checkpoint
-from denserradar.train.data import (
-    GTStore,
-    RadarGTDataset,
-    build_cache,
-    compute_normalisation,
-    finish_batch,
-    split_frames,
-)
+from denserradar.train.data import RadarGTDataset
+from denserradar.train.normalisation import compute_normalisation, finish_batch
+from denserradar.train.split import split_frames
 
 LAST = "checkpoint_last.pt"
 FINAL = "checkpoint.pt"

@@ -1,0 +1,98 @@
+"""The simulator's truth files, ``<seq>/sim_truth/`` (only in simulated data; ``docs/contracts.md``).
+
+* ``ego_poses.npz``: ``lidar_index`` ``(N,)`` int64, ``poses`` ``(N, 4, 4)`` float64 — LiDAR frame → world.
+* ``surface_RRRRR.npy``: ``(M, 3)`` float32 dense samples of the true visible surfaces, radar frame (m),
+  inside the radar's range and field of view.
+
+Every reader and writer of these files goes through this module (the folder name is spelled here only).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from denserradar.errors import DataFormatError, MissingDataError
+from denserradar.io.atomic import save_npy, save_npz
+
+TRUTH_DIR = "sim_truth"
+EGO_POSES_FILE = "ego_poses.npz"
+SURFACE_FILE = "surface_{:05d}.npy"
+
+
+def truth_dir(sequence_root: str | Path) -> Path:
+    """``<seq>/sim_truth``."""
+    return Path(sequence_root) / TRUTH_DIR
+
+
+def ego_poses_path(sequence_root: str | Path) -> Path:
+    """``<seq>/sim_truth/ego_poses.npz``."""
+    return truth_dir(sequence_root) / EGO_POSES_FILE
+
+
+def surface_path(sequence_root: str | Path, radar_index: int) -> Path:
+    """``<seq>/sim_truth/surface_RRRRR.npy``."""
+    return truth_dir(sequence_root) / SURFACE_FILE.format(int(radar_index))
+
+
+def write_ego_poses(sequence_root: str | Path, lidar_index: np.ndarray, poses: np.ndarray) -> Path:
+    """Write ``lidar_index`` ``(N,)`` and ``poses`` ``(N, 4, 4)`` (LiDAR → world) atomically."""
+    lidar_index = np.asarray(lidar_index, dtype=np.int64).ravel()
+    poses = np.asarray(poses, dtype=np.float64)
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4) or len(poses) != len(lidar_index):
+        raise ValueError(f"poses must be (N, 4, 4) with N = {len(lidar_index)}, got {poses.shape}")
+    path = ego_poses_path(sequence_root)
+    save_npz(path, compressed=False, lidar_index=lidar_index, poses=poses)
+    return path
+
+
+def read_pose_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """``(lidar_index (N,) int64, poses (N, 4, 4) float64)`` of an ``ego_poses.npz``-style file.
+
+    Raises :class:`MissingDataError` / :class:`DataFormatError` naming the file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise MissingDataError(path, "pose file not found")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "poses" not in z.files or "lidar_index" not in z.files:
+                raise DataFormatError(path, f"needs arrays 'lidar_index' and 'poses', has {sorted(z.files)}")
+            return np.asarray(z["lidar_index"], dtype=np.int64), np.asarray(z["poses"], dtype=np.float64)
+    except DataFormatError:
+        raise
+    except Exception as exc:  # zipfile / numpy raise several types on damaged files
+        raise DataFormatError(path, f"cannot read poses ({exc})") from exc
+
+
+def read_ego_poses(sequence_root: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """The sequence's true ego poses (see :func:`read_pose_file`)."""
+    return read_pose_file(ego_poses_path(sequence_root))
+
+
+def write_surface(sequence_root: str | Path, radar_index: int, xyz: np.ndarray) -> Path:
+    """Write one frame's ``(M, 3)`` true surface samples (radar frame, m) atomically."""
+    xyz = np.asarray(xyz)
+    if xyz.ndim != 2 or xyz.shape[1] != 3:
+        raise ValueError(f"surface samples must be (M, 3), got {xyz.shape}")
+    path = surface_path(sequence_root, radar_index)
+    save_npy(path, xyz)
+    return path
+
+
+def read_surface(sequence_root: str | Path, radar_index: int) -> np.ndarray | None:
+    """``(M, 3)`` float32 true surface samples of a frame, or ``None`` when the sequence has none
+    (real data). Raises :class:`DataFormatError` for a damaged file."""
+    path = surface_path(sequence_root, radar_index)
+    if not path.is_file():
+        return None
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except Exception as exc:
+        raise DataFormatError(path, f"cannot read surface samples ({exc})") from exc
+    return np.asarray(arr, dtype=np.float32).reshape(-1, 3)
+
+
+__all__ = ["EGO_POSES_FILE", "SURFACE_FILE", "TRUTH_DIR", "ego_poses_path", "read_ego_poses", "read_pose_file",
+           "read_surface", "surface_path", "truth_dir", "write_ego_poses", "write_surface"]

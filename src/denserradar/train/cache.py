@@ -1,0 +1,160 @@
+"""The preprocessed radar cache of training and inference.
+
+Per frame the elevation-cropped log power ``10·log10(power)`` (dB) as float16 ``(D, R, E, A)`` ``.npy``
+(4× smaller than the float32 ``.mat`` and read with one ``np.load``), in
+``CACHE_ROOT/<key>/<seq>/<RRRRR>.npy``; ``key`` hashes the source, its grid and the crop, so a different
+crop or dataset never mixes with old files. ``meta.json`` holds the cropped grid.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from denserradar.errors import DataFormatError, DenserRadarError, MissingDataError
+from denserradar.geometry.grid import RadarGrid
+from denserradar.io.atomic import save_npy, write_json
+from denserradar.io.kradar import natural_key
+from denserradar.io.types import FrameKey
+
+CACHE_VERSION = 1
+POWER_FLOOR = 1e-10  # linear power floor before the log (-100 dB)
+
+
+def log_power_db(power: np.ndarray) -> np.ndarray:
+    """Linear power (any shape) -> ``10·log10(max(power, 1e-10))`` float32 (dB)."""
+    return (10.0 * np.log10(np.maximum(np.asarray(power, dtype=np.float32), POWER_FLOOR))).astype(np.float32)
+
+
+# ---------------------------------------------------------------------------------------------- cache
+class RadarCache:
+    """One cache folder: ``meta.json`` + ``<seq>/<RRRRR>.npy`` float16 (D, R, E, A) log power (dB).
+
+    Attributes:
+        folder: the cache folder (``CACHE_ROOT/<key>``).
+        grid: the (elevation-cropped) radar grid of the cached tensors.
+        elevation_rows: rows of the full grid kept (None = all).
+    """
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        meta_path = self.folder / "meta.json"
+        if not meta_path.is_file():
+            raise MissingDataError(meta_path, "not a radar cache (meta.json missing)")
+        try:
+            self.meta = json.loads(meta_path.read_text())
+            self.grid = RadarGrid.from_dict(self.meta["grid"])
+        except (ValueError, KeyError) as exc:
+            raise DataFormatError(meta_path, f"bad cache meta ({exc})") from exc
+        rows = self.meta.get("elevation_rows")
+        self.elevation_rows = None if rows is None else (int(rows[0]), int(rows[1]))
+
+    @staticmethod
+    def cache_key(source: str, full_grid: RadarGrid, elevation_rows: tuple[int, int] | None) -> str:
+        text = json.dumps({"v": CACHE_VERSION, "source": source, "grid": full_grid.digest(),
+                           "rows": None if elevation_rows is None else list(elevation_rows)}, sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+    @classmethod
+    def create(cls, root: str | Path, *, source: str, full_grid: RadarGrid,
+               elevation_rows: tuple[int, int] | None = None) -> RadarCache:
+        """Open (or start) the cache of ``source`` under ``root`` (a subfolder per key)."""
+        key = cls.cache_key(source, full_grid, elevation_rows)
+        folder = Path(root) / key
+        if not (folder / "meta.json").is_file():
+            grid = full_grid if elevation_rows is None else full_grid.crop_elevation(*elevation_rows)
+            write_json(folder / "meta.json", {"version": CACHE_VERSION, "source": source, "key": key,
+                                              "dtype": "float16", "units": "dB (10 log10 power)",
+                                              "elevation_rows": elevation_rows, "grid": grid.to_dict(),
+                                              "full_grid": full_grid.to_dict()})
+        return cls(folder)
+
+    def path(self, key: FrameKey) -> Path:
+        return self.folder / key.sequence / f"{key.stem}.npy"
+
+    def has(self, key: FrameKey) -> bool:
+        return self.path(key).is_file()
+
+    def write(self, key: FrameKey, log_power: np.ndarray) -> None:
+        """Store ``(D, R, E, A)`` dB values (checked against the grid) as float16."""
+        if log_power.shape != self.grid.shape:
+            raise ValueError(f"{key}: log power {log_power.shape} does not match cache grid {self.grid.shape}")
+        save_npy(self.path(key), np.asarray(log_power, dtype=np.float16))
+
+    def read(self, key: FrameKey) -> np.ndarray:
+        """``(D, R, E, A)`` float16 dB values."""
+        path = self.path(key)
+        if not path.is_file():
+            raise MissingDataError(path, "frame not in the radar cache")
+        try:
+            arr = np.load(path)
+        except (ValueError, OSError, EOFError) as exc:
+            raise DataFormatError(path, f"unreadable cache file ({exc})") from exc
+        if arr.shape != self.grid.shape:
+            raise DataFormatError(path, f"shape {arr.shape}, cache grid {self.grid.shape}")
+        return arr
+
+    def keys(self) -> list[FrameKey]:
+        out = []
+        for seq in sorted((p for p in self.folder.iterdir() if p.is_dir()), key=lambda p: natural_key(p.name)):
+            out += [FrameKey(seq.name, int(f.stem)) for f in sorted(seq.glob("[0-9]*.npy"))]
+        return out
+
+
+@dataclass
+class CacheReport:
+    written: int = 0
+    skipped: int = 0  # already cached
+    failed: list[tuple[str, str]] = field(default_factory=list)  # (key, problem)
+
+
+def build_cache(data: str | Path, cache_root: str | Path, *, elevation_rows: tuple[int, int] | None = None,
+                sequences: Sequence[str] | None = None, strict: bool = False, progress: bool = True
+                ) -> tuple[RadarCache, list[FrameKey], CacheReport]:
+    """Cache every labelled frame of the dataset at ``data`` (K-Radar layout, via ``io.kradar``).
+
+    Resumable: cached frames are skipped. A bad frame is reported and skipped (raised with ``strict``).
+    Returns the cache, the keys available in it for this dataset, and a report.
+    """
+    from denserradar.io.kradar import open_dataset
+
+    seqs = open_dataset(data, sequences=sequences) if sequences else open_dataset(data)
+    if not seqs:
+        raise MissingDataError(data, "no sequences found")
+    full_grid = seqs[0].grid
+    source = str(Path(data).resolve())
+    cache = RadarCache.create(cache_root, source=source, full_grid=full_grid, elevation_rows=elevation_rows)
+    todo = [(s, FrameKey(s.name, i)) for s in seqs for i in s.labelled_radar_indices()]
+    report = CacheReport()
+    keys: list[FrameKey] = []
+    bar = _progress(len(todo), "cache", "frame", progress)
+    for seq, key in todo:
+        if seq.grid != full_grid:
+            raise DataFormatError(seq.root, "sequences of one dataset must share the radar grid")
+        if cache.has(key):
+            report.skipped += 1
+            keys.append(key)
+        else:
+            try:
+                frame = seq.read_radar(key.radar_index, elevation_rows=elevation_rows)
+                cache.write(key, log_power_db(frame.power))
+                report.written += 1
+                keys.append(key)
+            except DenserRadarError as exc:
+                if strict:
+                    raise
+                report.failed.append((str(key), str(exc)))
+        bar.update(1)
+    bar.close()
+    return cache, keys, report
+
+
+def _progress(total: int, desc: str, unit: str, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit=unit, disable=not enabled, dynamic_ncols=True, leave=False)
