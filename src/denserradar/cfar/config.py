@@ -34,7 +34,10 @@ class CFARConfig(StrictModel):
     polar_guard_cells: tuple[int, int, int] = (4, 2, 2)  # half-widths (R, E, A), cells
     polar_train_cells: tuple[int, int, int] = (8, 4, 4)
     polar_mode: Literal["constant", "reflect", "mirror", "nearest", "wrap", "skip"] = "constant"
-    doppler: Literal["weighted", "argmax"] = "weighted"  # per-point radial velocity estimate
+    # per-point radial velocity: circular (power-weighted circular mean over the periodic Doppler axis),
+    # argmax (peak bin) or weighted (linear mean: biased towards 0 by the noise floor, see
+    # benchmarks/odometry.md; it was the default before the radar odometry used the column)
+    doppler: Literal["circular", "weighted", "argmax"] = "circular"
 
     # fixed point budget: candidates for `evaluate`
     # target mean points per frame; None: detections at `pfa` (score > 1) if pfa or min_score is set,

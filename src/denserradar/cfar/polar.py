@@ -8,7 +8,8 @@ percentile, is not reproduced.)
 
 Points are placed at the cell centres through :meth:`RadarGrid.index_to_cartesian` (radar frame,
 x forward, y left, z up), with the Doppler-mean power and a per-cell radial velocity
-(power-weighted mean over Doppler bins, or the strongest bin).
+(power-weighted circular mean over the periodic Doppler bins by default; the strongest bin, or the
+linear power-weighted mean, which the noise floor biases towards 0 m/s: ``benchmarks/odometry.md``).
 """
 
 from __future__ import annotations
@@ -35,11 +36,11 @@ class PolarCFARParams:
     pfa: float = POLAR_PFA  # CA
     os_rate: float = 0.02  # OS: quantile 1 - os_rate
     mode: str = "constant"  # zero padding, as the preprocessor
-    doppler: str = "weighted"  # "weighted" (power-weighted mean) or "argmax"
+    doppler: str = "circular"  # "circular" (power-weighted circular mean), "argmax" or "weighted" (linear mean)
 
     def __post_init__(self):
-        if self.doppler not in ("weighted", "argmax"):
-            raise ValueError(f"doppler must be 'weighted' or 'argmax', got {self.doppler!r}")
+        if self.doppler not in ("circular", "weighted", "argmax"):
+            raise ValueError(f"doppler must be 'circular', 'weighted' or 'argmax', got {self.doppler!r}")
         if not 0.0 < self.os_rate < 1.0:
             raise ValueError(f"os_rate must be in (0, 1), got {self.os_rate}")
 
@@ -54,19 +55,13 @@ def doppler_reduce(power: np.ndarray) -> np.ndarray:
     return total
 
 
-def cell_doppler(power: np.ndarray, grid: RadarGrid, cells: np.ndarray, *, how: str = "weighted") -> np.ndarray:
+def cell_doppler(power: np.ndarray, grid: RadarGrid, cells: np.ndarray, *, how: str = "circular") -> np.ndarray:
     """Radial velocity (m/s) of ``cells`` ``(N, 3)`` (range, elevation, azimuth) indices from the
-    Doppler spectrum ``power[:, r, e, a]``: power-weighted mean (``"weighted"``) or argmax bin."""
+    Doppler spectrum ``power[:, r, e, a]`` (:meth:`RadarGrid.radial_velocity`: ``"circular"`` mean,
+    ``"argmax"`` bin or linear ``"weighted"`` mean)."""
     cells = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
     spectra = np.asarray(power)[:, cells[:, 0], cells[:, 1], cells[:, 2]].astype(np.float64)  # (D, N)
-    v = grid.doppler_mps
-    if how == "argmax":
-        return v[np.argmax(spectra, axis=0)]
-    if how != "weighted":
-        raise ValueError(f"how must be 'weighted' or 'argmax', got {how!r}")
-    total = spectra.sum(axis=0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(total > 0, (v @ spectra) / total, 0.0)
+    return grid.radial_velocity(spectra, how)
 
 
 def polar_threshold(rea: np.ndarray, *, method: str, params: PolarCFARParams = PolarCFARParams(),

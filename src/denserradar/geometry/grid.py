@@ -315,6 +315,36 @@ class RadarGrid:
         vmax = self.doppler_max_mps
         return np.mod(np.asarray(radial_velocity_mps, dtype=np.float64) + vmax, 2 * vmax) - vmax
 
+    @property
+    def doppler_span_mps(self) -> float:
+        """The unambiguous Doppler span ``2 v_max`` (m/s): radial speeds are known modulo this."""
+        return 2.0 * self.doppler_max_mps
+
+    def radial_velocity(self, spectra: np.ndarray, how: str = "circular") -> np.ndarray:
+        """Radial velocity (m/s) of ``(D, N)`` linear-power Doppler spectra (one column per cell).
+
+        ``"circular"``: the power-weighted *circular* mean over the periodic Doppler axis (the angle of
+        ``Σ P_d exp(2πi v_d / span)``), which stays right when a peak straddles the ±v_max wrap;
+        ``"argmax"``: the bin of peak power; ``"weighted"``: the linear power-weighted mean, biased
+        towards the span's centre by the noise floor of every other bin and wrong across the wrap
+        (kept for comparison; ``benchmarks/odometry.md``). Columns without power give 0.
+        """
+        spectra = np.asarray(spectra, dtype=np.float64)
+        if spectra.ndim != 2 or spectra.shape[0] != self.doppler_mps.size:
+            raise ValueError(f"spectra must be (D={self.doppler_mps.size}, N), got {spectra.shape}")
+        v = self.doppler_mps
+        if how == "argmax":
+            return v[np.argmax(spectra, axis=0)] if spectra.shape[1] else np.zeros(0)
+        total = spectra.sum(axis=0)
+        if how == "weighted":
+            with np.errstate(divide="ignore", invalid="ignore"):
+                return np.where(total > 0, (v @ spectra) / total, 0.0)
+        if how != "circular":
+            raise ValueError(f"how must be 'circular', 'argmax' or 'weighted', got {how!r}")
+        span = self.doppler_span_mps
+        phase = np.exp(2j * np.pi * v / span) @ spectra
+        return np.where(total > 0, self.wrap_doppler(np.angle(phase) / (2 * np.pi) * span), 0.0)
+
     # ------------------------------------------------------------------ masks and derived grids
     def fov_mask(self, xyz: np.ndarray, *, min_range_m: float | None = None,
                  max_range_m: float | None = None) -> np.ndarray:
