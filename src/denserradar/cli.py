@@ -57,6 +57,7 @@ def _register_commands() -> None:
     from denserradar.train.commands import detect, train; app.command("train")(train); app.command("detect")(detect)  # noqa: E702
     from denserradar.metrics.commands import evaluate; app.command("evaluate")(evaluate)  # noqa: E702
     from denserradar.io.commands import info; app.command("info")(info)  # noqa: E702
+    from denserradar.odometry.commands import odometry; app.command("odometry")(odometry)  # noqa: E702
 
 
 _register_commands()

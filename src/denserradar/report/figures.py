@@ -1,5 +1,5 @@
-"""PNG figures of an evaluation: RPCD–RPCA curves, qualitative BEV panels (the paper's Fig. 4) and
-range-band bar charts.
+"""PNG figures of an evaluation: RPCD–RPCA curves, qualitative BEV panels (the paper's Fig. 4),
+range-band bar charts and odometry trajectories (BEV).
 
 matplotlib is imported lazily, and figures are drawn on ``matplotlib.figure.Figure`` with the Agg
 canvas (no pyplot global state, no display needed). Every function writes atomically and returns
@@ -194,6 +194,36 @@ def range_band_figure(bands: Mapping[str, Sequence[Mapping]], path: str | Path, 
     axes[0].set_ylabel("share")
     axes[1].legend(fontsize=8)
     fig.suptitle(title, fontsize=11)
+    return _save(fig, path)
+
+
+def trajectory_figure(tracks: Mapping[str, np.ndarray], path: str | Path, *, reference: np.ndarray | None = None,
+                      title: str | None = None) -> Path:
+    """Bird's-eye view of trajectories (x, y of the positions), the reference in black.
+
+    Args:
+        tracks: ``{method: (N, 3) positions (m)}`` in the reference's frame (e.g. SE(3)-aligned onto it).
+        path: PNG path.
+        reference: ``(N, 3)`` reference positions (m), drawn as the truth.
+    """
+    if not tracks and reference is None:
+        raise ValueError("nothing to draw: no tracks and no reference")
+    fig = _new_figure(6.4, 5.2)
+    ax = fig.add_subplot()
+    if reference is not None:
+        ref = np.asarray(reference, dtype=np.float64).reshape(-1, 3)
+        ax.plot(ref[:, 0], ref[:, 1], "-", color="black", lw=2.6, alpha=0.6, label="reference")
+        ax.plot(ref[:1, 0], ref[:1, 1], "o", color="black")
+    for (name, xyz), color in zip(tracks.items(), _colors(len(tracks))):
+        p = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+        ax.plot(p[:, 0], p[:, 1], "-", color=color, lw=1.4, label=name)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=10)
     return _save(fig, path)
 
 

@@ -1,0 +1,65 @@
+"""``denserradar odometry``: radar odometry on each method's point clouds, scored against reference poses."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def _pairs(items: list[str], option: str) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name or not value:
+            raise typer.BadParameter(f"{option} must be NAME=VALUE, got {item!r}")
+        if name in out:
+            raise typer.BadParameter(f"{option}: name {name!r} given twice")
+        out[name] = value
+    return out
+
+
+def odometry(
+    data: Path = typer.Argument(..., help="K-Radar-layout dataset (real or `denserradar synth`)."),
+    out: Path = typer.Argument(..., help="Results folder (TUM trajectories, frames.csv, summary.json, table.md, figure)."),
+    pred: list[str] = typer.Option(..., "--pred", help="NAME=PRED_DIR point clouds with a doppler column, repeatable."),
+    points: Optional[int] = typer.Option(None, "--points", min=1, help="Use the top-N points by score of each frame."),
+    reference: str = typer.Option("auto", "--reference",
+                                  help="Reference poses: auto (simulator truth where present), truth, or "
+                                       "file:PATH (LiDAR poses .npz/.npy, a folder of <seq>.npz, or {seq} in PATH)."),
+    given: list[str] = typer.Option([], "--given", help="NAME=file:PATH LiDAR poses scored beside the radar rows "
+                                                        "(e.g. LiDAR odometry as the upper reference)."),
+    sequences: Optional[str] = typer.Option(None, "--sequences", help="Comma-separated sequence names."),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML overrides (section `odometry`)."),
+    strict: bool = typer.Option(False, "--strict", help="Fail on the first bad frame instead of skipping it."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress bars."),
+):
+    """Radar odometry from every method's clouds: Doppler ego-velocity + registration, scored by ATE, RPE, velocity error.
+
+    Per frame: ego-velocity from the Doppler of the static points (robust fit, aliasing unwrapped on the grid's Doppler span), movers dropped, translation from Doppler and rotation registered onto a local map. Trajectories are written in TUM format (evo reads them); ATE is after SE(3) alignment, RPE is KITTI style (% and deg/100 m over fixed distances).
+
+    Example:
+
+    \b
+      denserradar odometry data/sim runs/odometry \\
+        --pred DenserRadar=runs/detect --pred CA-CFAR=runs/cacfar --points 1940
+    """
+    from denserradar.config import load_config, read_yaml
+    from denserradar.odometry.config import OdometryConfig
+    from denserradar.odometry.runner import run_odometry
+
+    preds = _pairs(pred, "--pred")
+    given_specs = _pairs(given, "--given")
+    overrides = read_yaml(config).get("odometry", {}) if config else {}
+    if points is not None:
+        overrides["points"] = points
+    cfg = load_config(OdometryConfig, None, overrides)
+    seqs = [s for s in sequences.split(",") if s] if sequences else None
+    res = run_odometry(data, out, preds, config=cfg, reference=reference, given=given_specs, sequences=seqs,
+                       strict=strict, progress=progress)
+    typer.echo(res.table)
+    failed = {n: len(m.failed_frames) for n, m in res.methods.items() if m.failed_frames}
+    if failed:
+        typer.echo("skipped frames: " + ", ".join(f"{n}: {k}" for n, k in failed.items()) + f" (see {out}/summary.json)")
+    typer.echo(f"results: {out}/table.md, {out}/summary.json, {out}/trajectories.png")

@@ -1,0 +1,61 @@
+"""Configuration of the radar odometry (``denserradar odometry``, the pipelines' odometry block).
+
+Defaults were chosen on development worlds only (synthetic ``mini`` sequences, seeds 3 and 5,
+``benchmarks/odometry.md``), never on the worlds the tables report.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, Optional
+
+from pydantic import Field
+
+from denserradar.config import StrictModel
+from denserradar.odometry.doppler import DopplerParams
+from denserradar.odometry.registration import RegistrationParams
+
+
+class OdometryConfig(StrictModel):
+    """Radar odometry settings (see :mod:`denserradar.odometry.doppler` and ``.registration``)."""
+
+    points: Optional[int] = Field(None, ge=1)  # per-frame budget: the top-N points by score (None: all)
+    unwrap_doppler: bool = True  # Doppler aliased on the grid's span (K-Radar: ±1.93 m/s); False: taken as is
+    max_gap_s: float = Field(0.5, gt=0)  # a larger time gap between frames starts a new trajectory segment
+    # ego-velocity
+    inlier_threshold_mps: float = Field(0.25, gt=0)
+    ransac_iterations: int = Field(60, ge=1)
+    min_doppler_inliers: int = Field(8, ge=3)
+    max_speed_mps: float = Field(30.0, gt=0)
+    max_lateral_mps: float = Field(3.0, ge=0)
+    # registration
+    translation: Literal["doppler", "free"] = "doppler"
+    dof: Literal["yaw", "rotation"] = "yaw"
+    target: Literal["map", "scan"] = "map"
+    voxel_m: float = Field(0.5, gt=0)
+    max_correspondence_m: float = Field(1.0, gt=0)
+    kernel_m: float = Field(0.5, gt=0)
+    max_iterations: int = Field(20, ge=1)
+    map_frames: int = Field(5, ge=1)
+    min_points: int = Field(20, ge=3)
+    min_inlier_share: float = Field(0.2, ge=0, le=1)
+    gate_m: float = Field(0.5, gt=0)
+    gate_deg: float = Field(3.0, gt=0)
+    threads: int = Field(1, ge=1)
+    # scoring
+    rpe_lengths_m: Optional[list[float]] = None  # None: KITTI's 100..800 m that fit, else 1/4, 1/2, 3/4 of the path
+
+    def doppler_params(self) -> DopplerParams:
+        return DopplerParams(inlier_threshold_mps=self.inlier_threshold_mps, ransac_iterations=self.ransac_iterations,
+                             min_inliers=self.min_doppler_inliers, max_speed_mps=self.max_speed_mps,
+                             max_lateral_mps=self.max_lateral_mps)
+
+    def registration_params(self) -> RegistrationParams:
+        return RegistrationParams(translation=self.translation, dof=self.dof, target=self.target,
+                                  voxel_m=self.voxel_m, max_correspondence_m=self.max_correspondence_m,
+                                  kernel_m=self.kernel_m, max_iterations=self.max_iterations,
+                                  map_frames=self.map_frames, min_points=self.min_points,
+                                  min_inlier_share=self.min_inlier_share, gate_m=self.gate_m,
+                                  gate_deg=self.gate_deg, threads=self.threads)
+
+
+__all__ = ["OdometryConfig"]

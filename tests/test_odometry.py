@@ -1,0 +1,335 @@
+"""Radar odometry: Doppler ego-velocity, rotation registration, trajectory metrics (hand-made answers)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from denserradar.errors import DataFormatError
+from denserradar.geometry.grid import RadarGrid
+from denserradar.geometry.se3 import invert, make_pose, rot_x, rot_z
+from denserradar.odometry.doppler import (
+    DopplerParams,
+    estimate_ego_velocity,
+    search_velocity,
+    unwrap_with_prior,
+    wrap,
+)
+from denserradar.odometry.registration import RadarOdometry, RegistrationParams, align_rotation
+from denserradar.odometry.trajectory import (
+    align_se3,
+    ate,
+    path_length,
+    read_tum,
+    rpe_kitti,
+    rpe_lengths,
+    velocities_from_poses,
+    velocity_error,
+    write_tum,
+)
+
+SPAN = RadarGrid.kradar().doppler_span_mps  # 3.865 m/s
+
+
+def fov_points(n, rng, *, r=(3.0, 60.0), az_deg=47.0, el_deg=15.0):
+    rr = rng.uniform(*r, n)
+    az = np.deg2rad(rng.uniform(-az_deg, az_deg, n))
+    el = np.deg2rad(rng.uniform(-el_deg, el_deg, n))
+    return np.c_[rr * np.cos(el) * np.cos(az), rr * np.cos(el) * np.sin(az), rr * np.sin(el)]
+
+
+def radial(xyz, v):
+    u = xyz / np.linalg.norm(xyz, axis=1, keepdims=True)
+    return -u @ np.asarray(v, float)
+
+
+# ------------------------------------------------------------------------------------------- Doppler
+def test_ego_velocity_hand_case_three_axis_points():
+    # points straight ahead, left and up: d = -v along each axis, so v = -(d_x, d_y, d_z) exactly
+    xyz = np.array([[10.0, 0, 0], [0, 10.0, 0], [0, 0, 10.0]] * 4)
+    v = np.array([1.2, -0.3, 0.1])
+    e = estimate_ego_velocity(xyz, radial(xyz, v), params=DopplerParams(min_inliers=3))
+    assert e.ok and e.num_inliers == 12
+    np.testing.assert_allclose(e.velocity_mps, v, atol=1e-12)
+
+
+def test_ego_velocity_matches_plain_least_squares_and_its_covariance():
+    rng = np.random.default_rng(0)
+    xyz = fov_points(400, rng)
+    v = np.array([4.0, 0.2, -0.05])
+    sigma = 0.03
+    d = radial(xyz, v) + rng.normal(0, sigma, len(xyz))
+    u = xyz / np.linalg.norm(xyz, axis=1, keepdims=True)
+    naive = np.linalg.lstsq(-u, d, rcond=None)[0]  # the naive reference (no outliers: every point inlier)
+    wide = estimate_ego_velocity(xyz, d, params=DopplerParams(inlier_threshold_mps=5.0))  # Cauchy weights ≈ 1
+    assert wide.inliers.all()
+    np.testing.assert_allclose(wide.velocity_mps, naive, atol=1e-5)
+    e = estimate_ego_velocity(xyz, d)
+    assert e.inliers.all()
+    np.testing.assert_allclose(e.velocity_mps, naive, atol=0.2 * np.sqrt(np.diag(e.covariance)).max())
+    # statistical property: over repeated noise draws the spread matches the reported covariance
+    ests = np.array([estimate_ego_velocity(xyz, radial(xyz, v) + rng.normal(0, sigma, len(xyz))).velocity_mps
+                     for _ in range(150)])
+    predicted = np.sqrt(np.diag(e.covariance))
+    theory = sigma * np.sqrt(np.diag(np.linalg.inv(u.T @ u)))  # σ² (UᵀU)⁻¹ of least squares
+    np.testing.assert_allclose(predicted, theory, rtol=0.1)
+    np.testing.assert_allclose(ests.std(0), predicted, rtol=0.25)  # 150 draws: ~6 % sampling error
+    assert np.all(np.abs(ests.mean(0) - v) < 4 * predicted / np.sqrt(150))
+
+
+def test_ego_velocity_robust_to_movers_and_aliasing_without_prior():
+    rng = np.random.default_rng(1)
+    xyz = fov_points(1500, rng)
+    v = np.array([12.0, 0.4, 0.05])  # radial speeds up to 12 m/s, wrapped into ±1.93 m/s
+    d = radial(xyz, v) + rng.normal(0, 0.04, len(xyz))
+    movers = rng.random(len(xyz)) < 0.3
+    d[movers] += rng.choice([-1, 1], movers.sum()) * rng.uniform(1.0, 8.0, movers.sum())
+    e = estimate_ego_velocity(xyz, wrap(d, SPAN), span_mps=SPAN)
+    assert e.ok and e.searched
+    np.testing.assert_allclose(e.velocity_mps, v, atol=0.03)
+    assert e.inliers[~movers].mean() > 0.98
+    # wrapped movers land in the static band by chance about threshold·2 / span of the time
+    assert (~e.inliers[movers]).mean() > 0.8
+    # unwrapped radial velocities of the statics are the true (unaliased) ones
+    np.testing.assert_allclose(e.radial_mps[~movers & e.inliers], d[~movers & e.inliers], atol=1e-9)
+
+
+def test_prior_unwrap_agrees_with_the_search_and_a_bad_prior_is_recovered():
+    rng = np.random.default_rng(2)
+    xyz = fov_points(600, rng)
+    v = np.array([7.5, -0.2, 0.0])
+    m = wrap(radial(xyz, v) + rng.normal(0, 0.03, len(xyz)), SPAN)
+    searched = estimate_ego_velocity(xyz, m, span_mps=SPAN)
+    tracked = estimate_ego_velocity(xyz, m, span_mps=SPAN, prior_mps=v + [0.6, 0.3, 0.0],
+                                    expected_inliers=searched.num_inliers)
+    assert not tracked.searched
+    np.testing.assert_allclose(tracked.velocity_mps, searched.velocity_mps, atol=1e-9)
+    # a prior a whole span off explains almost nothing and triggers the search
+    wrong = estimate_ego_velocity(xyz, m, span_mps=SPAN, prior_mps=v + [SPAN, 0, 0],
+                                  expected_inliers=searched.num_inliers)
+    assert wrong.searched
+    np.testing.assert_allclose(wrong.velocity_mps, v, atol=0.02)
+
+
+def test_unwrap_and_search_hand_cases():
+    u = np.array([[1.0, 0, 0], [0, 1.0, 0]])
+    # truth d = (-5, 0.5); measured wrapped; prior (4.8, -0.4) predicts (-4.8, 0.4)
+    m = wrap(np.array([-5.0, 0.5]), 4.0)
+    np.testing.assert_allclose(m, [-1.0, 0.5])
+    np.testing.assert_allclose(unwrap_with_prior(u, m, np.array([4.8, -0.4, 0]), 4.0), [-5.0, 0.5])
+    rng = np.random.default_rng(3)
+    xyz = fov_points(300, rng)
+    g, count = search_velocity(xyz / np.linalg.norm(xyz, axis=1, keepdims=True),
+                               wrap(radial(xyz, [9.0, 1.0, 0]), SPAN), SPAN)
+    np.testing.assert_allclose(g[:2], [9.0, 1.0], atol=0.06)
+    assert count == 300
+
+
+def test_ego_velocity_bad_inputs():
+    xyz = np.random.default_rng(4).normal(size=(20, 3)) * 10
+    with pytest.raises(DataFormatError, match="Doppler column is all NaN"):
+        estimate_ego_velocity(xyz, np.full(20, np.nan), source="x.npy")
+    with pytest.raises(DataFormatError, match=r"x\.npy.*\(N, 3\)"):
+        estimate_ego_velocity(xyz, np.zeros(19), source="x.npy")
+    empty = estimate_ego_velocity(np.zeros((0, 3)), np.zeros(0))
+    assert not empty.ok and np.isnan(empty.velocity_mps).all()
+    few = estimate_ego_velocity(xyz[:4], np.zeros(4))
+    assert not few.ok
+
+
+def test_radial_velocity_of_spectra_circular_mean_across_the_wrap():
+    grid = RadarGrid.mini()  # 16 bins of 0.2416 m/s, [-1.93, 1.69]
+    D = len(grid.doppler_mps)
+    spectra = np.full((D, 3), 1e-9)
+    spectra[5, 0] = 1.0  # one peak: its bin
+    spectra[0, 1] = spectra[D - 1, 1] = 1.0  # straddles the wrap: between the last bin and the first one
+    spectra[7, 2] = spectra[8, 2] = 1.0  # two neighbours: half way
+    circ = grid.radial_velocity(spectra, "circular")
+    assert circ[0] == pytest.approx(grid.doppler_mps[5], abs=1e-6)
+    # bins 15 (+1.691) and 0 (-1.933 ≡ +1.933) are neighbours across the wrap: half way is +1.812,
+    # where the linear mean says -0.121
+    assert circ[1] == pytest.approx(grid.doppler_mps[-1] + grid.doppler_step_mps / 2, abs=1e-6)
+    assert grid.radial_velocity(spectra, "weighted")[1] == pytest.approx(np.mean(grid.doppler_mps[[0, D - 1]]), abs=1e-6)
+    assert circ[2] == pytest.approx(np.mean(grid.doppler_mps[7:9]), abs=1e-6)
+    np.testing.assert_allclose(grid.radial_velocity(spectra, "argmax"), grid.doppler_mps[[5, 0, 7]])
+    with pytest.raises(ValueError, match="how"):
+        grid.radial_velocity(spectra, "mean")
+
+
+# ------------------------------------------------------------------------------------ registration
+def structured_world(rng, n=4000):
+    """A static street: two facades, poles and a ground patch (m, world frame)."""
+    parts = [np.c_[rng.uniform(0, 80, n), np.full(n, 8.0) + rng.normal(0, 0.05, n), rng.uniform(-1, 4, n)],
+             np.c_[rng.uniform(0, 80, n), np.full(n, -9.0) + rng.normal(0, 0.05, n), rng.uniform(-1, 4, n)]]
+    for x0, y0 in zip(rng.uniform(5, 80, 25), rng.choice([-6.0, 6.0], 25)):
+        parts.append(np.c_[np.full(80, x0), np.full(80, y0), rng.uniform(-1, 5, 80)])
+        parts.append(np.c_[x0 + rng.normal(0, 0.3, 80), y0 + rng.normal(0, 0.3, 80), np.full(80, 5.0)])
+    return np.concatenate(parts)
+
+
+def test_align_rotation_recovers_a_known_yaw_and_rotation():
+    rng = np.random.default_rng(5)
+    from scipy.spatial import cKDTree
+
+    target = structured_world(rng)
+    target = target[np.linalg.norm(target, axis=1) < 60]
+    R_true = rot_z(np.deg2rad(1.5))
+    t = np.array([0.4, 0.1, 0.0])
+    source = (target - t) @ R_true  # target = R source + t
+    tree = cKDTree(target)
+    R, matched = align_rotation(tree, target, source, np.eye(3), t, max_correspondence_m=1.0, kernel_m=0.5)
+    assert matched == len(source)
+    np.testing.assert_allclose(R, R_true, atol=1e-6)
+    R_true3 = rot_z(np.deg2rad(-1.0)) @ rot_x(np.deg2rad(0.5))
+    source3 = (target - t) @ R_true3
+    R3, _ = align_rotation(tree, target, source3, np.eye(3), t, max_correspondence_m=1.0, kernel_m=0.5,
+                           dof="rotation", iterations=30)
+    np.testing.assert_allclose(R3, R_true3, atol=1e-5)
+
+
+def sensor_frames(world, poses, rng, *, noise=0.0, with_doppler=True, velocities=None, span=None):
+    """Per pose: the world points within 60 m in front of the sensor, in its frame, with Doppler."""
+    frames = []
+    for k, P in enumerate(poses):
+        local = (world - P[:3, 3]) @ P[:3, :3]
+        keep = (local[:, 0] > 1.0) & (np.linalg.norm(local, axis=1) < 60) & (np.abs(local[:, 1]) < local[:, 0] * 1.1)
+        local = local[keep] + rng.normal(0, noise, (keep.sum(), 3))
+        d = radial(local, velocities[k]) + rng.normal(0, 0.02, len(local)) if with_doppler else np.full(len(local), np.nan)
+        frames.append((local, wrap(d, span) if span else d))
+    return frames
+
+
+def constant_turn_poses(n, speed, yaw_rate, dt=0.1):
+    poses, P = [], np.eye(4)
+    for _ in range(n):
+        poses.append(P.copy())
+        step = make_pose(rot_z(yaw_rate * dt), [speed * dt * np.cos(yaw_rate * dt / 2), speed * dt * np.sin(yaw_rate * dt / 2), 0])
+        P = P @ step
+    return np.stack(poses)
+
+
+@pytest.mark.parametrize("translation", ["doppler", "free"])
+def test_radar_odometry_recovers_a_known_trajectory(translation):
+    rng = np.random.default_rng(6)
+    world = structured_world(rng)
+    speed, yaw_rate = 8.0, np.deg2rad(6.0)  # 8 m/s, 6 deg/s
+    poses = constant_turn_poses(15, speed, yaw_rate)
+    vel = [np.array([speed, 0.0, 0.0])] * len(poses)  # sensor-frame velocity of a constant turn, no slip
+    frames = sensor_frames(world, poses, rng, velocities=vel, span=SPAN)
+    odo = RadarOdometry(span_mps=SPAN, registration=RegistrationParams(translation=translation, voxel_m=0.3))
+    est = []
+    for k, (xyz, d) in enumerate(frames):
+        fr = odo.process(xyz, d, 0.1 * k)
+        est.append(fr.pose)
+        if k:
+            assert fr.registered, fr.status
+        np.testing.assert_allclose(fr.velocity_mps, vel[k], atol=0.02)
+    err, _ = ate(np.stack(est), poses)
+    assert err < (0.02 if translation == "doppler" else 0.05)
+
+
+def test_radar_odometry_without_doppler_falls_back_to_small_gicp():
+    rng = np.random.default_rng(7)
+    world = structured_world(rng)
+    poses = constant_turn_poses(8, 5.0, np.deg2rad(4.0))
+    frames = sensor_frames(world, poses, rng, with_doppler=False, velocities=[np.zeros(3)] * 8)
+    odo = RadarOdometry(span_mps=SPAN, registration=RegistrationParams(voxel_m=0.3))
+    with pytest.raises(DataFormatError, match="all NaN"):
+        odo.process(*frames[0], 0.0)
+    # no Doppler estimate (fewer static points than required): small_gicp's free GICP carries the pose
+    odo = RadarOdometry(span_mps=SPAN, doppler=DopplerParams(min_inliers=10**6),
+                        registration=RegistrationParams(voxel_m=0.3))
+    est = []
+    for k, (xyz, _) in enumerate(frames):
+        fr = odo.process(xyz, np.zeros(len(xyz)), 0.1 * k)
+        assert not fr.ego.ok and (fr.registered or k == 0), fr.status
+        est.append(fr.pose)
+    assert ate(np.stack(est), poses)[0] < 0.05
+
+
+def test_empty_frames_are_failed_registrations_not_errors():
+    odo = RadarOdometry(span_mps=SPAN)
+    first = odo.process(np.zeros((0, 3)), np.zeros(0), 0.0)
+    second = odo.process(np.zeros((0, 3)), np.zeros(0), 0.1)
+    assert first.status == "first" and not second.registered and second.status == "too few points"
+    np.testing.assert_allclose(second.pose, np.eye(4))
+    with pytest.raises(ValueError, match="does not follow"):
+        odo.process(np.zeros((0, 3)), np.zeros(0), 0.1)
+
+
+# ------------------------------------------------------------------------------- trajectory metrics
+def straight(n, step=1.0):
+    return np.stack([make_pose(None, [i * step, 0.0, 0.0]) for i in range(n)])
+
+
+def test_ate_hand_made_pair_collinear_reference():
+    # offsets (+a, -a, -a, +a) in z: zero mean and uncorrelated with x, so the best alignment is the
+    # identity and the ATE is exactly a (evo's Umeyama refuses this collinear reference)
+    ref = straight(4)
+    est = ref.copy()
+    a = 0.3
+    est[:, 2, 3] = [a, -a, -a, a]
+    err, aligned = ate(est, ref)
+    assert err == pytest.approx(a, abs=1e-12)
+    # (any roll about the line is equally good: every aligned position stays a from its reference)
+    np.testing.assert_allclose(np.linalg.norm(aligned[:, :3, 3] - ref[:, :3, 3], axis=1), a, atol=1e-12)
+
+
+def test_ate_is_zero_for_a_rigidly_moved_copy_and_alignment_inverts_it():
+    rng = np.random.default_rng(8)
+    ref = constant_turn_poses(30, 6.0, np.deg2rad(20))
+    ref[:, 2, 3] = rng.normal(0, 0.2, 30)
+    G = make_pose(rot_z(0.7) @ rot_x(0.1), [5.0, -2.0, 1.0])
+    est = G @ ref
+    err, aligned = ate(est, ref)
+    assert err < 1e-9
+    np.testing.assert_allclose(align_se3(est[:, :3, 3], ref[:, :3, 3]), invert(G), atol=1e-9)
+    np.testing.assert_allclose(aligned, ref, atol=1e-9)
+
+
+def test_rpe_kitti_hand_made_pairs():
+    ref = straight(11)  # 10 m at 1 m/frame
+    assert path_length(ref)[-1] == pytest.approx(10.0)
+    scaled = straight(11, 1.1)  # 10 % too long
+    r = rpe_kitti(scaled, ref, [5.0])
+    assert r["segments"] == 6  # first frames 0..5 reach 5 m
+    assert r["translation_pct"] == pytest.approx(10.0, abs=1e-9)
+    assert r["rotation_deg_per_100m"] == pytest.approx(0.0, abs=1e-6)
+    # extra yaw of θ per frame at the same positions: rotation error θ per metre
+    theta = np.deg2rad(0.2)
+    turned = ref.copy()
+    turned[:, :3, :3] = np.stack([rot_z(i * theta) for i in range(11)])
+    r = rpe_kitti(turned, ref, [2.0, 5.0])
+    assert r["rotation_deg_per_100m"] == pytest.approx(100 * 0.2, rel=1e-9)
+    assert r["per_length"][2.0]["segments"] == 9
+    assert np.isnan(rpe_kitti(ref, ref, [50.0])["translation_pct"])
+    # lengths: KITTI's when they fit, else quarters of the path
+    assert rpe_lengths(ref) == [2.5, 5.0, 7.5]
+    assert rpe_lengths(straight(301)) == [100.0, 200.0, 300.0]
+    assert rpe_lengths(ref, [3]) == [3.0]
+
+
+def test_velocity_from_poses_and_velocity_error():
+    poses = constant_turn_poses(20, 5.0, np.deg2rad(10))
+    v = velocities_from_poses(np.arange(20) * 0.1, poses)
+    np.testing.assert_allclose(v[1:-1, 0], 5.0, atol=2e-3)
+    np.testing.assert_allclose(v[1:-1, 1], 0.0, atol=5e-3)
+    e = velocity_error(np.array([[1.0, 0, 0], [2.0, 0, 0], [np.nan, 0, 0]]), np.array([[1.0, 0, 0], [1.0, 1.0, 0], [0, 0, 0]]))
+    assert e["frames"] == 2
+    assert e["rmse_mps"] == pytest.approx(np.sqrt((0 + 2) / 2))
+    assert e["mean_speed_error_mps"] == pytest.approx((0 + abs(2 - np.sqrt(2))) / 2)
+
+
+def test_tum_round_trip_and_bad_files(tmp_path):
+    poses = constant_turn_poses(5, 3.0, 0.5)
+    poses[:, :3, :3] = poses[:, :3, :3] @ rot_x(0.2)
+    path = write_tum(tmp_path / "a.tum", np.arange(5) * 0.1, poses)
+    lines = path.read_text().splitlines()
+    assert lines[0].startswith("#") and len(lines[1].split()) == 8
+    t, back = read_tum(path)
+    np.testing.assert_allclose(t, np.arange(5) * 0.1)
+    np.testing.assert_allclose(back, poses, atol=1e-8)
+    bad = tmp_path / "bad.tum"
+    bad.write_text("0 1 2 3\n")
+    with pytest.raises(DataFormatError, match=r"bad\.tum: line 1"):
+        read_tum(bad)
