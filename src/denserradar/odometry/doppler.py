@@ -47,6 +47,8 @@ class DopplerParams:
         max_speed_mps, max_lateral_mps, search_step_mps: the global search over (vx, vy) for aliased
             data without a usable prior (30 m/s = 108 km/h forward or backward).
         search_points: points the search scores (a random subset; the search is O(points × cells)).
+        ransac_points: RANSAC scores its hypotheses on a random subset of this many points; the inlier
+            mask and the IRLS refinement then use every point.
         prior_min_inlier_share: a prior explaining fewer than this share of the points that the previous
             frame's estimate explained triggers the global search too (see :func:`estimate_ego_velocity`).
             An alias ``v + Δ`` with ``u · Δ ≈ span`` over part of the field of view can explain about half
@@ -61,14 +63,15 @@ class DopplerParams:
     max_lateral_mps: float = 3.0
     search_step_mps: float | None = None  # default: the inlier threshold
     search_points: int = 800
+    ransac_points: int = 2000
     prior_min_inlier_share: float = 0.75
     seed: int = 0
 
     def __post_init__(self):
         if self.inlier_threshold_mps <= 0 or self.ransac_iterations < 1 or self.min_inliers < 3:
             raise ValueError("inlier_threshold_mps > 0, ransac_iterations >= 1 and min_inliers >= 3 required")
-        if self.max_speed_mps <= 0 or self.max_lateral_mps < 0 or self.search_points < 3:
-            raise ValueError("max_speed_mps > 0, max_lateral_mps >= 0 and search_points >= 3 required")
+        if self.max_speed_mps <= 0 or self.max_lateral_mps < 0 or self.search_points < 3 or self.ransac_points < 3:
+            raise ValueError("max_speed_mps > 0, max_lateral_mps >= 0, search_points and ransac_points >= 3 required")
 
 
 @dataclass(frozen=True)
@@ -128,7 +131,12 @@ def _fit(u: np.ndarray, d: np.ndarray, w: np.ndarray | None = None) -> np.ndarra
 
 
 def _ransac(u: np.ndarray, d: np.ndarray, p: DopplerParams, rng: np.random.Generator) -> np.ndarray:
-    """Inlier mask of the best 3-point hypothesis (most inliers, then smallest squared residual)."""
+    """Inlier mask (over all points) of the best 3-point hypothesis (most inliers on a subset of
+    ``ransac_points``, then smallest truncated squared residual)."""
+    u_all, d_all = u, d
+    if len(d) > p.ransac_points:
+        pick = rng.choice(len(d), p.ransac_points, replace=False)
+        u, d = u[pick], d[pick]
     n = len(d)
     best, best_key = None, (-1, np.inf)
     for _ in range(p.ransac_iterations):
@@ -144,8 +152,9 @@ def _ransac(u: np.ndarray, d: np.ndarray, p: DopplerParams, rng: np.random.Gener
             best, best_key = inl, key
     if best is None or best_key[0] < 3:  # every sample degenerate (e.g. one direction): plain LSQ
         v = _fit(u, d)
-        best = np.abs(d + u @ v) <= p.inlier_threshold_mps
-    return best
+    else:
+        v = _fit(u[best], d[best])
+    return np.abs(d_all + u_all @ v) <= p.inlier_threshold_mps
 
 
 def _irls(u: np.ndarray, d: np.ndarray, inl: np.ndarray, p: DopplerParams, iterations: int = 5):

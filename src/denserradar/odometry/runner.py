@@ -347,7 +347,7 @@ def _attach_reference(segments: list[Segment], spec: str | None, seq) -> None:
 
 def run_odometry(data, out, preds: Mapping[str, str | Path], *, config: OdometryConfig | None = None,
                  reference: str = "auto", given: Mapping[str, str] | None = None, sequences=None,
-                 strict: bool = False, progress: bool = True, figure: bool = True) -> OdometryResult:
+                 frames=None, strict: bool = False, progress: bool = True, figure: bool = True) -> OdometryResult:
     """Radar odometry of every method in ``preds`` on dataset ``data``, written to ``out`` (module docstring).
 
     Args:
@@ -355,6 +355,7 @@ def run_odometry(data, out, preds: Mapping[str, str | Path], *, config: Odometry
         reference: ``auto`` | ``truth`` | ``file:PATH`` (LiDAR poses), see the module docstring.
         given: ``{name: "file:PATH"}`` trajectories to score beside the radar ones (e.g. LiDAR odometry).
         sequences: restrict to these sequences.
+        frames: restrict to these frames (``FrameKey`` or ``"seq/RRRRR"``), e.g. the held-out test frames.
         strict: stop at the first bad frame instead of skipping and reporting it.
 
     Raises:
@@ -380,12 +381,14 @@ def run_odometry(data, out, preds: Mapping[str, str | Path], *, config: Odometry
                                    "given": dict(given or {})})
     from tqdm.auto import tqdm
 
+    only = None if frames is None else {k if isinstance(k, FrameKey) else FrameKey.parse(k) for k in frames}
     results: dict[str, MethodResult] = {}
     first_segments: dict[str, list[Segment]] = {}
     for name, pset in methods.items():
         mr = MethodResult(name)
         t0 = time.perf_counter()
-        by_seq = _frames_by_sequence(pset.frames())
+        keys = pset.frames()
+        by_seq = _frames_by_sequence(keys if only is None else [k for k in keys if k in only])
         by_seq = {s: v for s, v in by_seq.items() if s in seqs}
         if not by_seq:
             raise MissingDataError(pset.root, f"method {name!r} has no frames of the dataset's sequences "

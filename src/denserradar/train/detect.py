@@ -2,7 +2,10 @@
 
 Per frame ``PRED_DIR/<seq>/<RRRRR>.npy`` float32 ``(N, 6)``: ``x, y, z`` (m, radar frame) of the output-grid
 voxel centres, ``power`` (linear) of the native cell ``i // factor`` at its strongest Doppler bin,
-``doppler`` (m/s) of that bin, ``score`` = occupancy probability; rows sorted by score, descending.
+``doppler`` (m/s) the power-weighted circular mean of that cell's Doppler spectrum
+(:meth:`RadarGrid.radial_velocity`; on a development world it gave the radar odometry a 0.025 m/s
+ego-velocity error against 0.043 for the peak bin, ``benchmarks/odometry.md``), ``score`` = occupancy
+probability; rows sorted by score, descending.
 Candidates: every voxel with probability > ``min_score``, at most ``max_points`` per frame (``evaluate``
 then picks each budget's threshold), or exactly ``--threshold T`` / the top ``--points N``.
 A ``.pcd`` copy is written beside each ``.npy`` for viewers.
@@ -69,7 +72,8 @@ def points_from_prediction(prob: np.ndarray, log_power_db: np.ndarray, grid: Rad
     spectra = log_power_db[:, native[:, 0], native[:, 1], native[:, 2]].astype(np.float32)  # (D, N)
     best = spectra.argmax(0) if len(cells) else np.zeros(0, dtype=np.int64)
     power = np.power(10.0, spectra[best, np.arange(len(cells))] / 10.0) if len(cells) else np.zeros(0)
-    doppler = grid.doppler_mps[best]
+    # circular power-weighted mean of the native cell's spectrum, as the polar CFAR's column
+    doppler = grid.radial_velocity(np.power(10.0, spectra.astype(np.float64) / 10.0), "circular")
     return np.column_stack([xyz, power, doppler, scores]).astype(np.float32).reshape(-1, 6)
 
 
