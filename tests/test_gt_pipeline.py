@@ -183,7 +183,7 @@ def test_bad_frame_is_reported_and_skipped_or_stops_a_strict_run(world, tmp_path
     failed = summary.failures()
     assert [f.radar_index for f in failed] == [3] and "os2-64_00003.pcd" in failed[0].error
     done = {f.radar_index: f for f in summary.frames if f.status == "done"}
-    assert len(done) == N_FRAMES - 1 and done[2].counts["window_frames"] == 2  # stitched without it
+    assert len(done) == N_FRAMES - 1 and done[2].value["counts"]["window_frames"] == 2  # stitched without it
     with pytest.raises(DataFormatError):
         run_gt(_cfg(window=1), root, tmp_path / "gt_strict", strict=True, progress=False)
 

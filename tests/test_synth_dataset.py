@@ -110,7 +110,7 @@ def test_dataset_round_trip_resume_and_identical_files(tmp_path):
     out = tmp_path / "sim"
     res = synthesize_dataset(out, sequences=2, frames=2, preset="mini", seed=3, weather="rain",
                              config=small_config())
-    assert [r.status for r in res] == ["written"] * 4
+    assert [r.status for r in res] == ["done"] * 4
     seqs = open_dataset(out)
     assert [s.name for s in seqs] == ["1", "2"]
     sim = SequenceSimulator(small_config(sequences=2, frames=2, seed=3, weather="rain"), sequence_index=1)
@@ -141,12 +141,16 @@ def test_dataset_round_trip_resume_and_identical_files(tmp_path):
     frame_paths(out, sim, 1)["radar"].unlink()
     res = synthesize_dataset(out, sequences=2, frames=2, preset="mini", seed=3, weather="rain",
                              config=small_config())
-    assert sorted(r.status for r in res) == ["skipped"] * 3 + ["written"]
+    assert sorted(r.status for r in res) == ["done"] + ["skipped"] * 3
     after = _digest(out)
     assert after == before
-    # another config never mixes with this output
+    # another config never mixes with this output; the frame count shapes the world (the scene is drawn
+    # for the sequence's duration), so more frames for the same OUT are refused, never a different world
     with pytest.raises(ConfigError):
         synthesize_dataset(out, sequences=2, frames=2, preset="mini", seed=4, weather="rain", config=small_config())
+    with pytest.raises(ConfigError, match="another config"):
+        synthesize_dataset(out, sequences=2, frames=3, preset="mini", seed=3, weather="rain", config=small_config())
+    assert _digest(out) == before
     # same seed in a fresh folder: identical files
     out2 = tmp_path / "sim2"
     synthesize_dataset(out2, sequences=2, frames=2, preset="mini", seed=3, weather="rain", config=small_config())

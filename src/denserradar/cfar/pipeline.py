@@ -18,7 +18,6 @@ or one frame in a notebook::
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -42,6 +41,8 @@ from denserradar.errors import ConfigError, DataFormatError, DenserRadarError, M
 from denserradar.geometry.cube import KRADAR_CUBE_ROI, CubeGrid
 from denserradar.geometry.grid import RadarGrid
 from denserradar.io import predictions
+from denserradar.io.atomic import write_json
+from denserradar.io.batch import claim_output, map_frames, summarize
 from denserradar.io.types import FrameKey
 
 META_FILE = "meta.json"
@@ -230,21 +231,12 @@ def run_cfar(dataset_path, out_dir, *, method: str | None = None, domain: str | 
         cfg = cfg.model_copy(update={"points": scale_budgets([max(PAPER_BUDGETS)], grid)[0]})
     pipe = CFARPipeline(cfg)
     chash = config_hash(cfg)
-    meta_path = out / META_FILE
 
     # ---- resume or start: never mix configs
-    meta = None
-    if meta_path.is_file():
-        try:
-            meta = json.loads(meta_path.read_text())
-        except json.JSONDecodeError as exc:
-            raise DataFormatError(meta_path, f"invalid JSON ({exc})") from exc
-        if meta.get("config_hash") != chash:
-            raise ConfigError(f"{out} holds CFAR output of another config (hash {meta.get('config_hash')}, "
-                              f"now {chash}); choose a new output folder or delete it")
-        if "grid" in meta and RadarGrid.from_dict(meta["grid"]) != grid:
-            raise ConfigError(f"{out} holds CFAR output of a dataset with another radar grid; "
-                              "choose a new output folder or delete it")
+    meta = claim_output(out, chash, what="CFAR output")
+    if meta is not None and "grid" in meta and RadarGrid.from_dict(meta["grid"]) != grid:
+        raise ConfigError(f"{out} holds CFAR output of a dataset with another radar grid; "
+                          "choose a new output folder or delete it")
     if meta is not None and meta.get("min_score") is not None:
         cand = float(meta["min_score"])
         budget_thr = meta.get("budget_score_threshold")
@@ -254,45 +246,37 @@ def run_cfar(dataset_path, out_dir, *, method: str | None = None, domain: str | 
                 "grid": grid.to_dict(), "cube_grid": pipe.cube_grid.to_dict() if cfg.domain == "cube" else None,
                 "min_score": cand, "budget": cfg.points, "budget_score_threshold": budget_thr,
                 "n_train": pipe.n_train, "design_pfa": cfg.design_pfa}
-        from denserradar.io.atomic import write_json
-
-        write_json(meta_path, meta)
+        write_json(out / META_FILE, meta)
     _write_columns(out, pipe, cand, budget_thr)
 
     summary = CFARRunSummary(str(out), pipe.method_name, chash, cand, frames_total=len(frames), budget=cfg.points,
                              budget_score_threshold=budget_thr)
-    todo = []
-    for seq, idx in frames:
-        npy = predictions.frame_path(out, FrameKey(seq.name, idx))
-        if predictions.frame_done(out, FrameKey(seq.name, idx), with_pcd=cfg.write_pcd):
-            summary.frames_resumed += 1
+    done: set[tuple[str, int]] = set()
+    for seq, idx in frames:  # frames already written: their counts (an unreadable old file is redone)
+        key = FrameKey(seq.name, idx)
+        if predictions.frame_done(out, key, with_pcd=cfg.write_pcd):
             try:
-                arr = np.load(npy, mmap_mode="r")
-                summary.points_per_frame[f"{seq.name}/{idx:05d}"] = int(arr.shape[0])
+                arr = np.load(predictions.frame_path(out, key), mmap_mode="r")
+                summary.points_per_frame[str(key)] = int(arr.shape[0])
                 if budget_thr is not None:
-                    summary.budget_points_per_frame[f"{seq.name}/{idx:05d}"] = int(
-                        np.count_nonzero(np.asarray(arr[:, 5]) > budget_thr))
-            except Exception:  # unreadable old output: redo it
-                summary.frames_resumed -= 1
-                todo.append((seq, idx))
-            continue
-        todo.append((seq, idx))
+                    summary.budget_points_per_frame[str(key)] = int(np.count_nonzero(np.asarray(arr[:, 5]) > budget_thr))
+                done.add((seq.name, idx))
+            except Exception:
+                continue
 
-    _init_worker(cfg.model_dump_json(), str(out), cand, budget_thr, False)
-    for key, result in _map_frames(cfg, todo, cand, workers=workers, progress=progress):
-        if isinstance(result, BaseException):
-            if strict:
-                raise result
-            summary.frames_failed[key] = str(result)
-            continue
-        n, n_budget = result
-        summary.frames_written += 1
-        summary.points_per_frame[key] = n
-        if n_budget is not None:
-            summary.budget_points_per_frame[key] = n_budget
+    results = map_frames(_cfar_frame, frames, setup=_cfar_setup,
+                         setup_args=(cfg.model_dump_json(), str(out), cand, budget_thr, workers > 1),
+                         workers=workers, skip=lambda f: (f[0].name, f[1]) in done,
+                         key=lambda f: str(FrameKey(f[0].name, f[1])), strict=strict, progress=progress,
+                         desc=f"{cfg.method.upper()}-CFAR ({cfg.domain})", catch=(DenserRadarError,))
+    batch = summarize(results)
+    summary.frames_resumed, summary.frames_written, summary.frames_failed = batch.skipped, batch.done, batch.failed
+    for r in results:
+        if r.status == "done":
+            summary.points_per_frame[r.key], n_budget = r.value
+            if n_budget is not None:
+                summary.budget_points_per_frame[r.key] = n_budget
     summary.seconds = time.perf_counter() - t0
-    from denserradar.io.atomic import write_json
-
     write_json(out / SUMMARY_FILE, summary.to_dict())
     return summary
 
@@ -341,70 +325,28 @@ def _write_columns(out: Path, pipe: CFARPipeline, cand: float, budget_thr) -> No
         budget=cfg.points, budget_score_threshold=budget_thr)
 
 
-# ---------------------------------------------------------------------------------------------- workers
-_WORKER: dict = {}
-
-
-def _init_worker(cfg_json: str, out: str, cand: float, budget_thr, single_thread: bool) -> None:
+# ---------------------------------------------------------------------------------------------- one frame of a batch
+def _cfar_setup(cfg_json: str, out: str, cand: float, budget_thr, single_thread: bool) -> dict:
+    """The state of a process of a CFAR batch (:func:`denserradar.io.batch.map_frames`)."""
     if single_thread:  # frames in parallel processes: no threads inside each
         from denserradar.cfar.detectors import set_cfar_threads
 
         set_cfar_threads(1)
-    _WORKER.update(pipe=CFARPipeline(CFARConfig.model_validate_json(cfg_json)), out=Path(out), cand=cand,
-                   budget_thr=budget_thr)
+    return {"pipe": CFARPipeline(CFARConfig.model_validate_json(cfg_json)), "out": Path(out), "cand": cand,
+            "budget_thr": budget_thr}
 
 
-def _do_frame(seq, idx: int):
-    """Process and write one frame in the current process; returns ``(n_points, n_at_budget)``."""
-    pipe, out, cand, budget_thr = _WORKER["pipe"], _WORKER["out"], _WORKER["cand"], _WORKER["budget_thr"]
-    pts = pipe.process_frame(seq, idx, min_score=cand)
-    predictions.write_frame(out, FrameKey(seq.name, idx), pts, write_pcd=pipe.cfg.write_pcd)
+def _cfar_frame(state: dict, frame, tick) -> tuple[int, int | None]:
+    """Process and write one frame; returns ``(n_points, n_at_budget)``. Bad input raises a
+    :class:`DenserRadarError` naming the file."""
+    seq, idx = frame
+    pipe, budget_thr = state["pipe"], state["budget_thr"]
+    try:
+        pts = pipe.process_frame(seq, idx, min_score=state["cand"])
+    except (OSError, ValueError) as exc:
+        cube = seq.cube_path(idx)
+        path = cube if pipe.cfg.domain == "cube" and cube.is_file() else seq.tensor_path(idx)
+        raise DataFormatError(path, f"{type(exc).__name__}: {exc}") from exc
+    predictions.write_frame(state["out"], FrameKey(seq.name, idx), pts, write_pcd=pipe.cfg.write_pcd)
     n_budget = None if budget_thr is None else int(np.count_nonzero(pts[:, 5] > budget_thr))
     return int(pts.shape[0]), n_budget
-
-
-def _do_frame_safe(seq, idx: int):
-    try:
-        return _do_frame(seq, idx)
-    except (DenserRadarError, OSError, ValueError) as exc:
-        if isinstance(exc, DenserRadarError):
-            return exc
-        cube = seq.cube_path(idx)
-        path = cube if _WORKER["pipe"].cfg.domain == "cube" and cube.is_file() else seq.tensor_path(idx)
-        return DataFormatError(path, f"{type(exc).__name__}: {exc}")
-
-
-def _map_frames(cfg: CFARConfig, todo, cand: float, *, workers: int, progress: bool):
-    """Yield ``("seq/RRRRR", (n, n_budget) | exception)`` per frame, with a progress bar."""
-    bar = None
-    if progress and todo:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(todo), desc=f"{cfg.method.upper()}-CFAR ({cfg.domain})", unit="frame")
-    try:
-        if workers == 1 or len(todo) <= 1:
-            for seq, idx in todo:
-                res = _do_frame_safe(seq, idx)
-                if bar is not None:
-                    bar.update(1)
-                    if not isinstance(res, BaseException):
-                        bar.set_postfix(points=res[0])
-                yield f"{seq.name}/{idx:05d}", res
-        else:
-            from concurrent.futures import ProcessPoolExecutor
-
-            w = _WORKER
-            with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
-                                     initargs=(cfg.model_dump_json(), str(w["out"]), w["cand"], w["budget_thr"],
-                                               True)) as pool:
-                futures = {pool.submit(_do_frame_safe, seq, idx): f"{seq.name}/{idx:05d}" for seq, idx in todo}
-                from concurrent.futures import as_completed
-
-                for fut in as_completed(futures):
-                    res = fut.result()
-                    if bar is not None:
-                        bar.update(1)
-                    yield futures[fut], res
-    finally:
-        if bar is not None:
-            bar.close()

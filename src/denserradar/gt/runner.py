@@ -9,38 +9,39 @@
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from denserradar.errors import DataFormatError
+from denserradar.errors import DataFormatError, DenserRadarError
 from denserradar.gt.config import GTConfig
-from denserradar.gt.store import frame_path, prepare_gt_dir, save_gt, stitched_path
+from denserradar.gt.store import frame_path, load_gt, save_gt, stitched_path
 from denserradar.io.atomic import write_json
+from denserradar.io.batch import FrameResult, claim_output, map_frames
 
 SUMMARY_FILE = "summary.json"
+ODOMETRY_FILE = "odometry_tasks.json"  # per task (a contiguous frame range) its odometry errors, kept across runs
 
 
-@dataclass
-class FrameResult:
-    """Outcome of one frame: ``status`` is ``done``, ``skipped`` (already on disk) or ``failed``."""
-
-    sequence: str
-    radar_index: int
-    status: str
-    error: str | None = None
-    counts: dict = field(default_factory=dict)
-    timings: dict = field(default_factory=dict)
-    quality: dict = field(default_factory=dict)
+def _frame_stats(result: FrameResult, key: str) -> dict:
+    return (result.value or {}).get(key, {})
 
 
 @dataclass
 class RunSummary:
-    """What a run did: every frame's result and each sequence's odometry errors (when truth is known)."""
+    """The whole GT folder after a run: every labelled frame's result (this run's or one already on disk,
+    with its counts read back) and each sequence's odometry errors (when truth is known).
+
+    Attributes:
+        frames: one :class:`~denserradar.io.batch.FrameResult` per frame (key ``seq/RRRRR``, status
+            ``done`` / ``skipped`` / ``failed``, value ``{"counts", "timings", "quality"}``).
+        odometry: per sequence the mean errors over every task (frame range) that built the folder.
+    """
 
     gt_dir: Path
     config_hash: str
@@ -50,19 +51,21 @@ class RunSummary:
     seconds: float = 0.0
 
     def per_sequence(self) -> list[dict]:
-        """One row per sequence: frame counts, means of occupied voxels / stitched points, drift, quality."""
+        """One row per sequence: frame counts, means of occupied voxels / stitched points, drift, quality
+        (over every frame of the folder)."""
         rows = []
         for name in dict.fromkeys(f.sequence for f in self.frames):
             fr = [f for f in self.frames if f.sequence == name]
-            done = [f for f in fr if f.status == "done"]
+            have = [f for f in fr if f.status in ("done", "skipped")]
 
-            def mean(key, src="counts", done=done):
-                vals = [getattr(f, src).get(key) for f in done]
+            def mean(key, src="counts", have=have):
+                vals = [_frame_stats(f, src).get(key) for f in have]
                 vals = [v for v in vals if v is not None and not (isinstance(v, float) and math.isnan(v))]
                 return float(np.mean(vals)) if vals else float("nan")
 
             odo = self.odometry.get(name, {})
-            rows.append({"sequence": name, "done": len(done), "skipped": sum(f.status == "skipped" for f in fr),
+            rows.append({"sequence": name, "done": sum(f.status == "done" for f in fr),
+                         "skipped": sum(f.status == "skipped" for f in fr),
                          "failed": sum(f.status == "failed" for f in fr), "mean_occupied": mean("occupied"),
                          "mean_occupied_ungated": mean("occupied_ungated"),
                          "mean_stitched_points": mean("stitched_points"),
@@ -75,16 +78,17 @@ class RunSummary:
     def stage_seconds(self) -> dict[str, float]:
         """Mean seconds per frame of every stage (frames computed in this run)."""
         done = [f for f in self.frames if f.status == "done"]
-        keys = sorted({k for f in done for k in f.timings})
-        return {k: float(np.mean([f.timings.get(k, 0.0) for f in done])) for k in keys}
+        keys = sorted({k for f in done for k in _frame_stats(f, "timings")})
+        return {k: float(np.mean([_frame_stats(f, "timings").get(k, 0.0) for f in done])) for k in keys}
 
     def failures(self) -> list[FrameResult]:
         return [f for f in self.frames if f.status == "failed"]
 
     def to_json(self) -> dict:
         return {"gt_dir": str(self.gt_dir), "config_hash": self.config_hash, "resumed": self.resumed,
-                "seconds": self.seconds, "sequences": self.per_sequence(), "stage_seconds": self.stage_seconds(),
-                "odometry": self.odometry, "failed": [asdict(f) for f in self.failures()]}
+                "seconds": self.seconds, "frames": len(self.frames), "sequences": self.per_sequence(),
+                "stage_seconds": self.stage_seconds(), "odometry": self.odometry,
+                "failed": [{"frame": f.key, "error": f.error} for f in self.failures()]}
 
 
 def gt_meta(config: GTConfig, native_grid) -> dict:
@@ -105,14 +109,41 @@ def _chunks(todo: list[int], n_chunks: int, min_frames: int) -> list[list[int]]:
     return [todo[a:b] for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 
 
-def process_task(config_json: dict, sequence_root: str, radar_indices: Sequence[int], gt_dir: str, *,
-                 z_offset: float, save_stitched: bool = False, strict: bool = False, progress_queue=None):
-    """Process frames of one sequence in order (a worker's job); returns ``(results, odometry errors)``."""
+def _stored_result(gt_dir: str | Path, sequence: str, radar_index: int) -> FrameResult:
+    """A frame already in the folder, its counts and quality read back from its ``meta``."""
+    key = f"{sequence}/{radar_index:05d}"
+    try:
+        meta = load_gt(frame_path(gt_dir, sequence, radar_index))[2]
+    except DenserRadarError as exc:  # a damaged old frame is reported (and redone by the next run)
+        return FrameResult(key, "failed", error=str(exc))
+    counts = {k: v for k, v in meta.items()
+              if k not in ("sequence", "radar_index", "lidar_index") and not k.startswith("quality_")}
+    quality = {k[len("quality_"):]: v for k, v in meta.items() if k.startswith("quality_")}
+    return FrameResult(key, "skipped", {"counts": counts, "quality": quality})
+
+
+def _gt_setup(config_json: dict, gt_dir: str, z_offset: float, save_stitched: bool) -> dict:
+    """The state of a process of a GT batch (:func:`denserradar.io.batch.map_frames`)."""
+    return {"config": GTConfig.model_validate(config_json), "gt_dir": gt_dir, "z_offset": z_offset,
+            "save_stitched": save_stitched}
+
+
+def _gt_task(state: dict, task: tuple[str, list[int], bool], tick) -> tuple[list[FrameResult], dict]:
+    sequence_root, radar_indices, strict = task
+    return process_task(state["config"], sequence_root, radar_indices, state["gt_dir"], z_offset=state["z_offset"],
+                        save_stitched=state["save_stitched"], strict=strict, tick=tick)
+
+
+def process_task(config: GTConfig, sequence_root: str, radar_indices: Sequence[int], gt_dir: str, *,
+                 z_offset: float, save_stitched: bool = False, strict: bool = False, tick=None):
+    """Process frames of one sequence in order (a worker's job); returns ``(results, odometry errors)``.
+
+    A bad frame is reported and skipped (``strict`` raises); ``tick(1)`` after every frame."""
     from denserradar.gt.pipeline import GTPipeline
     from denserradar.io.kradar import open_dataset
     from denserradar.io.pcd import write_pcd
 
-    config = GTConfig.model_validate(config_json)
+    tick = tick or (lambda n=1: None)
     sequence = open_dataset(sequence_root, z_offset=z_offset)[0]
     pipeline = GTPipeline(config)
     results = []
@@ -121,27 +152,28 @@ def process_task(config_json: dict, sequence_root: str, radar_indices: Sequence[
     except Exception as exc:  # e.g. no pose file: every frame of the task fails with the same reason
         if strict:
             raise
-        if progress_queue is not None:
-            progress_queue.put(len(radar_indices))
-        return [FrameResult(sequence.name, r, "failed", f"{type(exc).__name__}: {exc}") for r in radar_indices], {}
+        return [FrameResult(f"{sequence.name}/{r:05d}", "failed", error=f"{type(exc).__name__}: {exc}")
+                for r in radar_indices], {}
     for radar_index in radar_indices:
+        key = f"{sequence.name}/{radar_index:05d}"
+        t0 = time.perf_counter()
         try:
             frame = pipeline.process_frame(sequence, radar_index)
-            save_gt(frame_path(gt_dir, sequence.name, radar_index), frame.occupied, frame.visible_until,
-                    frame.meta())
-            if save_stitched:
+            if save_stitched:  # the stitched cloud first: the .npz marks the frame done
                 write_pcd(stitched_path(gt_dir, sequence.name, radar_index), frame.stitched_xyz, ("x", "y", "z"),
                           binary=True)
-            results.append(FrameResult(sequence.name, radar_index, "done", None, frame.counts, frame.timings,
-                                       frame.quality))
+            save_gt(frame_path(gt_dir, sequence.name, radar_index), frame.occupied, frame.visible_until,
+                    frame.meta())
+            results.append(FrameResult(key, "done", {"counts": frame.counts, "timings": frame.timings,
+                                                     "quality": frame.quality}, None, time.perf_counter() - t0))
         except Exception as exc:  # a bad frame is reported and skipped; strict stops the run
             if strict:
                 raise
-            results.append(FrameResult(sequence.name, radar_index, "failed", f"{type(exc).__name__}: {exc}"))
+            results.append(FrameResult(key, "failed", error=f"{type(exc).__name__}: {exc}",
+                                       seconds=time.perf_counter() - t0))
         finally:
             pipeline.evict(sequence, radar_index)
-            if progress_queue is not None:
-                progress_queue.put(1)
+            tick(1)
     return results, pipeline.odometry_quality(sequence)
 
 
@@ -176,89 +208,43 @@ def run_gt(config: GTConfig, data: str | Path, out: str | Path, *, sequences: Se
         if s.grid != grid:
             raise DataFormatError(s.root, f"radar grid differs from sequence {seqs[0].name}'s; run them separately")
     meta = gt_meta(config, grid)
-    resumed = prepare_gt_dir(out, meta)
+    resumed = claim_output(out, meta["config_hash"], meta=meta, what="ground truth") is not None
     results: list[FrameResult] = []
     tasks = []
     for s in seqs:
         frames = s.labelled_radar_indices()
-        done = [r for r in frames if frame_path(out, s.name, r).is_file()]
-        results += [FrameResult(s.name, r, "skipped") for r in done]
-        todo = [r for r in frames if r not in set(done)]
+        done = {r for r in frames if frame_path(out, s.name, r).is_file()}
+        results += [_stored_result(out, s.name, r) for r in sorted(done)]
+        todo = [r for r in frames if r not in done]
         n_chunks = max(1, workers)
         tasks += [(s, chunk) for chunk in _chunks(todo, n_chunks, min_task_frames if workers > 1 else len(todo))]
-    total = sum(len(c) for _, c in tasks)
-    config_json = config.model_dump(mode="json")
-    odometry: dict[str, list[dict]] = {}
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, unit="frame", desc="gt", disable=not progress or total == 0, dynamic_ncols=True)
-    try:
-        if workers == 1:
-            for s, chunk in tasks:
-                res, odo = process_task(config_json, str(s.root), chunk, str(out), z_offset=z_offset,
-                                        save_stitched=save_stitched, strict=strict, progress_queue=_BarQueue(bar))
-                results += res
-                if odo:
-                    odometry.setdefault(s.name, []).append(odo)
-        else:
-            results_p, odometry_p = _run_parallel(tasks, config_json, out, workers, z_offset, save_stitched,
-                                                  strict, bar)
-            results += results_p
-            for name, odo in odometry_p:
-                odometry.setdefault(name, []).append(odo)
-    finally:
-        bar.close()
+    outcomes = map_frames(_gt_task, [(str(s.root), chunk, strict) for s, chunk in tasks], setup=_gt_setup,
+                          setup_args=(config.model_dump(mode="json"), str(out), z_offset, save_stitched),
+                          workers=workers, key=lambda t: f"{Path(t[0]).name}:{t[1][0]}-{t[1][-1]}",
+                          size=lambda t: len(t[1]), strict=True, progress=progress, desc="gt")
+    odometry = _read_odometry(out)
+    for (s, chunk), outcome in zip(tasks, outcomes):
+        frame_results, odo = outcome.value
+        results += frame_results
+        if odo:
+            odometry.setdefault(s.name, {})[f"{chunk[0]}-{chunk[-1]}"] = odo
+    if tasks:
+        write_json(Path(out) / ODOMETRY_FILE, odometry)
     order = {s.name: i for i, s in enumerate(seqs)}
     results.sort(key=lambda f: (order[f.sequence], f.radar_index))
-    merged = {name: {k: float(np.mean([o[k] for o in odos])) for k in odos[0]} for name, odos in odometry.items()}
+    merged = {name: {k: float(np.mean([o[k] for o in odos.values()])) for k in next(iter(odos.values()))}
+              for name, odos in odometry.items() if name in order and odos}
     summary = RunSummary(Path(out), meta["config_hash"], resumed, results, merged, time.perf_counter() - start)
     write_json(Path(out) / SUMMARY_FILE, summary.to_json())
     return summary
 
 
-class _BarQueue:
-    """A queue-like sink that advances a tqdm bar (the single-process path)."""
-
-    def __init__(self, bar):
-        self.bar = bar
-
-    def put(self, n: int) -> None:
-        self.bar.update(n)
-
-
-def _run_parallel(tasks, config_json, out, workers, z_offset, save_stitched, strict, bar):
-    import multiprocessing as mp
-    import queue as queue_mod
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-    ctx = mp.get_context("spawn")  # no fork of a process that may hold OpenMP threads
-    results, odometry = [], []
-    with ctx.Manager() as manager, ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        q = manager.Queue()
-        futures = {pool.submit(process_task, config_json, str(s.root), chunk, str(out), z_offset=z_offset,
-                               save_stitched=save_stitched, strict=strict, progress_queue=q): s.name
-                   for s, chunk in tasks}
-        pending = set(futures)
-        try:
-            while pending:
-                finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-                _drain(q, bar, queue_mod)
-                for fut in finished:
-                    res, odo = fut.result()  # strict: a worker's exception surfaces here
-                    results += res
-                    if odo:
-                        odometry.append((futures[fut], odo))
-        except BaseException:
-            for fut in pending:
-                fut.cancel()
-            raise
-        _drain(q, bar, queue_mod)
-    return results, odometry
-
-
-def _drain(q, bar, queue_mod) -> None:
-    while True:
-        try:
-            bar.update(q.get_nowait())
-        except queue_mod.Empty:
-            return
+def _read_odometry(out: str | Path) -> dict[str, dict[str, dict]]:
+    """``{sequence: {"first-last" radar indices of a task: errors}}`` of every task that wrote this folder."""
+    path = Path(out) / ODOMETRY_FILE
+    if not path.is_file():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise DataFormatError(path, f"invalid JSON ({exc})") from exc

@@ -1,17 +1,35 @@
 """Atomic file writes: write to a temporary file in the same folder, then rename.
 
-A killed job never leaves a half-written output; a rerun sees either the old file or the new one.
+A killed job never leaves a half-written output; a rerun sees either the old file or the new one (and
+:func:`denserradar.io.batch.claim_output` removes the temporaries a killed job left, :data:`TEMP_GLOB`).
+The final file gets the permissions of the umask (``0o666 & ~umask``), like a plain ``open()``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
 
 import numpy as np
+
+TEMP_GLOB = ".*.tmp*"  # the temporaries' names: ".<stem>.<random>.tmp<suffix>"
+
+
+def _umask() -> int:
+    """The process umask (read from /proc where possible: ``os.umask`` can only be read by setting it)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    old = os.umask(0o022)
+    os.umask(old)
+    return old
 
 
 @contextlib.contextmanager
@@ -27,6 +45,7 @@ def atomic_path(path: str | Path):
     os.close(fd)
     try:
         yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; the final file gets the umask's permissions
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -40,7 +59,25 @@ def write_text(path: str | Path, text: str) -> None:
 
 
 def write_json(path: str | Path, obj) -> None:
-    write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
+    """Write ``obj`` as strict JSON: NaN becomes ``null`` and ±inf ``"inf"`` / ``"-inf"`` (JSON has neither)."""
+    write_text(path, json.dumps(json_safe(obj), indent=2, sort_keys=False, allow_nan=False) + "\n")
+
+
+def json_safe(obj):
+    """``obj`` with numpy scalars / arrays as Python values, paths as strings, NaN as None, ±inf as strings."""
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, (np.generic, np.ndarray)):
+        return json_safe(obj.tolist())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None if math.isnan(obj) else ("inf" if obj > 0 else "-inf")
+    if isinstance(obj, Path):
+        return str(obj)
+    if obj is None or isinstance(obj, (str, int, float, bool)):
+        return obj
+    raise TypeError(f"not JSON serialisable: {type(obj)}")
 
 
 def save_npy(path: str | Path, array: np.ndarray) -> None:
@@ -51,13 +88,3 @@ def save_npy(path: str | Path, array: np.ndarray) -> None:
 def save_npz(path: str | Path, compressed: bool = True, **arrays) -> None:
     with atomic_path(path) as tmp:
         (np.savez_compressed if compressed else np.savez)(tmp, **arrays)
-
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o)}")

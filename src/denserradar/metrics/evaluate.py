@@ -34,16 +34,15 @@ files, so a rerun only recomputes what changed; an ``OUT`` written with another 
 from __future__ import annotations
 
 import hashlib
-import json
-import shutil
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from denserradar.errors import ConfigError, DataFormatError, DenserRadarError, MissingDataError
+from denserradar.errors import DataFormatError, DenserRadarError, MissingDataError
 from denserradar.gt.store import GTStore
 from denserradar.io.atomic import save_npz
+from denserradar.io.batch import claim_output, map_frames
 from denserradar.io.predictions import open_predictions
 from denserradar.io.types import FrameKey
 from denserradar.metrics.budget import scale_budgets, threshold_for_budget
@@ -127,7 +126,7 @@ def evaluate_methods(gt_dir: str | Path, preds: Mapping[str, str | Path], out_di
     chash = config_hash(cfg)
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
-        _prepare_out_dir(out, chash, overwrite=overwrite)
+        claim_output(out, chash, overwrite=overwrite, meta={"complete": False}, what="results")
 
     # ---- pass 1: scores only (memory: float32 per candidate), to solve the thresholds
     skipped: dict[FrameKey, str] = {}
@@ -171,45 +170,15 @@ def evaluate_methods(gt_dir: str | Path, preds: Mapping[str, str | Path], out_di
     # ---- pass 2: per-frame counts (cached)
     occ_grid = CartesianGrid(cfg.occupancy_voxel_m, *cfg.occupancy_extent_m)
     counts: dict[str, dict[FrameKey, dict]] = {m: {} for m in methods}
-    iterator = keys
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(keys, desc="evaluate", unit="frame")
-    for key in iterator:
-        gt_src = gt.frame_path(key) if cfg.gt_points == "voxels" else gt.stitched_path(key)
-        todo, cache_paths = {}, {}
-        for name, ps in methods.items():
-            ck = _cache_key(str(CACHE_VERSION), chash, str(key), _file_fingerprint(gt_src),
-                            _file_fingerprint(ps.path(key)), str(ps.root.resolve()), sweep[name].tobytes().hex())
-            cp = out / "cache" / name / key.sequence / f"{key.stem}.npz" if out is not None else None
-            cached = _load_cache(cp, ck) if cp is not None else None
-            if cached is not None:
-                counts[name][key] = cached
-            else:
-                todo[name], cache_paths[name] = ck, cp
-        if not todo:
-            continue
-        try:
-            gt_xyz = gt.load_points(key, source=cfg.gt_points)
-            gt_index = GTIndex(gt_xyz)
-            for name, ck in todo.items():
-                loaded = methods[name].load(key)
-                pxyz, pscore = loaded if loaded is not None else (np.zeros((0, 3)), np.zeros(0))
-                res = score_frame(gt_xyz, pxyz, pscore, sweep[name],
-                                  budget_thresholds=list(budget_thr[name].values()),
-                                  delta_density_m=cfg.delta_density_m, delta_accuracy_m=cfg.delta_accuracy_m,
-                                  band_edges_m=cfg.range_band_edges_m, extra_metrics=cfg.extra_metrics,
-                                  fscore_delta_m=cfg.fscore_delta_m, occupancy_grid=occ_grid,
-                                  chamfer=cfg.chamfer,
-                                  index=gt_index, engine=cfg.engine, workers=cfg.workers)
+    state = {"gt": gt, "methods": methods, "cfg": cfg, "chash": chash, "out": out, "sweep": sweep,
+             "budget_thr": budget_thr, "occ_grid": occ_grid}
+    for r, key in zip(map_frames(_count_frame, keys, setup=lambda: state, strict=strict, progress=progress,
+                                 desc="evaluate", catch=(DenserRadarError,)), keys):
+        if r.status == "failed":
+            skipped[key] = r.error
+        else:
+            for name, res in r.value.items():
                 counts[name][key] = res
-                if cache_paths[name] is not None:
-                    save_npz(cache_paths[name], compressed=False, cache_key=np.array(ck), **res)
-        except DenserRadarError as exc:
-            if strict:
-                raise
-            skipped[key] = str(exc)
     keys = [k for k in keys if k not in skipped]
     for name in methods:
         counts[name] = {k: v for k, v in counts[name].items() if k in set(keys)}
@@ -226,6 +195,38 @@ def evaluate_methods(gt_dir: str | Path, preds: Mapping[str, str | Path], out_di
     return result
 
 
+def _count_frame(state: dict, key: FrameKey, tick) -> dict[str, dict]:
+    """``{method: per-frame counts}`` of one frame (from ``OUT/cache`` when the inputs are unchanged)."""
+    gt, methods, cfg, out, sweep = state["gt"], state["methods"], state["cfg"], state["out"], state["sweep"]
+    gt_src = gt.frame_path(key) if cfg.gt_points == "voxels" else gt.stitched_path(key)
+    counts, todo, cache_paths = {}, {}, {}
+    for name, ps in methods.items():
+        ck = _cache_key(str(CACHE_VERSION), state["chash"], str(key), _file_fingerprint(gt_src),
+                        _file_fingerprint(ps.path(key)), str(ps.root.resolve()), sweep[name].tobytes().hex())
+        cp = out / "cache" / name / key.sequence / f"{key.stem}.npz" if out is not None else None
+        cached = _load_cache(cp, ck) if cp is not None else None
+        if cached is not None:
+            counts[name] = cached
+        else:
+            todo[name], cache_paths[name] = ck, cp
+    if not todo:
+        return counts
+    gt_xyz = gt.load_points(key, source=cfg.gt_points)
+    gt_index = GTIndex(gt_xyz)
+    for name, ck in todo.items():
+        loaded = methods[name].load(key)
+        pxyz, pscore = loaded if loaded is not None else (np.zeros((0, 3)), np.zeros(0))
+        res = score_frame(gt_xyz, pxyz, pscore, sweep[name], budget_thresholds=list(state["budget_thr"][name].values()),
+                          delta_density_m=cfg.delta_density_m, delta_accuracy_m=cfg.delta_accuracy_m,
+                          band_edges_m=cfg.range_band_edges_m, extra_metrics=cfg.extra_metrics,
+                          fscore_delta_m=cfg.fscore_delta_m, occupancy_grid=state["occ_grid"], chamfer=cfg.chamfer,
+                          index=gt_index, engine=cfg.engine, workers=cfg.workers)
+        counts[name] = res
+        if cache_paths[name] is not None:
+            save_npz(cache_paths[name], compressed=False, cache_key=np.array(ck), **res)
+    return counts
+
+
 def _split_key(s: str) -> tuple[str, int]:
     seq, _, idx = s.rpartition("/")
     return seq, int(idx)
@@ -234,24 +235,6 @@ def _split_key(s: str) -> tuple[str, int]:
 def _check_file(path: Path) -> None:
     if not path.is_file():
         raise MissingDataError(path)
-
-
-def _prepare_out_dir(out: Path, chash: str, *, overwrite: bool) -> None:
-    meta = out / "meta.json"
-    if meta.is_file():
-        try:
-            old = json.loads(meta.read_text()).get("config_hash")
-        except json.JSONDecodeError:
-            old = None
-        if old != chash:
-            if not overwrite:
-                raise ConfigError(f"{out}: results folder was written with another config (hash {old}, now "
-                                  f"{chash}); choose another OUT or pass --overwrite")
-            shutil.rmtree(out / "cache", ignore_errors=True)
-    out.mkdir(parents=True, exist_ok=True)
-    from denserradar.io.atomic import write_json
-
-    write_json(meta, {"config_hash": chash, "complete": False})
 
 
 # the evaluation's public names (the kernel and the results live in their own modules)

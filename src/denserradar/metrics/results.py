@@ -155,23 +155,6 @@ def _nanmean(values: np.ndarray) -> float:
 
 
 # ====================================================================== writing
-def _json_num(v):
-    """``nan`` → ``None`` (JSON has no NaN); everything else unchanged."""
-    if isinstance(v, float) and not math.isfinite(v):
-        return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
-    return v
-
-
-def _clean(obj):
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, (np.floating, np.integer)):
-        obj = obj.item()
-    return _json_num(obj)
-
-
 def write_results(result: EvalResult, out: Path, *, gt_dir: Path, preds: Mapping[str, Path],
                   config_hash: str) -> None:
     """Write ``config.yaml``, ``per_frame.csv``, ``curves.csv``, ``range_bands.csv``, ``table.md``
@@ -240,7 +223,7 @@ def _write_summary(result: EvalResult, out: Path, *, gt_dir: Path, preds: Mappin
         "empty_set_convention": "a ratio with an empty denominator is undefined (null): excluded from "
                                 "per-frame means and counted in n_frames_*_undefined",
     }
-    write_json(out / "summary.json", _clean(summary))
+    write_json(out / "summary.json", summary)  # NaN → null (io.atomic.write_json)
     write_json(out / "meta.json", {"config_hash": config_hash, "complete": True,
                                    "config": result.config.model_dump(mode="json")})
 

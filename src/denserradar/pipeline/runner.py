@@ -152,7 +152,8 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
             ckpt = _train_run(cfg, name, run, data, gt_dirs[run.gt], run_dir)
         with _step(f"detect {name}", t):
             preds[name] = out / "pred" / name
-            detect(ckpt, data, preds[name], frames="auto", sequences=exp.sequences, progress=not quiet)
+            detect(ckpt, data, preds[name], frames="auto", sequences=exp.sequences, progress=not quiet,
+                   budgets=cfg.eval.budgets)
 
     # 5. CFAR baselines ---------------------------------------------------------------------------
     from denserradar.cfar.pipeline import run_cfar

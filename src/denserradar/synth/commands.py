@@ -34,7 +34,6 @@ def synth(
 
     from rich.console import Console
     from rich.table import Table
-    from tqdm import tqdm
 
     from denserradar.config import load_project_config
     from denserradar.errors import ConfigError
@@ -49,16 +48,11 @@ def synth(
         raise ConfigError(f"--weather must be one of {list(WEATHER_CONDITIONS) + ['mixed']}, got {weather!r}")
     console = Console(stderr=True)
     t0 = time.perf_counter()
-    with tqdm(total=sequences * frames, unit="frame", desc="synth", dynamic_ncols=True) as bar:
-        def progress(chunk):
-            bar.update(len(chunk))
-            failed = [r for r in chunk if r.status == "failed"]
-            for r in failed:
-                bar.write(f"frame {r.sequence}/{r.frame} failed: {r.error}")
-
-        results = synthesize_dataset(out, sequences=sequences, frames=frames, preset=preset, seed=seed,
-                                     weather=weather, workers=workers, strict=strict, config=cfg,
-                                     progress=progress)
+    results = synthesize_dataset(out, sequences=sequences, frames=frames, preset=preset, seed=seed,
+                                 weather=weather, workers=workers, strict=strict, config=cfg, progress=True)
+    for r in results:
+        if r.status == "failed":
+            console.print(f"[red]failed[/red] {r.key}: {r.error}")
     wall = time.perf_counter() - t0
     table = Table(title=f"denserradar synth → {out}")
     for col in ("sequence", "written", "skipped", "failed", "s/frame"):
@@ -67,7 +61,7 @@ def synth(
     for r in results:
         by_seq.setdefault(r.sequence, []).append(r)
     for name, rs in sorted(by_seq.items(), key=lambda kv: int(kv[0])):
-        written = [r for r in rs if r.status == "written"]
+        written = [r for r in rs if r.status == "done"]
         mean = sum(r.seconds for r in written) / len(written) if written else 0.0
         table.add_row(name, str(len(written)), str(sum(r.status == "skipped" for r in rs)),
                       str(sum(r.status == "failed" for r in rs)), f"{mean:.2f}")

@@ -20,7 +20,6 @@ Example (notebook)::
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +29,7 @@ import numpy as np
 from denserradar.geometry.grid import RadarGrid, polar_to_cartesian
 from denserradar.geometry.se3 import Calibration, invert, yaw_of
 from denserradar.io import sim_truth
+from denserradar.io.batch import FrameResult, map_frames
 from denserradar.io.types import Box3D, Labels, LidarScan, RadarFrame
 from denserradar.synth.config import WEATHER_CONDITIONS, SynthConfig
 from denserradar.synth.lidar import simulate_lidar
@@ -436,54 +436,56 @@ def write_frame(writer, root: str | Path, frame: SimFrame) -> None:
     writer.write_labels(frame.labels)
 
 
-@dataclass
-class FrameResult:
-    sequence: str
-    frame: int
-    status: str  # "written", "skipped" (already complete) or "failed"
-    seconds: float = 0.0
-    error: str = ""
-
-
-_SIM_CACHE: dict = {}
-
-
-def _simulator(cfg_json: str, sequence_index: int) -> SequenceSimulator:
-    key = (cfg_json, sequence_index)
-    if key not in _SIM_CACHE:
-        _SIM_CACHE.clear()
-        _SIM_CACHE[key] = SequenceSimulator(SynthConfig.model_validate_json(cfg_json), sequence_index=sequence_index)
-    return _SIM_CACHE[key]
-
-
-def synthesize_frames(root: str | Path, cfg_json: str, sequence_index: int, frames: list[int], *,
-                      strict: bool = False, torch_threads: int | None = None) -> list[FrameResult]:
-    """Simulate and write ``frames`` of one sequence, skipping complete ones (a worker task)."""
+def _synth_setup(root: str, cfg_json: str, torch_threads: int | None) -> dict:
+    """The state of a process of a synth batch (:func:`denserradar.io.batch.map_frames`): the config and
+    a cache of the sequences' simulators (one at a time)."""
     if torch_threads is not None:
         import torch
 
         torch.set_num_threads(torch_threads)
-    sim = _simulator(cfg_json, sequence_index)
+    return {"root": root, "cfg": SynthConfig.model_validate_json(cfg_json), "sims": {}}
+
+
+def _synth_task(state: dict, task: tuple[int, list[int], bool], tick) -> list[FrameResult]:
+    sequence_index, frames, strict = task
+    sims = state["sims"]
+    if sequence_index not in sims:
+        sims.clear()
+        sims[sequence_index] = SequenceSimulator(state["cfg"], sequence_index=sequence_index)
+    return synthesize_frames(state["root"], sims[sequence_index], frames, strict=strict, tick=tick)
+
+
+def synthesize_frames(root: str | Path, sim: SequenceSimulator, frames: list[int], *, strict: bool = False,
+                      tick=None) -> list[FrameResult]:
+    """Simulate and write ``frames`` of one sequence, skipping complete ones (one task of a batch).
+
+    Returns one :class:`~denserradar.io.batch.FrameResult` per frame (key ``seq/RRRRR``, status ``done``,
+    ``skipped`` or ``failed``)."""
     writer = None
     results = []
     for i in frames:
+        key = f"{sim.sequence}/{sim.radar_index(i):05d}"
         if frame_complete(root, sim, i):
-            results.append(FrameResult(sim.sequence, i, "skipped"))
-            continue
-        t0 = time.perf_counter()
-        try:
-            if writer is None:
-                from denserradar.io.kradar import KRadarWriter
+            results.append(FrameResult(key, "skipped"))
+        else:
+            t0 = time.perf_counter()
+            try:
+                if writer is None:
+                    from denserradar.io.kradar import KRadarWriter
 
-                writer = KRadarWriter(root, sim.sequence, grid=sim.grid, calibration=sim.calibration,
-                                      description=sim.description, mat_version="v5",
-                                      tensor_dtype=np.dtype(sim.cfg.tensor_dtype), lidar_binary=sim.cfg.lidar_binary)
-            write_frame(writer, root, sim.simulate_frame(i))
-            results.append(FrameResult(sim.sequence, i, "written", time.perf_counter() - t0))
-        except Exception as exc:  # a bad frame is reported, the batch goes on (unless strict)
-            if strict:
-                raise
-            results.append(FrameResult(sim.sequence, i, "failed", time.perf_counter() - t0, f"{type(exc).__name__}: {exc}"))
+                    writer = KRadarWriter(root, sim.sequence, grid=sim.grid, calibration=sim.calibration,
+                                          description=sim.description, mat_version="v5",
+                                          tensor_dtype=np.dtype(sim.cfg.tensor_dtype),
+                                          lidar_binary=sim.cfg.lidar_binary)
+                write_frame(writer, root, sim.simulate_frame(i))
+                results.append(FrameResult(key, "done", seconds=time.perf_counter() - t0))
+            except Exception as exc:  # a bad frame is reported, the batch goes on (unless strict)
+                if strict:
+                    raise
+                results.append(FrameResult(key, "failed", error=f"{type(exc).__name__}: {exc}",
+                                           seconds=time.perf_counter() - t0))
+        if tick is not None:
+            tick(1)
     return results
 
 
@@ -494,28 +496,21 @@ def prepare_dataset(out: str | Path, cfg: SynthConfig) -> list[SequenceSimulator
     """Create ``out`` (axis files, ``meta.json`` with config + hash, each sequence's calibration,
     description, ego poses and time stamps). Refuses an ``out`` made with a different config."""
     from denserradar.config import config_hash
-    from denserradar.errors import ConfigError
     from denserradar.io.atomic import write_json
+    from denserradar.io.batch import claim_output
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     cfg_dict = cfg.model_dump(mode="json")
-    # The number of frames/sequences may grow on a rerun; everything else must match.
-    physics = {k: v for k, v in cfg_dict.items() if k not in ("sequences", "frames")}
+    # More sequences may be added on a rerun (each sequence's world depends on its index only); the
+    # number of frames is part of the world (the scene is drawn for the sequence's duration), so
+    # `--frames 10` then `--frames 11` is refused instead of giving a different world.
+    physics = {k: v for k, v in cfg_dict.items() if k != "sequences"}
     h = config_hash(physics)
-    meta_path = out / META_FILE
-    if meta_path.is_file():
-        try:
-            old = json.loads(meta_path.read_text())
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"{meta_path}: unreadable ({exc})") from exc
-        if old.get("config_hash") != h:
-            raise ConfigError(f"{out} was simulated with another config (hash {old.get('config_hash')} ≠ {h}); "
-                              "use a new output folder")
+    claim_output(out, h, what="simulated data")
     sims = [SequenceSimulator(cfg, sequence_index=i) for i in range(cfg.sequences)]
     for sim in sims:
         open_writer(out, sim)
-    write_json(meta_path, {"generator": "denserradar synth", "config": cfg_dict, "config_hash": h,
+    write_json(out / META_FILE, {"generator": "denserradar synth", "config": cfg_dict, "config_hash": h,
                            "grid": sims[0].grid.to_dict(),
                            "sequences": {s.sequence: {"weather": s.weather_name, "frames": s.num_frames,
                                                       "first_radar_index": s.radar_index(0),
@@ -528,7 +523,7 @@ def prepare_dataset(out: str | Path, cfg: SynthConfig) -> list[SequenceSimulator
 
 def synthesize_dataset(out: str | Path, *, sequences: int = 2, frames: int = 40, preset: str = "mini",
                        seed: int = 0, weather: str = "normal", workers: int = 1, strict: bool = False,
-                       config: SynthConfig | None = None, progress=None) -> list[FrameResult]:
+                       config: SynthConfig | None = None, progress: bool = False) -> list[FrameResult]:
     """Simulate a dataset in K-Radar's layout under ``out`` (resumable, deterministic).
 
     Args:
@@ -537,10 +532,10 @@ def synthesize_dataset(out: str | Path, *, sequences: int = 2, frames: int = 40,
         config: physics and scene parameters (default: :class:`SynthConfig` defaults).
         workers: processes (frames of different sequences and chunks run in parallel).
         strict: stop at the first failing frame instead of reporting it.
-        progress: optional callable ``progress(results_of_a_chunk)`` (the CLI's progress bar).
+        progress: show a progress bar (frames).
 
     Returns:
-        One :class:`FrameResult` per frame (written / skipped / failed).
+        One :class:`~denserradar.io.batch.FrameResult` per frame (done / skipped / failed), in order.
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -551,27 +546,11 @@ def synthesize_dataset(out: str | Path, *, sequences: int = 2, frames: int = 40,
     if weather != "mixed":
         cfg.weather_for(weather)
     prepare_dataset(out, cfg)
-    cfg_json = cfg.model_dump_json()
     chunk = max(1, min(10, frames // max(1, workers) or 1))
-    tasks = [(s, list(range(f, min(frames, f + chunk)))) for s in range(sequences) for f in range(0, frames, chunk)]
-    results: list[FrameResult] = []
-    if workers == 1:
-        for s, fr in tasks:
-            res = synthesize_frames(out, cfg_json, s, fr, strict=strict)
-            results.extend(res)
-            if progress:
-                progress(res)
-        return results
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        futures = [pool.submit(synthesize_frames, str(out), cfg_json, s, fr, strict=strict, torch_threads=1)
-                   for s, fr in tasks]
-        for fut in as_completed(futures):
-            res = fut.result()
-            results.extend(res)
-            if progress:
-                progress(res)
-    results.sort(key=lambda r: (int(r.sequence), r.frame))
-    return results
+    tasks = [(s, list(range(f, min(frames, f + chunk))), strict) for s in range(sequences)
+             for f in range(0, frames, chunk)]
+    outcomes = map_frames(_synth_task, tasks, setup=_synth_setup,
+                          setup_args=(str(out), cfg.model_dump_json(), 1 if workers > 1 else None), workers=workers,
+                          key=lambda t: f"{t[0] + 1}:{t[1][0]}-{t[1][-1]}", size=lambda t: len(t[1]), strict=True,
+                          progress=progress, desc="synth")
+    return [r for o in outcomes for r in o.value]

@@ -19,6 +19,7 @@ import numpy as np
 from denserradar.errors import DataFormatError, DenserRadarError, MissingDataError
 from denserradar.geometry.grid import RadarGrid
 from denserradar.io.atomic import save_npy, write_json
+from denserradar.io.batch import map_frames, summarize
 from denserradar.io.kradar import natural_key
 from denserradar.io.types import FrameKey
 
@@ -130,31 +131,20 @@ def build_cache(data: str | Path, cache_root: str | Path, *, elevation_rows: tup
     source = str(Path(data).resolve())
     cache = RadarCache.create(cache_root, source=source, full_grid=full_grid, elevation_rows=elevation_rows)
     todo = [(s, FrameKey(s.name, i)) for s in seqs for i in s.labelled_radar_indices()]
-    report = CacheReport()
-    keys: list[FrameKey] = []
-    bar = _progress(len(todo), "cache", "frame", progress)
-    for seq, key in todo:
+    for seq, _ in todo:
         if seq.grid != full_grid:
             raise DataFormatError(seq.root, "sequences of one dataset must share the radar grid")
-        if cache.has(key):
-            report.skipped += 1
-            keys.append(key)
-        else:
-            try:
-                frame = seq.read_radar(key.radar_index, elevation_rows=elevation_rows)
-                cache.write(key, log_power_db(frame.power))
-                report.written += 1
-                keys.append(key)
-            except DenserRadarError as exc:
-                if strict:
-                    raise
-                report.failed.append((str(key), str(exc)))
-        bar.update(1)
-    bar.close()
+    results = map_frames(_cache_frame, todo, setup=lambda: (cache, elevation_rows), skip=lambda t: cache.has(t[1]),
+                         key=lambda t: str(t[1]), strict=strict, progress=progress, desc="cache",
+                         catch=(DenserRadarError,))
+    batch = summarize(results)
+    report = CacheReport(written=batch.done, skipped=batch.skipped, failed=list(batch.failed.items()))
+    keys = [key for (_, key), r in zip(todo, results) if r.status != "failed"]
     return cache, keys, report
 
 
-def _progress(total: int, desc: str, unit: str, enabled: bool):
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc=desc, unit=unit, disable=not enabled, dynamic_ncols=True, leave=False)
+def _cache_frame(state, item, tick) -> None:
+    cache, elevation_rows = state
+    seq, key = item
+    frame = seq.read_radar(key.radar_index, elevation_rows=elevation_rows)
+    cache.write(key, log_power_db(frame.power))

@@ -15,6 +15,7 @@ Power and Doppler come from the float16 dB cache (power to ~1.5 %).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -23,17 +24,18 @@ from denserradar.config import config_hash
 from denserradar.errors import ConfigError, DenserRadarError
 from denserradar.geometry.grid import RadarGrid
 from denserradar.io import predictions
-from denserradar.io.atomic import write_json
+from denserradar.io.batch import FrameResult, claim_output, map_frames
 from denserradar.io.predictions import COLUMNS
 from denserradar.io.types import FrameKey
 
 
-def default_max_points(grid: RadarGrid) -> int:
-    """2 × the largest K-Radar budget of the evaluation config, scaled to ``grid``."""
+def default_max_points(grid: RadarGrid, budgets: Sequence[int] | None = None) -> int:
+    """2 × the largest K-Radar budget of the run's evaluation config (``budgets``; default
+    :class:`~denserradar.metrics.config.EvalConfig`'s), scaled to ``grid``."""
     from denserradar.metrics.budget import scale_budgets
     from denserradar.metrics.config import EvalConfig
 
-    return 2 * max(scale_budgets(EvalConfig().budgets, grid))
+    return 2 * max(scale_budgets(list(budgets) if budgets else EvalConfig().budgets, grid))
 
 
 def select_candidates(prob: np.ndarray, *, threshold: float | None = None, points: int | None = None,
@@ -81,13 +83,15 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
            points: int | None = None, min_score: float | None = None, max_points: int | None = None,
            frames: str = "auto", cache_dir: str | Path | None = None, batch_size: int | None = None,
            device: str = "auto", strict: bool = False, progress: bool = True, write_pcd: bool = True,
-           sequences: list[str] | None = None) -> dict:
+           sequences: list[str] | None = None, budgets: Sequence[int] | None = None) -> dict:
     """Run a checkpoint over the labelled frames of ``data`` and write PRED_DIR ``out_dir``.
 
     Args:
         frames: ``auto`` = every frame not used for training (the checkpoint's train split and its gap
             frames), ``all``, or ``val`` (the checkpoint's validation split only).
         cache_dir: radar cache root (default: ``cache`` beside the checkpoint, reusing the training cache).
+        budgets: the run's K-Radar point budgets (``eval.budgets``); the default candidate cap is twice the
+            largest, scaled to the grid, so that every budget can be evaluated.
     Resumable (frames with an output are skipped); a different configuration in ``out_dir`` is refused.
     Returns a summary dict (frames written / skipped / failed, mean points).
     """
@@ -95,8 +99,7 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
     from denserradar.train.checkpoint import load_checkpoint, task_from_checkpoint
     from denserradar.train.data import RadarGTDataset
     from denserradar.train.ddp import pick_device
-    from denserradar.train.loop import amp_dtype_for, collate
-    from denserradar.train.normalisation import finish_batch
+    from denserradar.train.loop import amp_dtype_for
 
     checkpoint, out_dir = Path(checkpoint), Path(out_dir)
     if frames not in ("auto", "all", "val"):
@@ -122,7 +125,7 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
         raise ConfigError(f"{data}: radar grid {cache.grid!r} differs from the model's {grid!r}")
     if max_points is None:  # budgets scale with the full (uncropped) radar grid, as evaluate's do
         full_grid = RadarGrid.from_dict(cache.meta.get("full_grid", cache.meta["grid"]))
-        max_points = dcfg.get("max_points") or default_max_points(full_grid)
+        max_points = dcfg.get("max_points") or default_max_points(full_grid, budgets)
     split = ckpt.get("split", {})
     used = {FrameKey.parse(k) for k in split.get("train", []) + split.get("dropped", [])}
     if frames == "auto":
@@ -136,55 +139,56 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
                 "max_points": None if (threshold is not None or points is not None) else max_points,
                 "factor": factor, "elevation_rows": None if rows is None else list(rows)}
     h = config_hash(settings)
-    meta_path = out_dir / "meta.json"
-    if meta_path.is_file():
-        import json
-
-        old = json.loads(meta_path.read_text()).get("config_hash")
-        if old != h:
-            raise ConfigError(f"{out_dir} holds detections of another configuration (hash {old}, now {h}); "
-                              "use another output folder")
-    write_json(meta_path, {"config": settings, "config_hash": h, "checkpoint": str(checkpoint.resolve()),
-                           "task": ckpt["task"], "grid": grid.upsampled(factor).to_dict(),
-                           "native_grid": grid.to_dict(), "frames": frames})
+    claim_output(out_dir, h, what="detections", meta={
+        "config": settings, "checkpoint": str(checkpoint.resolve()), "task": ckpt["task"],
+        "grid": grid.upsampled(factor).to_dict(), "native_grid": grid.to_dict(), "frames": frames})
     predictions.write_columns(out_dir, method=ckpt["task"], score_description="probability",
                               doppler_description="Doppler bin of the strongest power of the native cell")
 
     todo = [k for k in keys if not predictions.frame_done(out_dir, k)]
     ds = RadarGTDataset(cache, todo, ckpt["normalisation"], gt=None, output_factor=factor,
                         defer_normalisation=dev.type == "cuda")
-    from tqdm.auto import tqdm
-
-    written, failed, npts = 0, [], []
-    bar = tqdm(total=len(todo), desc=f"detect {ckpt['task']}", unit="frame", disable=not progress,
-               dynamic_ncols=True)
-    for s in range(0, len(todo), batch_size):
-        items = []
-        for i in range(s, min(len(todo), s + batch_size)):
-            try:
-                items.append(ds[i])
-            except DenserRadarError as exc:
-                if strict:
-                    raise
-                failed.append((str(todo[i]), str(exc)))
-        if not items:
-            bar.update(min(len(todo), s + batch_size) - s)
-            continue
-        batch = finish_batch(collate(items), ckpt["normalisation"], dev)
-        prob = task.predict(batch).float().cpu().numpy()
-        for p, key_str in zip(prob, batch["key"]):
-            key = FrameKey.parse(key_str)
-            pts = points_from_prediction(p, cache.read(key), grid, factor, threshold=threshold, points=points,
-                                         min_score=min_score, max_points=max_points)
-            predictions.write_frame(out_dir, key, pts, write_pcd=write_pcd)
-            written += 1
-            npts.append(len(pts))
-        bar.update(min(len(todo), s + batch_size) - s)
-    bar.close()
-    summary = {"frames": len(keys), "written": written, "skipped": len(keys) - len(todo),
-               "failed": failed + list(report.failed), "mean_points": float(np.mean(npts)) if npts else 0.0,
-               "max_points": max_points, "out_dir": str(out_dir)}
+    select = {"threshold": threshold, "points": points, "min_score": min_score, "max_points": max_points}
+    state = {"ds": ds, "task": task, "device": dev, "cache": cache, "grid": grid, "factor": factor,
+             "normalisation": ckpt["normalisation"], "out_dir": out_dir, "write_pcd": write_pcd,
+             "select": select, "strict": strict}
+    batches = [list(range(s, min(len(todo), s + batch_size))) for s in range(0, len(todo), batch_size)]
+    outcomes = map_frames(_detect_batch, batches, setup=lambda: state, workers=1, size=len, strict=True,
+                          key=lambda b: f"{todo[b[0]]}..{todo[b[-1]]}", progress=progress,
+                          desc=f"detect {ckpt['task']}")
+    results = [r for o in outcomes for r in o.value]
+    npts = [r.value for r in results if r.status == "done"]
+    summary = {"frames": len(keys), "written": len(npts), "skipped": len(keys) - len(todo),
+               "failed": [(r.key, r.error) for r in results if r.status == "failed"] + list(report.failed),
+               "mean_points": float(np.mean(npts)) if npts else 0.0, "max_points": max_points,
+               "out_dir": str(out_dir)}
     return summary
+
+
+def _detect_batch(state: dict, indices: list[int], tick) -> list[FrameResult]:
+    """Score one batch of frames and write their point clouds; a frame whose input is bad is reported
+    (``strict``: raised)."""
+    from denserradar.train.loop import collate
+    from denserradar.train.normalisation import finish_batch
+
+    ds, results, items = state["ds"], [], []
+    for i in indices:
+        try:
+            items.append(ds[i])
+        except DenserRadarError as exc:
+            if state["strict"]:
+                raise
+            results.append(FrameResult(str(ds.keys[i]), "failed", error=str(exc)))
+    if not items:
+        return results
+    batch = finish_batch(collate(items), state["normalisation"], state["device"])
+    prob = state["task"].predict(batch).float().cpu().numpy()
+    for p, key_str in zip(prob, batch["key"]):
+        key = FrameKey.parse(key_str)
+        pts = points_from_prediction(p, state["cache"].read(key), state["grid"], state["factor"], **state["select"])
+        predictions.write_frame(state["out_dir"], key, pts, write_pcd=state["write_pcd"])
+        results.append(FrameResult(key_str, "done", len(pts)))
+    return results
 
 
 __all__ = ["COLUMNS", "detect", "points_from_prediction", "select_candidates"]
