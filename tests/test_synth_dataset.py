@@ -13,6 +13,7 @@ from denserradar.io.sim_truth import read_ego_poses
 from denserradar.synth.config import SynthConfig
 from denserradar.synth.scene import CONCRETE, Ground, Primitives, Road, Scene, SceneObject, _vehicle_parts
 from denserradar.synth.sequence import (
+    KIND_CENTRE,
     KIND_SURFACE,
     SequenceSimulator,
     frame_paths,
@@ -61,8 +62,7 @@ def test_a_scatterer_behind_a_wall_gets_no_return():
     assert (surf_open[:, 0] > 17.5).sum() > 10
     assert np.all(surf_wall[:, 0] <= 10.0 + 1e-6)
     # in the car's direction (|azimuth| < 8°) every surface scatterer lies on the wall (x = 10 m)
-    g, resp = walled.grid, walled.response
-    _, _, az = g.index_to_polar(0, 0, resp.sub_azimuth.positions[sc_wall.sub_azimuth])
+    az = sc_wall.azimuth_deg
     ahead = (sc_wall.kind == KIND_SURFACE) & (np.abs(az) < 8.0)
     assert ahead.sum() > 10 and sc_wall.range_m[ahead].max() < 10.6
 
@@ -73,8 +73,8 @@ def test_car_level_follows_the_radar_equation():
     sim = SequenceSimulator(cfg, scene=straight_scene(wall=False), calibration=CALIB)
     T = sim.scene.lidar_pose(0.0)
     sc, _ = sim.radar_scatterers(T, sim.scene.primitives_at(0.0), 0.0, np.random.default_rng(0))
-    car = (sc.kind == KIND_SURFACE) & (sc.range_m > 17.5) & (sc.range_m < 18.5)
-    # total received power of the car's rear (radar x = 17.75 m) over noise, in dB: σ within 0..20 dBsm
+    car = np.isin(sc.kind, (KIND_SURFACE, KIND_CENTRE)) & (sc.range_m > 17.5) & (sc.range_m < 18.5)
+    # total received power of the car's rear (panels and scattering centres) (radar x = 17.75 m) over noise, in dB: σ within 0..20 dBsm
     snr_db = 10 * np.log10(sc.power[car].sum() / cfg.radar.noise_power)
     anchor = 30.0 + 40 * np.log10(50 / 17.75) - 10.0  # dB for σ = 0 dBsm at 17.75 m
     assert anchor < snr_db < anchor + 20.0
@@ -92,8 +92,12 @@ def test_frame_contents_and_determinism():
     assert a.sequence == "2" and a.radar_index == a.lidar_index + SequenceSimulator(cfg, sequence_index=1).calibration.frame_diff
     # surface truth is inside the radar's range and field of view
     assert len(a.surface) > 100 and np.all(g.fov_mask(a.surface))
-    # the noise floor is at the configured level (median of exponential = ln 2 · mean)
-    assert np.median(a.radar.power) == pytest.approx(np.log(2) * cfg.radar.noise_power, rel=0.25)
+    # the noise floor is at the configured level (median of exponential = ln 2 · mean), times the range
+    # profile and the angle-dependent gain
+    sim = SequenceSimulator(cfg, sequence_index=1)
+    floor = (sim.noise_floor[None, :, None, None] * sim.response.elevation.gain[None, None, :, None] ** 2 *
+             sim.response.azimuth.gain[None, None, None, :] ** 2)
+    assert np.median(a.radar.power / floor) == pytest.approx(np.log(2), rel=0.25)
     c = SequenceSimulator(small_config(seed=12), sequence_index=1).simulate_frame(2)
     assert not np.array_equal(a.radar.power, c.radar.power)
 
@@ -182,10 +186,7 @@ def _scatterers(sim, t=0.0, seed=0):
 
 
 def _sub_angles(sim, sc):
-    g, resp = sim.grid, sim.response
-    _, el, _ = g.index_to_polar(0, resp.sub_elevation.positions[sc.sub_elevation], 0)
-    _, _, az = g.index_to_polar(0, 0, resp.sub_azimuth.positions[sc.sub_azimuth])
-    return el, az
+    return sc.elevation_deg, sc.azimuth_deg
 
 
 def test_ground_bounce_ghosts_are_below_the_horizon_and_attenuated():
@@ -194,7 +195,7 @@ def test_ground_bounce_ghosts_are_below_the_horizon_and_attenuated():
     cfg = small_config()
     sim = SequenceSimulator(cfg, scene=straight_scene(wall=False), calibration=CALIB)
     sc = _scatterers(sim)
-    car = (sc.kind == KIND_SURFACE) & (sc.range_m > 17.5) & (sc.range_m < 22.5)
+    car = np.isin(sc.kind, (KIND_SURFACE, KIND_CENTRE)) & (sc.range_m > 17.5) & (sc.range_m < 22.5)
     ghost = sc.kind == KIND_GROUND_GHOST
     assert ghost.sum() > 5
     el_car, _ = _sub_angles(sim, sc.select(car))
@@ -243,13 +244,17 @@ def test_static_world_doppler_follows_ego_motion_and_wraps():
 
 
 def test_rain_attenuates_the_radar_only_mildly():
+    from denserradar.synth.weather import p838_coefficients
+
     cfg = small_config()
     normal = SequenceSimulator(cfg, scene=straight_scene(wall=False), calibration=CALIB)
     rain = SequenceSimulator(cfg, scene=straight_scene(wall=False), calibration=CALIB, weather="rain")
     r = np.array([10.0, 50.0])
     att_db = 10 * np.log10(normal._received_power(np.ones(2), r) / rain._received_power(np.ones(2), r))
-    np.testing.assert_allclose(att_db, 2 * cfg.weather_for("rain").radar_attenuation_db_per_km * r / 1000)
-    assert att_db[1] < 1.0  # under 1 dB at 50 m
+    w = cfg.weather_for("rain")
+    k, alpha = p838_coefficients(77.0)
+    np.testing.assert_allclose(att_db, 2 * k * w.rain_rate_mm_per_h ** alpha * r / 1000 + w.radome_loss_db)
+    assert att_db[1] - w.radome_loss_db < 1.0  # the path: under 1 dB at 50 m
 
 
 def test_labels_are_boxes_with_lidar_points_and_stable_ids():

@@ -6,13 +6,16 @@ import torch
 
 from denserradar.geometry.grid import RadarGrid
 from denserradar.synth.radar import (
-    AngularSubgrid,
     ArrayResponse,
+    AxisArray,
     Scatterers,
+    VolumeReturn,
     array_factor,
     backscatter_coefficient,
     dirichlet,
     footprint_spread,
+    highpass_gain,
+    noise_floor,
     radar_constant,
     render_power,
     taylor_weights,
@@ -27,18 +30,27 @@ def tiny_grid():
                              azimuth_step_deg=3.0, n_doppler=8, doppler_step_mps=0.25)
 
 
+def noise_grid():
+    """A larger cube for noise statistics (angle bins are correlated, so a tiny cube has few independent cells)."""
+    return RadarGrid.uniform(n_range=200, range_step_m=0.5, n_elevation=6, elevation_step_deg=3.0, n_azimuth=10,
+                             azimuth_step_deg=3.0, n_doppler=32, doppler_step_mps=0.25)
+
+
 def tiny_response(grid, **kw):
     args = {"azimuth_elements": 16, "elevation_elements": 8, "azimuth_sidelobe_db": 25, "elevation_sidelobe_db": 20,
-            "element_pattern_exponent": 1.0, "subgrid_deg": 1.0, "margin_deg": 3.0}
+            "element_pattern_exponent": 1.0, "elevation_subgrid_deg": 0.25, "margin_deg": 3.0}
     args.update(kw)
     return ArrayResponse.build(grid, **args)
 
 
 def point(grid, resp, *, range_m, elevation_deg, azimuth_deg, radial_mps, power=1.0):
-    e = grid.elevation_index(elevation_deg)
-    a = grid.azimuth_index(azimuth_deg)
-    return Scatterers(np.array([range_m]), np.array([radial_mps]), resp.sub_elevation.cell_of(np.array([e])),
-                      resp.sub_azimuth.cell_of(np.array([a])), np.array([power]), np.zeros(1, np.int8))
+    return Scatterers(np.array([range_m]), np.array([radial_mps]), np.array([float(elevation_deg)]),
+                      np.array([float(azimuth_deg)]), np.array([power]), np.zeros(1, np.int8))
+
+
+def peak_gain(resp, el, az, e_idx, a_idx):
+    he, ha = resp.beam_response(np.array([el]), np.array([az]))
+    return float((he[e_idx, 0] * ha[a_idx, 0]) ** 2)
 
 
 # ------------------------------------------------------------------------------------- Dirichlet
@@ -100,13 +112,45 @@ def test_taylor_sidelobes_and_beam_widening_off_boresight():
     assert ratio == pytest.approx(1 / np.cos(np.deg2rad(45.0)), rel=0.02)
 
 
-def test_subgrid_cells():
-    sub = AngularSubgrid.build(10, 2.0, subgrid_deg=1.0, margin_deg=2.0)
-    assert sub.oversampling == 2 and sub.margin_bins == 1 and sub.size == 24
-    np.testing.assert_allclose(sub.positions[:2], [-1.25, -0.75])
-    # sub-cell m covers fractional indices [-1.5 + m/2, -1 + m/2)
-    np.testing.assert_array_equal(sub.cell_of(np.array([-1.6, -1.4, 0.1, -0.1, 9.8, 10.4, 10.6])),
-                                  [-1, 0, 3, 2, 22, 23, -1])
+def test_real_channels_reproduce_the_array_factor_and_element_pattern():
+    w = taylor_weights(16, 25.0)
+    bins = np.linspace(-40, 40, 27)
+    for n in (16, 15):  # even and odd element counts
+        wn = taylor_weights(n, 25.0)
+        ax = AxisArray.build(bins, n_elements=n, sidelobe_db=25.0, element_exponent=1.0)
+        assert ax.channels == n
+        ang = np.array([-37.3, -3.1, 0.0, 0.4, 22.9])
+        du = np.sin(np.deg2rad(bins))[:, None] - np.sin(np.deg2rad(ang))[None, :]
+        expected = naive_array_factor(du, wn).real * np.cos(np.deg2rad(ang))[None, :]
+        np.testing.assert_allclose(ax.response(ang), expected, atol=1e-5)
+    # angle gain multiplies the output bins
+    g = AxisArray.build(bins, n_elements=16, sidelobe_db=25.0, element_exponent=0.0, angle_gain_exponent=1.0)
+    np.testing.assert_allclose(g.response(np.array([0.0]))[:, 0] * np.cos(np.deg2rad(bins)),
+                               array_factor(np.sin(np.deg2rad(bins)), w), atol=1e-5)
+
+
+def test_noise_correlation_equals_the_array_autocorrelation():
+    """Beamformed channel noise: corr(b, b') = Σ w² cos(πpΔu) / Σ w² = AF(Δu) with weights w²."""
+    w = taylor_weights(16, 25.0)
+    bins = np.arange(-8, 9) * 3.0
+    ax = AxisArray.build(bins, n_elements=16, sidelobe_db=25.0, element_exponent=1.0)
+    du = np.sin(np.deg2rad(bins))[:, None] - np.sin(np.deg2rad(bins))[None, :]
+    np.testing.assert_allclose(ax.noise_correlation(), array_factor(du, w ** 2), atol=1e-6)
+    # and the rendered cube shows it: power correlation of circular Gaussian = |ρ|²
+    grid = noise_grid()
+    resp = tiny_response(grid)
+    P = render_power(Scatterers.empty(), grid, resp, noise_power=1.0, rng=np.random.default_rng(5)).astype(np.float64)
+    _, _, E, A = grid.shape
+    for lag in (1, 2):
+        emp = np.corrcoef(P[:, :, :, :-lag].ravel(), P[:, :, :, lag:].ravel())[0, 1]
+        rho = np.array([resp.azimuth.noise_correlation()[a, a + lag] for a in range(A - lag)])
+        assert emp == pytest.approx(np.mean(rho ** 2), abs=0.02)
+        emp_e = np.corrcoef(P[:, :, :-lag].ravel(), P[:, :, lag:].ravel())[0, 1]
+        rho_e = np.array([resp.elevation.noise_correlation()[e, e + lag] for e in range(E - lag)])
+        assert emp_e == pytest.approx(np.mean(rho_e ** 2), abs=0.02)
+    # range and Doppler stay white
+    assert abs(np.corrcoef(P[:, :-1].ravel(), P[:, 1:].ravel())[0, 1]) < 0.02
+    assert abs(np.corrcoef(P[:-1].ravel(), P[1:].ravel())[0, 1]) < 0.02
 
 
 # ------------------------------------------------------------------------------------- rendering
@@ -119,8 +163,7 @@ def naive_render(sc, grid, resp, phases):
         delta = grid.doppler_index(grid.wrap_doppler(sc.radial_velocity_mps[k]))
         hd = naive_dirichlet(np.arange(D) - delta, D)
         hr = naive_dirichlet(np.arange(R) - rho, 2 * R)
-        he = resp.elevation[:, sc.sub_elevation[k]]
-        ha = resp.azimuth[:, sc.sub_azimuth[k]]
+        he, ha = (r[:, 0] for r in resp.beam_response(sc.elevation_deg[k:k + 1], sc.azimuth_deg[k:k + 1]))
         Y += np.sqrt(sc.power[k]) * np.exp(1j * phases[k]) * np.einsum("d,r,e,a->drea", hd, hr, he, ha)
     return np.abs(Y) ** 2
 
@@ -130,8 +173,9 @@ def test_render_matches_naive_reference():
     resp = tiny_response(grid)
     rng = np.random.default_rng(3)
     K = 12
-    sc = Scatterers(rng.uniform(0.5, 19.0, K), rng.uniform(-3, 3, K), rng.integers(0, resp.sub_elevation.size, K),
-                    rng.integers(0, resp.sub_azimuth.size, K), rng.uniform(0.5, 2.0, K), np.zeros(K, np.int8))
+    sc = Scatterers(rng.uniform(0.5, 19.0, K), rng.uniform(-3, 3, K), rng.uniform(-10, 10, K), rng.uniform(-16, 16, K),
+                    rng.uniform(0.5, 2.0, K), np.zeros(K, np.int8))
+    sc.elevation_deg[:3] = sc.elevation_deg[3]  # some share an elevation sub-cell
     phases = rng.uniform(0, 2 * np.pi, K)
     got = render_power(sc, grid, resp, noise_power=0.0, rng=rng, range_half_width_bins=40, range_chunk_bins=7,
                        phases=phases)
@@ -150,7 +194,7 @@ def test_point_scatterer_peak_bin_and_range_sidelobe():
     d, r, e, a = np.unravel_index(P.argmax(), P.shape)
     assert (d, e, a) == (d_idx, e_idx, a_idx) and r in (r_idx, r_idx + 1)
     profile = P[d_idx, :, e_idx, a_idx]
-    true_peak = (resp.elevation[e_idx, sc.sub_elevation[0]] * resp.azimuth[a_idx, sc.sub_azimuth[0]]) ** 2
+    true_peak = peak_gain(resp, el, az, e_idx, a_idx)
     # bins at ±0.5 bin get sinc²(0.5) = 4/π² of the peak; the first sidelobes (±1.5) sinc²(1.5): −13.5 dB
     assert profile[r_idx] / true_peak == pytest.approx(4 / np.pi ** 2, rel=1e-3)
     assert 10 * np.log10(profile[r_idx + 2] / true_peak) == pytest.approx(-13.46, abs=0.05)
@@ -171,7 +215,7 @@ def test_doppler_bin_and_wraparound():
 
 
 def test_noise_only_cells_are_exponential():
-    grid = tiny_grid()
+    grid = noise_grid()
     resp = tiny_response(grid)
     empty = point(grid, resp, range_m=5.0, elevation_deg=0.0, azimuth_deg=0.0, radial_mps=0.0, power=0.0)
     P = render_power(empty, grid, resp, noise_power=2.5e13, rng=np.random.default_rng(1)).astype(np.float64)
@@ -189,15 +233,69 @@ def test_speckle_of_many_scatterers_in_a_cell_is_exponential():
     rng_m, el, az = grid.index_to_polar(20, 3, 5)
     K = 20
     base = point(grid, resp, range_m=rng_m, elevation_deg=el, azimuth_deg=az, radial_mps=0.0)
-    sc = Scatterers(np.full(K, rng_m), np.zeros(K), np.repeat(base.sub_elevation, K), np.repeat(base.sub_azimuth, K),
+    sc = Scatterers(np.full(K, rng_m), np.zeros(K), np.repeat(base.elevation_deg, K), np.repeat(base.azimuth_deg, K),
                     np.full(K, 1.0 / K), np.zeros(K, np.int8))
     for _ in range(300):
         P = render_power(sc, grid, resp, noise_power=0.0, rng=rng, range_half_width_bins=2)
         peaks.append(P[grid.shape[0] // 2, 20, 3, 5])
     peaks = np.array(peaks)
-    assert peaks.mean() == pytest.approx(resp.elevation[3, base.sub_elevation[0]] ** 2 *
-                                         resp.azimuth[5, base.sub_azimuth[0]] ** 2, rel=0.15)
+    assert peaks.mean() == pytest.approx(peak_gain(resp, el, az, 3, 5), rel=0.15)
     assert peaks.std() / peaks.mean() == pytest.approx(1.0, abs=0.15)
+
+
+def test_exact_azimuth_peak_asymmetry_follows_the_array_factor():
+    """A target 0.3 bin off a bin centre: the two neighbours differ as the beam says (no angle snapping)."""
+    grid = tiny_grid()
+    resp = tiny_response(grid)
+    rng_m, el, az0 = grid.index_to_polar(10, 3, 5)
+    step = abs(grid.azimuth_step_deg)
+    for frac in (0.0, 0.3, -0.45):
+        az = az0 + frac * step
+        sc = point(grid, resp, range_m=rng_m, elevation_deg=el, azimuth_deg=az, radial_mps=0.0)
+        P = render_power(sc, grid, resp, noise_power=0.0, rng=np.random.default_rng(0))
+        prof = P[grid.shape[0] // 2, 10, 3]
+        expected = resp.azimuth.response(np.array([az]))[:, 0] ** 2
+        np.testing.assert_allclose(prof / prof.max(), expected / expected.max(), rtol=1e-3, atol=1e-6)
+        asym_db = 10 * np.log10(prof[4] / prof[6])
+        assert (abs(asym_db) < 0.1) if frac == 0.0 else (abs(asym_db) > 1.0)  # sine space: tiny at 0
+
+
+def test_noise_floor_follows_range_with_highpass_and_skirt():
+    r = np.array([0.0, 1.5, 3.0, 30.0, 100.0])
+    assert highpass_gain(np.array([1.5]), 1.5, 1)[0] == pytest.approx(0.5)
+    assert highpass_gain(np.array([15.0]), 1.5, 1)[0] == pytest.approx(100 / 101)
+    f = noise_floor(r, noise_power=2.0, highpass_corner_m=1.5, highpass_order=1, post_filter_noise_share=0.5,
+                    phase_noise_skirt_db=10.0, phase_noise_skirt_range_m=2.0)
+    x2 = (100 / 1.5) ** 2
+    hand = 2.0 * (0.5 * np.array([0, 0.5, 0.8, 400 / 401, x2 / (1 + x2)]) + 0.5 + 10 / (1 + (r / 2.0) ** 2))
+    np.testing.assert_allclose(f, hand)
+    # the rendered noise follows the floor bin by bin
+    grid = noise_grid()
+    resp = tiny_response(grid)
+    floor = noise_floor(grid.range_m, noise_power=1.0, highpass_corner_m=3.0, post_filter_noise_share=0.2,
+                        phase_noise_skirt_db=6.0, phase_noise_skirt_range_m=1.0)
+    P = render_power(Scatterers.empty(), grid, resp, noise_power=floor, rng=np.random.default_rng(2))
+    ratio = P.mean(axis=(0, 2, 3)) / floor
+    assert abs(ratio.mean() - 1) < 0.02 and ratio.std() < 0.08
+    assert floor[0] / floor[100] > 3.0 and 10 * np.log10(P[:, 0].mean() / P[:, 100].mean()) > 4.0
+
+
+def test_volume_return_adds_power_by_range_and_doppler():
+    grid = noise_grid()
+    resp = tiny_response(grid)
+    D, R, _, _ = grid.shape
+    share = np.zeros(D)
+    share[: D // 2] = 0.75 / (D // 2)  # 3/4 of the volume power in the lower half of the Doppler bins
+    share[D // 2:] = 0.25 / (D - D // 2)
+    vol = VolumeReturn(np.linspace(40.0, 0.0, R), share)
+    P = render_power(Scatterers.empty(), grid, resp, noise_power=0.5, rng=np.random.default_rng(4), volume=vol)
+    m = P.mean(axis=(2, 3))  # (D, R)
+    lo, hi = m[: D // 2].mean(0), m[D // 2:].mean(0)  # (R,)
+    np.testing.assert_allclose(lo.mean() / (0.5 + share[0] * vol.power_per_bin).mean(), 1.0, rtol=0.04)
+    np.testing.assert_allclose(hi.mean() / (0.5 + share[-1] * vol.power_per_bin).mean(), 1.0, rtol=0.04)
+    near, far = lo[:50].mean(), lo[150:].mean()  # the range profile follows power_per_bin
+    assert near / far == pytest.approx((0.5 + share[0] * vol.power_per_bin[:50]).mean() /
+                                       (0.5 + share[0] * vol.power_per_bin[150:]).mean(), rel=0.06)
 
 
 def test_render_validates_arguments():
@@ -208,6 +306,8 @@ def test_render_validates_arguments():
         render_power(sc, grid, resp, noise_power=-1.0, rng=np.random.default_rng(0))
     with pytest.raises(ValueError):
         render_power(sc, grid, resp, noise_power=1.0, rng=np.random.default_rng(0), range_chunk_bins=0)
+    with pytest.raises(ValueError, match="elevation_subgrid_deg"):
+        tiny_response(grid, elevation_subgrid_deg=0.5)
 
 
 # ------------------------------------------------------------------------------------- levels

@@ -41,14 +41,91 @@ def _default_materials() -> dict[str, MaterialConfig]:
         # kerbs, building walls: concrete, strong only near normal incidence (specular)
         "concrete": M(radar_diffuse=0.05, radar_diffuse_exponent=1.5, radar_specular=8.0,
                       radar_specular_width_deg=5.0, lidar_reflectivity=0.35),
-        # car / truck bodies, poles, guard rails: metal; a car totals ~5 dBsm oblique, ~15 dBsm square-on
+        # poles, guard rails, sign posts: rough / structured metal
         "metal": M(radar_diffuse=2.0, radar_diffuse_exponent=1.0, radar_specular=12.0,
                    radar_specular_width_deg=8.0, lidar_reflectivity=0.5),
         # trees, hedges: LiDAR-visible, radar-weak and diffuse
         "vegetation": M(radar_diffuse=0.01, radar_diffuse_exponent=0.5, lidar_reflectivity=0.45),
-        # pedestrians, riders: -10..0 dBsm in total
-        "human": M(radar_diffuse=0.15, radar_diffuse_exponent=1.0, lidar_reflectivity=0.3),
+        # pedestrians, riders: -10..0 dBsm in total with their torso centre (see ScatteringCentreConfig)
+        "human": M(radar_diffuse=0.08, radar_diffuse_exponent=1.0, lidar_reflectivity=0.3),
+        # painted, smooth, curved vehicle panels: almost no diffuse return at 77 GHz (a car is dark except
+        # for its scattering centres and the specular flash of flat panels near normal incidence;
+        # Bühren & Yang 2006, Kamel et al. 2017); the flash: side ≈ 15 dBsm, rear ≈ 10 dBsm square-on
+        "vehicle": M(radar_diffuse=0.01, radar_diffuse_exponent=1.0, radar_specular=8.0,
+                     radar_specular_width_deg=5.0, lidar_reflectivity=0.5),
     }
+
+
+class ScatteringCentreConfig(StrictModel):
+    """A point scatterer of an object class with an aspect-dependent RCS lobe.
+
+    ``σ(aspect) = 10^(rcs_dbsm/10) · exp(−(Δ / lobe_width_deg)²)`` for ``|Δ| < 90°`` (0 behind),
+    ``Δ`` the angle between the centre's ``facing_deg`` (object frame, 0 = forward, 90 = left) and the
+    direction to the radar; ``lobe_width_deg ≥ 180`` is isotropic. Position in fractions of the
+    object's label box: ``x·L/2, y·W/2, z·H`` (object frame, z from the ground). ``mirror``: also a
+    copy at ``−y`` facing ``−facing_deg`` (left/right pairs).
+    """
+
+    name: str
+    position: tuple[float, float, float]
+    facing_deg: float = 0.0
+    rcs_dbsm: float = 0.0
+    lobe_width_deg: float = Field(40.0, gt=0)
+    mirror: bool = False
+
+
+def _default_centres() -> dict[str, list[ScatteringCentreConfig]]:
+    """Scattering centres per label class at 77 GHz.
+
+    Sources (values chosen inside the ranges they report, not fitted): Bühren & Yang, "Simulation of
+    automotive radar target lists using a novel approach of object representation", IEEE IV 2006
+    (cars as a few reflection points: wheel houses, bumper corners, licence plates, mirrors);
+    Kamel, Peden & Pajusco, "RCS modeling and measurements for automotive radar applications in the
+    W band", EuCAP 2017 (car ≈ 10 dBsm front/rear, broadside flash 20–30 dBsm); Matsunami et al.,
+    "RCS measurements for vehicles and pedestrian at 26 and 79 GHz", ICSPCS 2012 (cars 10–20 dBsm,
+    pedestrian ≈ −10 dBsm); Yamada, Tanaka & Nishikawa, "Radar cross section for pedestrian in 76 GHz
+    band", APMC 2005 (−15 … −5 dBsm); Belgiovane & Chen, "Bicycles and human riders backscattering at
+    77 GHz for automotive radar", EuCAP 2016 (bicycle + rider −10 … +5 dBsm, broadside peak);
+    truck 15–30 dBsm: ``shared/docs/radar-physics.md``.
+    """
+    S = ScatteringCentreConfig
+    car = [S(name="rear bumper corner", position=(-1.0, 0.8, 0.33), facing_deg=145.0, rcs_dbsm=4.0,
+             lobe_width_deg=40.0, mirror=True),
+           S(name="front bumper corner", position=(1.0, 0.8, 0.3), facing_deg=35.0, rcs_dbsm=3.0,
+             lobe_width_deg=40.0, mirror=True),
+           S(name="rear plate", position=(-1.0, 0.0, 0.4), facing_deg=180.0, rcs_dbsm=7.0, lobe_width_deg=12.0),
+           S(name="front plate", position=(1.0, 0.0, 0.3), facing_deg=0.0, rcs_dbsm=5.0, lobe_width_deg=12.0),
+           S(name="rear wheel house", position=(-0.62, 1.0, 0.22), facing_deg=90.0, rcs_dbsm=6.0,
+             lobe_width_deg=60.0, mirror=True),
+           S(name="front wheel house", position=(0.62, 1.0, 0.22), facing_deg=90.0, rcs_dbsm=6.0,
+             lobe_width_deg=60.0, mirror=True),
+           S(name="mirror", position=(0.3, 1.1, 0.65), facing_deg=90.0, rcs_dbsm=0.0, lobe_width_deg=50.0,
+             mirror=True),
+           S(name="tail light dihedral", position=(-0.97, 0.7, 0.55), facing_deg=180.0, rcs_dbsm=3.0,
+             lobe_width_deg=30.0, mirror=True)]
+    truck = [S(name="rear underride bar", position=(-1.0, 0.0, 0.15), facing_deg=180.0, rcs_dbsm=12.0,
+               lobe_width_deg=25.0),
+             S(name="rear door corner", position=(-1.0, 1.0, 0.5), facing_deg=150.0, rcs_dbsm=10.0,
+               lobe_width_deg=40.0, mirror=True),
+             S(name="cab front corner", position=(1.0, 1.0, 0.35), facing_deg=30.0, rcs_dbsm=9.0,
+               lobe_width_deg=40.0, mirror=True),
+             S(name="front wheel house", position=(0.7, 1.0, 0.12), facing_deg=90.0, rcs_dbsm=9.0,
+               lobe_width_deg=60.0, mirror=True),
+             S(name="rear axle", position=(-0.55, 1.0, 0.12), facing_deg=90.0, rcs_dbsm=10.0,
+               lobe_width_deg=60.0, mirror=True),
+             S(name="side rail", position=(0.0, 1.0, 0.3), facing_deg=90.0, rcs_dbsm=8.0, lobe_width_deg=20.0,
+               mirror=True),
+             S(name="mirror", position=(0.75, 1.15, 0.6), facing_deg=90.0, rcs_dbsm=4.0, lobe_width_deg=50.0,
+               mirror=True)]
+    pedestrian = [S(name="torso", position=(0.0, 0.0, 0.6), rcs_dbsm=-6.0, lobe_width_deg=360.0),
+                  S(name="head", position=(0.0, 0.0, 0.93), rcs_dbsm=-15.0, lobe_width_deg=360.0)]
+    bicycle = [S(name="wheel", position=(0.6, 0.0, 0.2), facing_deg=90.0, rcs_dbsm=0.0, lobe_width_deg=25.0,
+                 mirror=True),
+               S(name="rear wheel", position=(-0.6, 0.0, 0.2), facing_deg=90.0, rcs_dbsm=0.0, lobe_width_deg=25.0,
+                 mirror=True),
+               S(name="frame and pedals", position=(0.0, 0.0, 0.3), rcs_dbsm=-6.0, lobe_width_deg=360.0),
+               S(name="rider torso", position=(-0.1, 0.0, 0.7), rcs_dbsm=-6.0, lobe_width_deg=360.0)]
+    return {"Sedan": car, "Bus or Truck": truck, "Pedestrian": pedestrian, "Bicycle": bicycle}
 
 
 class SceneConfig(StrictModel):
@@ -91,6 +168,37 @@ class LidarConfig(StrictModel):
     write_no_return_points: bool = True  # keep no-return rays as (0,0,0) points, as Ouster PCDs do
 
 
+class PrecipitationConfig(StrictModel):
+    """77 GHz precipitation physics (used by :mod:`denserradar.synth.weather`).
+
+    Reflectivity: rain ``Z = a R^b`` (Marshall & Palmer 1948: a = 200, b = 1.6), snow ``Z = a S^b``
+    with liquid-equivalent ``S`` (Gunn & Marshall 1958: a = 2000, b = 2), mm⁶/m³; volume
+    reflectivity ``η = π⁵ |K|² Z / λ⁴`` (Rayleigh, |K_w|² = 0.93) times a Mie correction, since
+    77 GHz raindrops and snowflakes are not small against λ = 3.9 mm: W-band radars see the
+    effective reflectivity saturate 10-15 dB under the Rayleigh value in moderate-heavy rain
+    (Lhermitte, "Attenuation and scattering of millimeter wavelength radiation by clouds and
+    precipitation", J. Atmos. Oceanic Technol. 1990). Attenuation: rain from ITU-R P.838-3 at the
+    carrier (k = 1.13, α = 0.718 at 77 GHz, horizontal); dry snow ``γ = c S^d`` (order 1 dB/km per
+    mm/h at W band: Nemarich et al., IEEE TGRS 1988, 96 GHz); fog ``γ = K_l · M`` (ITU-R P.840:
+    K_l ≈ 3.5 (dB/km)/(g/m³) near 77 GHz, 10 °C).
+    """
+
+    carrier_ghz: float = Field(77.0, gt=1, le=1000)
+    rain_z_coefficient: float = Field(200.0, gt=0)
+    rain_z_exponent: float = Field(1.6, gt=0)
+    snow_z_coefficient: float = Field(2000.0, gt=0)
+    snow_z_exponent: float = Field(2.0, gt=0)
+    dielectric_factor: float = Field(0.93, gt=0, le=1)  # |K|² of water
+    rain_mie_correction_db: float = -12.0  # effective / Rayleigh reflectivity at 77 GHz (rain)
+    snow_mie_correction_db: float = -10.0  # same for snow
+    snow_attenuation_coefficient: float = Field(1.0, ge=0)  # c of γ = c S^d (dB/km)
+    snow_attenuation_exponent: float = Field(1.0, gt=0)
+    fog_attenuation_per_g_m3: float = Field(3.5, ge=0)  # K_l (dB/km per g/m³)
+    rain_fall_speed_mps: float = Field(6.0, ge=0)  # mean terminal velocity (Gunn & Kinzer 1949: 2-9 m/s)
+    snow_fall_speed_mps: float = Field(1.0, ge=0)  # snowflakes ~0.5-1.5 m/s (Locatelli & Hobbs 1974)
+    fall_speed_spread_mps: float = Field(1.5, ge=0)  # spread of particle speeds (size distribution, wind)
+
+
 class RadarConfig(StrictModel):
     """4D radar: scatterers, array response, noise, clutter and multipath."""
 
@@ -105,8 +213,18 @@ class RadarConfig(StrictModel):
     azimuth_sidelobe_db: float = Field(25.0, gt=0)  # Taylor window sidelobe level (dB below peak)
     elevation_sidelobe_db: float = Field(20.0, gt=0)
     element_pattern_exponent: float = Field(1.0, ge=0)  # one-way element gain cos(angle)^n (power)
+    # --- receiver: noise is injected per virtual channel, before the angle processing. Typical values of
+    # 77 GHz single-chip front ends (TI AWR1843 datasheet: IF high-pass corner 175 kHz-700 kHz, i.e.
+    # ~1-3 m at ramp slopes of 30-60 MHz/us; phase noise ~ -95 dBc/Hz at 1 MHz, falling 20 dB/decade);
+    # no K-Radar measurement of these exists: they are documented assumptions.
+    if_highpass_corner_m: float = Field(1.5, ge=0)  # range of the IF high-pass corner (m; 0: none)
+    if_highpass_order: int = Field(1, ge=1)  # poles of the high-pass (20 dB/decade each)
+    post_filter_noise_share: float = Field(0.5, ge=0, le=1)  # noise born after the high-pass (flat in range)
+    phase_noise_skirt_db: float = 10.0  # leakage phase-noise floor at zero range over the thermal floor (dB)
+    phase_noise_skirt_range_m: float = Field(2.0, gt=0)  # where the skirt has fallen 3 dB (then 1/r²)
+    noise_angle_gain_exponent: float = Field(0.5, ge=0)  # output gain cos(angle)^-γ (scan-loss compensation)
     # --- sampling of the scene
-    angular_subgrid_deg: float = Field(1.0, gt=0)  # scatterer angle quantisation (deg, ≤ half a beam)
+    elevation_subgrid_deg: float = Field(0.25, gt=0, le=0.25)  # elevation quantisation (azimuth is exact)
     rays_per_bin: int = Field(2, ge=1)  # scene-sampling rays per grid bin and angular axis (jittered)
     fov_margin_deg: float = Field(4.0, ge=0)  # scatterers this far outside the FOV still leak in
     max_footprint_scatterers: int = Field(24, ge=1)  # sub-scatterers spreading a grazing footprint
@@ -122,6 +240,14 @@ class RadarConfig(StrictModel):
     double_bounce_gain_db: float = -25.0  # ego↔target ghost at twice the range (dB)
     ghost_min_snr_db: float = 10.0  # only scatterers this far above noise spawn ghosts (dB)
     max_wall_mirrors: int = Field(4, ge=0)  # largest nearby walls used as mirrors
+    precipitation: PrecipitationConfig = Field(default_factory=PrecipitationConfig)
+    # --- objects: scattering centres (ScatteringCentreConfig) and the path under vehicle bodies
+    scattering_centres: dict[str, list[ScatteringCentreConfig]] = Field(default_factory=_default_centres)
+    underbody_rcs_dbsm: float = 5.0  # chassis (axles, exhaust, tank) seen via the ground bounce, per point
+    underbody_points: int = Field(3, ge=0)  # points along the chassis of cars and trucks
+    # --- foliage: tree crowns and hedges are partly transparent at 77 GHz. Weissberger's model
+    # (MED, 1982; also ITU-R P.833) gives ~2 dB/m at 77 GHz for a few metres of canopy.
+    foliage_loss_db_per_m: float = Field(2.0, ge=0)  # one-way specific attenuation in canopy (dB/m)
 
 
 class WeatherConditionConfig(StrictModel):
@@ -131,13 +257,21 @@ class WeatherConditionConfig(StrictModel):
     lidar_dropout_probability: float = Field(0.0, ge=0, le=1)  # extra missing returns
     lidar_particle_probability: float = Field(0.0, ge=0, le=1)  # spurious near return per ray
     lidar_particle_mean_range_m: float = Field(4.0, gt=0)  # mean range of particle returns (m)
-    radar_attenuation_db_per_km: float = Field(0.0, ge=0)  # one-way (two-way applied)
-    radar_clutter_factor: float = Field(1.0, ge=0)  # multiplies the volume-clutter density
+    # radar: precipitation as a beam-filling volume (see denserradar.synth.weather)
+    rain_rate_mm_per_h: float = Field(0.0, ge=0)  # rain rate R (Z = 200 R^1.6; ITU-R P.838 attenuation)
+    snow_rate_mm_per_h: float = Field(0.0, ge=0)  # liquid-equivalent snowfall S (Z = 2000 S^2)
+    fog_liquid_water_g_per_m3: float = Field(0.0, ge=0)  # cloud/fog liquid water (ITU-R P.840 attenuation)
+    radome_loss_db: float = Field(0.0, ge=0)  # two-way loss of a wet / iced radome (dB)
     ground_radar_factor: float = Field(1.0, ge=0)  # wet roads scatter less diffusely
     ground_lidar_factor: float = Field(1.0, ge=0)  # wet roads return less LiDAR light
 
 
 def _default_weather() -> dict[str, WeatherConditionConfig]:
+    """Conditions of K-Radar's ``description.txt``. Radar values: rain rates of moderate / heavy
+    rain (AMS glossary: moderate 2.5-7.6 mm/h, heavy > 7.6 mm/h); heavy snow ≥ 2.5 mm/h liquid
+    equivalent; fog with 0.05-0.1 g/m³ (visibility ~150 m); wet-radome two-way losses of a few dB
+    as measured for water films at 77 GHz (Arage et al., "Effects of water and ice layer on
+    automotive radar", German Microwave Conf. 2006; Hasirlioglu et al., ITSC 2016)."""
     W = WeatherConditionConfig
     return {
         "normal": W(),
@@ -145,23 +279,21 @@ def _default_weather() -> dict[str, WeatherConditionConfig]:
         # visibility ~150 m: α = 3 / V ≈ 20 /km; radar barely affected
         "fog": W(lidar_extinction_per_km=20.0, lidar_dropout_probability=0.02,
                  lidar_particle_probability=0.01, lidar_particle_mean_range_m=6.0,
-                 radar_attenuation_db_per_km=0.5, radar_clutter_factor=1.2),
-        # ~10 mm/h: 77 GHz ≈ 5 dB/km one way
+                 fog_liquid_water_g_per_m3=0.1, radome_loss_db=0.5),
         "rain": W(lidar_extinction_per_km=2.0, lidar_dropout_probability=0.03,
                   lidar_particle_probability=0.005, lidar_particle_mean_range_m=3.0,
-                  radar_attenuation_db_per_km=5.0, radar_clutter_factor=2.0,
-                  ground_radar_factor=0.6, ground_lidar_factor=0.5),
+                  rain_rate_mm_per_h=10.0, radome_loss_db=3.0, ground_radar_factor=0.6, ground_lidar_factor=0.5),
         "sleet": W(lidar_extinction_per_km=4.0, lidar_dropout_probability=0.05,
                    lidar_particle_probability=0.01, lidar_particle_mean_range_m=3.0,
-                   radar_attenuation_db_per_km=6.0, radar_clutter_factor=2.5,
+                   rain_rate_mm_per_h=5.0, snow_rate_mm_per_h=1.5, radome_loss_db=4.0,
                    ground_radar_factor=0.6, ground_lidar_factor=0.5),
         "lightsnow": W(lidar_extinction_per_km=3.0, lidar_dropout_probability=0.03,
                        lidar_particle_probability=0.015, lidar_particle_mean_range_m=4.0,
-                       radar_attenuation_db_per_km=1.0, radar_clutter_factor=1.5,
+                       snow_rate_mm_per_h=0.8, radome_loss_db=1.0,
                        ground_radar_factor=0.8, ground_lidar_factor=0.8),
         "heavysnow": W(lidar_extinction_per_km=12.0, lidar_dropout_probability=0.08,
                        lidar_particle_probability=0.05, lidar_particle_mean_range_m=5.0,
-                       radar_attenuation_db_per_km=3.0, radar_clutter_factor=3.0,
+                       snow_rate_mm_per_h=3.0, radome_loss_db=2.0,
                        ground_radar_factor=0.7, ground_lidar_factor=0.7),
     }
 

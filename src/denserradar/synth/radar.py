@@ -1,35 +1,39 @@
-"""4D radar tensor synthesis: scatterers on visible surfaces → ``(D, R, E, A)`` power.
+"""4D radar tensor synthesis: scatterers → virtual-channel signal + receiver noise → beamformed ``(D, R, E, A)`` power.
 
 Signal model (per frame). Each scatterer ``k`` has a complex amplitude ``c_k = √P_k · e^{jφ_k}``
-(random phase φ_k: speckle), a fractional range index ρ_k, a wrapped fractional Doppler index δ_k
-and an angular position quantised to a sub-grid cell ``(m_e, m_a)`` (spacing ≤
-``angular_subgrid_deg``). The complex cube is the sum of separable rank-1 terms::
+(random phase φ_k: speckle), a fractional range index ρ_k, a wrapped fractional Doppler index δ_k and
+its angles. The range/Doppler-processed *channel* cube (real channels, :class:`AxisArray`) is::
 
-    Y[d, r, e, a] = Σ_k c_k · Dir_D(d − δ_k) · Dir_2R(r − ρ_k) · He[e, m_e(k)] · Ha[a, m_a(k)]  + noise
+    X[qe, qa, d, r] = Σ_k c_k · Dir_D(d − δ_k) · Dir_2R(r − ρ_k) · steer_e[qe](el_k) · steer_a[qa](az_k)  + n
+
+and the tensor is ``|Σ_{qe,qa} beam_e[e, qe] · beam_a[a, qa] · X[qe, qa, d, r]|²``.
 
 * ``Dir_N(x) = e^{−jπx(N−1)/N} sin(πx) / (N sin(πx/N))`` is the response of an *unwindowed* FFT
   (K-Radar's range and Doppler processing): sinc² with −13.3 dB first sidelobes. The Doppler one is
-  periodic over the ``D`` bins, so aliased radial speeds wrap around; the range one is truncated at
-  ``range_half_width_bins``.
-* ``He``/``Ha`` are windowed (Taylor) λ/2 uniform-linear-array factors evaluated in sine space at the
-  grid's degree bins, so beams widen ∝ 1/cos(angle) off boresight, times a cos^n element pattern.
-* noise: circular complex Gaussian per cell → noise-only power is exponential (mean = std = N0).
+  periodic over the ``D`` bins, so aliased radial speeds wrap around.
+* steering × beamformer = windowed (Taylor) λ/2 array factor in sine space (beams widen ∝ 1/cos off
+  boresight) times a cos^n element pattern. Azimuth is evaluated at each scatterer's *exact* angle,
+  elevation on a ≤ 0.25° sub-grid (same code for every preset: mini and kradar differ only in size).
+* noise ``n``: circular complex Gaussian, white in the complex channels (where it is born), so after
+  beamforming it is correlated across angle bins exactly as the array response implies, and noise-only
+  power is exponential. Its mean varies with range (:func:`noise_floor`: IF high-pass, phase-noise
+  skirt) and with angle (an output gain ``cos^-γ``). Precipitation (:class:`VolumeReturn`) is a
+  beam-filling random volume and enters the same draw.
 
-Approximations (documented, not hidden): angles are quantised to the sub-grid (≤ half a beam);
-the planar array is treated as two separable linear arrays (azimuth steering ``sin(az)`` instead of
-``cos(el)·sin(az)``: ≤ 5 % error in sine space inside ±18° elevation); the range sinc is cut where
-its sidelobe falls 10 dB under the noise floor (at least ``range_half_width_bins``).
+Approximations (documented, not hidden): the planar array is treated as two separable linear arrays
+(azimuth steering ``sin(az)`` instead of ``cos(el)·sin(az)``: ≤ 5 % error in sine space inside ±18°
+elevation); elevation is quantised to the sub-grid; the range sinc is cut where its sidelobe falls
+10 dB under the noise floor (at least ``range_half_width_bins``); volume returns carry one Doppler
+spectrum for the whole view.
 
 Power is ``P_k = K · σ_k / R_k⁴ · attenuation`` with ``K`` fixed by the anchor target of
 :class:`~denserradar.synth.config.RadarConfig`. The cube is rendered in range chunks: per chunk the
-range/Doppler responses of the scatterers are accumulated per *occupied* angular sub-cell
-(``index_add``), then the two angular responses are applied as real matrix products over the occupied
-sub-cells only (empty sub-cells contribute exact zeros, so skipping them leaves the result unchanged).
+range/Doppler responses are projected on the azimuth channels per occupied elevation sub-cell, then on
+the elevation channels; noise is added there and the whole chunk is beamformed with two real products.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,72 +81,167 @@ def array_factor(delta_u: np.ndarray, weights: np.ndarray) -> np.ndarray:
 
 # ------------------------------------------------------------------------------- angular model
 @dataclass
-class AngularSubgrid:
-    """Scatterer angle quantisation along one grid axis (fractional *stored* indices)."""
+class AxisArray:
+    """One angular axis as a λ/2 uniform linear array with symmetric (Taylor) weights, in *real channels*.
 
-    oversampling: int  # sub-cells per grid bin
-    margin_bins: int  # bins of margin outside the field of view on each side
-    positions: np.ndarray  # (M,) fractional stored index of each sub-cell centre
+    The complex channels at positions ``p_n = n − (N−1)/2`` pair up (``±p``) into ``Q = N`` real
+    channels ``q = (p, cos | sin)`` for ``p > 0`` (plus ``p = 0`` for odd ``N``). A plane wave from
+    ``u = sin(angle)`` excites channel ``q`` with ``steer_q(u) = cos(π p u)`` or ``sin(π p u)`` (times
+    the element pattern); the beamformer output of bin ``b`` is ``Σ_q beam[b, q] · x_q`` with
+    ``beam[b, q] = (2 w_p / Σw) · cos|sin(π p u_b)``, so ``Σ_q beam[b, q] steer_q(u) = AF(u_b − u)``
+    exactly (:func:`array_factor`). Receiver noise is white in the complex channels; in the real
+    channels that is i.i.d. circular noise of relative variance ``noise_var[q]`` (½ for a ``±p``
+    pair, 1 for ``p = 0``), normalised here so that every output bin gets unit variance before the
+    angle-dependent gain. Output noise is then correlated across bins exactly as the beamformer
+    correlates it: ``corr(b, b') = Σ_n w_n² cos(π p_n (u_b − u_b')) / Σ_n w_n²``.
+
+    Attributes:
+        channel_p: ``(Q,)`` channel position |p| (λ/2 units).
+        channel_sin: ``(Q,)`` bool, sine (True) or cosine channel.
+        beam: ``(B, Q)`` float32 beamformer of the grid's bins, angle-dependent gain included.
+        noise_std: ``(Q,)`` float32 channel noise standard deviation (complex, per unit output variance).
+        gain: ``(B,)`` amplitude gain of each output bin (``cos(angle)^-angle_gain_exponent``).
+        element_exponent: two-way element pattern ``cos(angle)^n`` (amplitude).
+    """
+
+    channel_p: np.ndarray
+    channel_sin: np.ndarray
+    beam: np.ndarray
+    noise_std: np.ndarray
+    gain: np.ndarray
+    element_exponent: float
+    weights: np.ndarray
 
     @classmethod
-    def build(cls, n_bins: int, bin_step_deg: float, *, subgrid_deg: float, margin_deg: float) -> AngularSubgrid:
-        if n_bins < 1 or bin_step_deg == 0 or subgrid_deg <= 0 or margin_deg < 0:
-            raise ValueError(f"bad sub-grid: n_bins={n_bins}, bin_step_deg={bin_step_deg}, "
-                             f"subgrid_deg={subgrid_deg}, margin_deg={margin_deg}")
-        q = max(1, math.ceil(abs(bin_step_deg) / subgrid_deg - 1e-9))
-        margin = math.ceil(margin_deg / abs(bin_step_deg) - 1e-9)
-        m = np.arange(q * (n_bins + 2 * margin))
-        return cls(q, margin, -margin - 0.5 + (m + 0.5) / q)
+    def build(cls, bins_deg: np.ndarray, *, n_elements: int, sidelobe_db: float, element_exponent: float,
+              angle_gain_exponent: float = 0.0) -> AxisArray:
+        w = taylor_weights(n_elements, sidelobe_db)
+        pos = np.arange(n_elements) - (n_elements - 1) / 2.0
+        half = pos > 1e-9
+        p_pos, w_pos = pos[half], w[half]
+        zero = np.abs(pos) < 1e-9
+        p = np.concatenate([p_pos, p_pos, pos[zero]])
+        is_sin = np.concatenate([np.zeros(len(p_pos), bool), np.ones(len(p_pos), bool), np.zeros(int(zero.sum()), bool)])
+        coef = np.concatenate([2 * w_pos, 2 * w_pos, w[zero]]) / w.sum()
+        var = np.concatenate([np.full(2 * len(p_pos), 0.5), np.ones(int(zero.sum()))])
+        u = np.sin(np.deg2rad(np.asarray(bins_deg, dtype=np.float64)))
+        gain = np.cos(np.deg2rad(np.clip(bins_deg, -89.0, 89.0))) ** (-angle_gain_exponent)
+        beam = coef[None, :] * _channel_wave(u, p, is_sin)
+        var = var / float((beam ** 2 @ var).mean())  # Σ_q beam²·var = 1 in every bin (before the gain)
+        return cls(p, is_sin, (beam * gain[:, None]).astype(np.float32), np.sqrt(var).astype(np.float32),
+                   gain, float(element_exponent), w)
 
     @property
-    def size(self) -> int:
-        return len(self.positions)
+    def channels(self) -> int:
+        return len(self.channel_p)
 
-    def cell_of(self, fractional_index: np.ndarray) -> np.ndarray:
-        """Sub-cell of each fractional index (−1 outside the sub-grid)."""
-        m = np.floor((np.asarray(fractional_index) + self.margin_bins + 0.5) * self.oversampling).astype(np.int64)
-        return np.where((m >= 0) & (m < self.size), m, -1)
+    def steer(self, angle_deg: np.ndarray) -> np.ndarray:
+        """``(K, Q)`` float32 real-channel excitation of plane waves from ``angle_deg`` (element pattern included)."""
+        angle_deg = np.asarray(angle_deg, dtype=np.float64)
+        elem = np.cos(np.deg2rad(np.clip(angle_deg, -89.0, 89.0))) ** self.element_exponent
+        return (_channel_wave(np.sin(np.deg2rad(angle_deg)), self.channel_p, self.channel_sin) *
+                elem[:, None]).astype(np.float32)
+
+    def response(self, angle_deg: np.ndarray) -> np.ndarray:
+        """``(B, K)`` amplitude response of the output bins to plane waves from ``angle_deg`` (``beam @ steerᵀ``)."""
+        return self.beam.astype(np.float64) @ self.steer(angle_deg).astype(np.float64).T
+
+    def noise_correlation(self) -> np.ndarray:
+        """``(B, B)`` correlation coefficient of the output noise between bins (``corr`` above)."""
+        b = self.beam.astype(np.float64) * self.noise_std[None, :].astype(np.float64)
+        c = b @ b.T
+        d = np.sqrt(np.diag(c))
+        return c / np.outer(d, d)
+
+
+def _channel_wave(u: np.ndarray, p: np.ndarray, is_sin: np.ndarray) -> np.ndarray:
+    arg = np.pi * np.asarray(u)[:, None] * p[None, :]
+    return np.where(is_sin[None, :], np.sin(arg), np.cos(arg))
 
 
 @dataclass
 class ArrayResponse:
-    """Amplitude responses of the two angular axes.
+    """The planar array as two separable :class:`AxisArray` (elevation, azimuth) and the elevation sub-grid.
 
-    Attributes:
-        elevation: ``(E, M_e)`` float32, response of grid elevation bin ``e`` to a scatterer in
-            elevation sub-cell ``m`` (array factor × element pattern).
-        azimuth: ``(A, M_a)`` float32.
-        sub_elevation, sub_azimuth: the sub-grids.
+    Azimuth is steered at each scatterer's exact angle; elevation at the centre of its
+    ``elevation_subgrid_deg`` sub-cell (≤ 0.25°, cells centred on multiples of the step): scatterers
+    sharing an elevation sub-cell share one channel product, which keeps the render cheap.
     """
 
-    elevation: np.ndarray
-    azimuth: np.ndarray
-    sub_elevation: AngularSubgrid
-    sub_azimuth: AngularSubgrid
+    elevation: AxisArray
+    azimuth: AxisArray
+    elevation_subgrid_deg: float
+    fov_margin_deg: float
+    elevation_limits_deg: tuple[float, float]
+    azimuth_limits_deg: tuple[float, float]
 
     @classmethod
     def build(cls, grid: RadarGrid, *, azimuth_elements: int, elevation_elements: int, azimuth_sidelobe_db: float,
-              elevation_sidelobe_db: float, element_pattern_exponent: float, subgrid_deg: float,
-              margin_deg: float) -> ArrayResponse:
-        _, _, E, A = grid.shape
-        sub_e = AngularSubgrid.build(E, grid.elevation_step_deg, subgrid_deg=subgrid_deg, margin_deg=margin_deg)
-        sub_a = AngularSubgrid.build(A, grid.azimuth_step_deg, subgrid_deg=subgrid_deg, margin_deg=margin_deg)
-        _, el_sub, _ = grid.index_to_polar(0, sub_e.positions, 0)
-        _, _, az_sub = grid.index_to_polar(0, 0, sub_a.positions)
+              elevation_sidelobe_db: float, element_pattern_exponent: float, elevation_subgrid_deg: float = 0.25,
+              margin_deg: float = 4.0, angle_gain_exponent: float = 0.0) -> ArrayResponse:
+        if not 0 < elevation_subgrid_deg <= 0.25 + 1e-12:
+            raise ValueError(f"elevation_subgrid_deg must be in (0, 0.25], got {elevation_subgrid_deg}")
+        el = AxisArray.build(grid.elevation_deg, n_elements=elevation_elements, sidelobe_db=elevation_sidelobe_db,
+                             element_exponent=element_pattern_exponent, angle_gain_exponent=angle_gain_exponent)
+        az = AxisArray.build(grid.azimuth_deg, n_elements=azimuth_elements, sidelobe_db=azimuth_sidelobe_db,
+                             element_exponent=element_pattern_exponent, angle_gain_exponent=angle_gain_exponent)
+        e_half = abs(grid.elevation_step_deg) / 2
+        a_half = abs(grid.azimuth_step_deg) / 2
+        return cls(el, az, float(elevation_subgrid_deg), float(margin_deg),
+                   (float(grid.elevation_deg.min() - e_half - margin_deg), float(grid.elevation_deg.max() + e_half + margin_deg)),
+                   (float(grid.azimuth_deg.min() - a_half - margin_deg), float(grid.azimuth_deg.max() + a_half + margin_deg)))
 
-        def response(bins_deg, sub_deg, n_el, sll):
-            du = np.sin(np.deg2rad(bins_deg))[:, None] - np.sin(np.deg2rad(sub_deg))[None, :]
-            af = array_factor(du, taylor_weights(n_el, sll))
-            # two-way element pattern: power cos^(2n) → amplitude cos^n
-            elem = np.cos(np.deg2rad(np.clip(sub_deg, -89.0, 89.0))) ** element_pattern_exponent
-            return (af * elem[None, :]).astype(np.float32)
+    def inside(self, elevation_deg: np.ndarray, azimuth_deg: np.ndarray) -> np.ndarray:
+        """Scatterers within the field of view plus its margin (others are not rendered)."""
+        (e0, e1), (a0, a1) = self.elevation_limits_deg, self.azimuth_limits_deg
+        return (elevation_deg >= e0) & (elevation_deg <= e1) & (azimuth_deg >= a0) & (azimuth_deg <= a1)
 
-        return cls(response(grid.elevation_deg, el_sub, elevation_elements, elevation_sidelobe_db),
-                   response(grid.azimuth_deg, az_sub, azimuth_elements, azimuth_sidelobe_db), sub_e, sub_a)
+    def elevation_cell(self, elevation_deg: np.ndarray) -> np.ndarray:
+        """Integer elevation sub-cell (centre ``cell · elevation_subgrid_deg``)."""
+        return np.round(np.asarray(elevation_deg) / self.elevation_subgrid_deg).astype(np.int64)
+
+    def beam_response(self, elevation_deg: np.ndarray, azimuth_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(E, K)`` and ``(A, K)`` amplitude responses as rendered (elevation at its sub-cell centre)."""
+        e_q = self.elevation_cell(elevation_deg) * self.elevation_subgrid_deg
+        return self.elevation.response(e_q), self.azimuth.response(azimuth_deg)
+
+
+# ------------------------------------------------------------------------------- receiver
+def highpass_gain(range_m: np.ndarray, corner_m: float, order: int) -> np.ndarray:
+    """Power gain of the IF high-pass filter at the beat frequency of ``range_m``.
+
+    Beat frequency ∝ range, so an ``order``-pole Butterworth high-pass with its corner at
+    ``corner_m`` gives ``|H|² = x^(2n) / (1 + x^(2n))``, ``x = range / corner`` (0: no filter → 1).
+    """
+    r = np.asarray(range_m, dtype=np.float64)
+    if corner_m <= 0:
+        return np.ones_like(r)
+    x2n = (np.maximum(r, 0.0) / corner_m) ** (2 * order)
+    return x2n / (1.0 + x2n)
+
+
+def noise_floor(range_m: np.ndarray, *, noise_power: float, highpass_corner_m: float = 0.0, highpass_order: int = 1,
+                post_filter_noise_share: float = 1.0, phase_noise_skirt_db: float = -np.inf,
+                phase_noise_skirt_range_m: float = 1.0) -> np.ndarray:
+    """Mean receiver-noise power per cell versus range (same unit as ``noise_power``).
+
+    ``N(r) = N0 · [(1 − a) · |H(r)|² + a + s / (1 + (r / r_s)²)]``: the share ``1 − a`` of the noise
+    born before the IF high-pass (LNA, mixer) is filtered like the signal, the share ``a`` after it
+    (IF amplifier, ADC) is flat; ``s = 10^(phase_noise_skirt_db / 10)`` is the Tx→Rx leakage's phase
+    noise, which falls as 1/f² (−20 dB/decade) away from zero beat frequency, i.e. 1/r² past ``r_s``.
+    """
+    r = np.asarray(range_m, dtype=np.float64)
+    a = post_filter_noise_share
+    floor = (1 - a) * highpass_gain(r, highpass_corner_m, highpass_order) + a
+    if np.isfinite(phase_noise_skirt_db):
+        floor = floor + 10 ** (phase_noise_skirt_db / 10) / (1 + (r / phase_noise_skirt_range_m) ** 2)
+    return noise_power * floor
 
 
 # ------------------------------------------------------------------------------- rendering
 SINGLE_THREAD_CELLS = 4_000_000  # cubes smaller than this render on one torch thread
+
+
 @dataclass
 class Scatterers:
     """Point scatterers of one frame (radar frame).
@@ -150,127 +249,175 @@ class Scatterers:
     Attributes:
         range_m: ``(K,)`` range (m).
         radial_velocity_mps: ``(K,)`` radial velocity (m/s, positive receding), not yet wrapped.
-        sub_elevation, sub_azimuth: ``(K,)`` angular sub-cell indices (see :class:`AngularSubgrid`).
+        elevation_deg, azimuth_deg: ``(K,)`` physical angles (deg; elevation up, azimuth left).
         power: ``(K,)`` expected peak-cell power (linear, same unit as the noise power).
         kind: ``(K,)`` int8 tag (0 surface, 1 ground-bounce ghost, 2 wall ghost, 3 double bounce,
-            4 clutter, 5 leakage) for diagnostics.
+            4 clutter, 5 leakage, 6 scattering centre, 7 under-body floor bounce) for diagnostics.
     """
 
     range_m: np.ndarray
     radial_velocity_mps: np.ndarray
-    sub_elevation: np.ndarray
-    sub_azimuth: np.ndarray
+    elevation_deg: np.ndarray
+    azimuth_deg: np.ndarray
     power: np.ndarray
     kind: np.ndarray
+
+    FIELDS = ("range_m", "radial_velocity_mps", "elevation_deg", "azimuth_deg", "power", "kind")
 
     def __len__(self) -> int:
         return len(self.range_m)
 
     @classmethod
     def concat(cls, parts: list[Scatterers]) -> Scatterers:
-        names = ("range_m", "radial_velocity_mps", "sub_elevation", "sub_azimuth", "power", "kind")
-        return cls(*[np.concatenate([getattr(p, n) for p in parts]) for n in names])
+        return cls(*[np.concatenate([getattr(p, n) for p in parts]) for n in cls.FIELDS])
+
+    @classmethod
+    def empty(cls) -> Scatterers:
+        z = np.zeros(0)
+        return cls(z, z, z, z, z, np.zeros(0, np.int8))
 
     def select(self, mask: np.ndarray) -> Scatterers:
-        return Scatterers(self.range_m[mask], self.radial_velocity_mps[mask], self.sub_elevation[mask],
-                          self.sub_azimuth[mask], self.power[mask], self.kind[mask])
+        return Scatterers(*[getattr(self, n)[mask] for n in self.FIELDS])
 
 
-def render_power(scatterers: Scatterers, grid: RadarGrid, response: ArrayResponse, *, noise_power: float,
+@dataclass
+class VolumeReturn:
+    """Beam-filling volume backscatter (precipitation) rendered as a random field.
+
+    A volume of many random scatterers gives, per resolution cell, circular complex Gaussian
+    amplitudes; spread uniformly over the sphere it excites the λ/2 channels independently, like
+    receiver noise. So it enters the same real-channel noise draw, with mean power per output cell
+    ``power_per_bin[r] · doppler_share[d]`` (``Σ_d doppler_share = 1``).
+    """
+
+    power_per_bin: np.ndarray  # (R,) mean power per output cell summed over Doppler
+    doppler_share: np.ndarray  # (D,) share of that power in each Doppler bin (sums to 1)
+
+
+def render_power(scatterers: Scatterers, grid: RadarGrid, response: ArrayResponse, *, noise_power,
                  rng: np.random.Generator, range_half_width_bins: int = 16, range_chunk_bins: int = 32,
-                 phases: np.ndarray | None = None) -> np.ndarray:
-    """The ``(D, R, E, A)`` float32 power cube of ``scatterers`` plus thermal noise (module docstring).
+                 phases: np.ndarray | None = None, volume: VolumeReturn | None = None) -> np.ndarray:
+    """The ``(D, R, E, A)`` float32 power cube of ``scatterers`` plus receiver noise (module docstring).
 
     Args:
-        noise_power: mean noise power per cell (0: noise-free, for tests).
+        noise_power: mean receiver-noise power per cell, a scalar or ``(R,)`` per range bin (0: noise-free).
         rng: source of the scatterer phases and the noise.
         range_half_width_bins: range sinc truncation (bins each side of the scatterer); strong
-            scatterers keep their sidelobes further, until 10 dB below ``noise_power``.
+            scatterers keep their sidelobes further, until 10 dB below the noise floor.
         range_chunk_bins: range bins rendered at once.
         phases: ``(K,)`` scatterer phases (rad) instead of random ones.
+        volume: precipitation backscatter added to the channel noise (:class:`VolumeReturn`).
     """
     import torch
 
     if range_half_width_bins < 1 or range_chunk_bins < 1:
         raise ValueError("range_half_width_bins and range_chunk_bins must be >= 1")
-    if noise_power < 0:
-        raise ValueError(f"noise_power must be >= 0, got {noise_power}")
     D, R, E, A = grid.shape
-    Ma = response.sub_azimuth.size
+    floor = np.broadcast_to(np.asarray(noise_power, dtype=np.float64), (R,)).copy()
+    if np.any(floor < 0) or not np.all(np.isfinite(floor)):
+        raise ValueError(f"noise_power must be finite and >= 0, got min {floor.min()}")
     K = len(scatterers)
-    ok = (scatterers.sub_elevation >= 0) & (scatterers.sub_azimuth >= 0) & (scatterers.power > 0)
+    ok = response.inside(scatterers.elevation_deg, scatterers.azimuth_deg) & (scatterers.power > 0)
     rho = grid.range_index(scatterers.range_m)
     ok &= (rho > -range_half_width_bins - 0.5) & (rho < R - 0.5 + range_half_width_bins)
     if phases is None:
         phases = rng.uniform(0, 2 * np.pi, K)
     sc = scatterers.select(ok)
     rho, phases = rho[ok], np.asarray(phases)[ok]
+    # sort by elevation sub-cell once (stable: ties keep their order), so every chunk is grouped
+    e_cell = response.elevation_cell(sc.elevation_deg)
+    order = np.argsort(e_cell, kind="stable")
+    sc, rho, phases, e_cell = sc.select(order), rho[order], phases[order], e_cell[order]
     delta = grid.doppler_index(grid.wrap_doppler(sc.radial_velocity_mps))
     amp = np.sqrt(sc.power) * np.exp(1j * phases)
     # Doppler response of every scatterer: (K, D), periodic → wrap-around is built in.
     hd = (dirichlet((np.arange(D)[None, :] - delta[:, None]).astype(np.float32), D) *
           amp[:, None].astype(np.complex64))
-    cell = (sc.sub_elevation * Ma + sc.sub_azimuth).astype(np.int64)
+    steer_a = response.azimuth.steer(sc.azimuth_deg)  # (K, Qa) at the exact azimuth
     # Range sinc truncation per scatterer: at least ``range_half_width_bins``, and wide enough that
-    # the cut-off sidelobe is 10 dB under the noise floor (|Dir(W)|² ≈ 1/(πW)²), so strong targets
-    # keep their full sidelobe skirt instead of showing a hard edge.
+    # the cut-off sidelobe is 10 dB under the local noise floor (|Dir(W)|² ≈ 1/(πW)²).
     W_k = np.full(len(rho), float(range_half_width_bins))
-    if noise_power > 0:
-        W_k = np.clip(np.ceil(np.sqrt(10.0 * sc.power / noise_power) / np.pi), range_half_width_bins, 2 * R)
+    if floor.max() > 0:
+        local = floor[np.clip(np.round(rho).astype(np.int64), 0, R - 1)]
+        W_k = np.clip(np.ceil(np.sqrt(10.0 * sc.power / np.maximum(local, floor.max() * 1e-3)) / np.pi),
+                      range_half_width_bins, 2 * R)
 
-    # Small cubes (mini: 1.6 M cells) run faster on one thread: the per-chunk products are too small
-    # to amortise thread hand-offs, and oversubscribed cores make it much worse.
     threads = torch.get_num_threads()
     if D * R * E * A < SINGLE_THREAD_CELLS and threads > 1:
         torch.set_num_threads(1)
     try:
-        return _render_chunks(hd, rho, W_k, cell, grid, response, noise_power, rng, range_chunk_bins)
+        return _render_chunks(hd, rho, W_k, e_cell, steer_a, grid, response, floor, volume, rng, range_chunk_bins)
     finally:
         torch.set_num_threads(threads)
 
 
-def _render_chunks(hd, rho, W_k, cell, grid, response, noise_power, rng, range_chunk_bins) -> np.ndarray:
-    """Range-chunked accumulation (see the module docstring): ``hd`` (K, D) Doppler responses × amplitude,
-    ``rho`` (K,) range indices, ``W_k`` (K,) range truncation, ``cell`` (K,) angular sub-cells."""
+def _render_chunks(hd, rho, W_k, e_cell, steer_a, grid, response, floor, volume, rng, range_chunk_bins) -> np.ndarray:
+    """Range-chunked render in real-channel space, then one beamforming of signal + noise (module docstring).
+
+    ``hd`` (K, D) Doppler responses × amplitude, ``rho`` (K,) range indices, ``W_k`` (K,) range
+    truncation, ``e_cell`` (K,) sorted elevation sub-cells, ``steer_a`` (K, Qa) azimuth channel excitation.
+    """
     import torch
 
     D, R, E, A = grid.shape
-    Ma = response.sub_azimuth.size
+    ax_e, ax_a = response.elevation, response.azimuth
+    Qe, Qa = ax_e.channels, ax_a.channels
     noise_gen = torch.Generator().manual_seed(int(rng.integers(0, 2 ** 62)))
-    he_np = response.elevation  # (E, Me)
-    ha_np = response.azimuth  # (A, Ma)
+    beam_e = torch.from_numpy(ax_e.beam)  # (E, Qe)
+    beam_a = torch.from_numpy(ax_a.beam)  # (A, Qa)
+    # channel noise std: outer(std_e, std_a) · sqrt(mean power / 2) per component (circular complex)
+    var_r = floor.copy()
+    dop_share = np.ones(D)
+    vol = None
+    if volume is not None and np.any(volume.power_per_bin > 0):
+        vol = np.asarray(volume.power_per_bin, dtype=np.float64)
+        dop_share = np.asarray(volume.doppler_share, dtype=np.float64)
+    noisy = bool(floor.max() > 0 or vol is not None)
+    std_ea = torch.from_numpy(np.outer(ax_e.noise_std, ax_a.noise_std).astype(np.float32))[:, :, None, None, None]
+    steer_e_all = {}
+    az_first = Qe * Qa * A + E * Qe * A <= E * Qe * Qa + E * Qa * A
     out = np.empty((D, R, E, A), dtype=np.float32)
     for r0 in range(0, R, range_chunk_bins):
         r1 = min(R, r0 + range_chunk_bins)
         C = r1 - r0
-        idx = np.flatnonzero((rho > r0 - W_k - 0.5) & (rho < r1 - 1 + W_k + 0.5))
+        F = 2 * D * C
+        idx = np.flatnonzero((rho > r0 - W_k - 0.5) & (rho < r1 - 1 + W_k + 0.5))  # sorted by e_cell
         if idx.size:
             x = (np.arange(r0, r1)[None, :] - rho[idx][:, None]).astype(np.float32)  # (Kc, C)
             hr = dirichlet(x, 2 * R)
             hr[np.abs(x) > W_k[idx, None] + 0.5] = 0
             resp = torch.from_numpy(hd[idx])[:, :, None] * torch.from_numpy(hr)[:, None, :]  # (Kc, D, C)
-            # real and imaginary parts interleaved: (Kc, D·C·2), contiguous (fast index_add)
-            resp = torch.view_as_real(resp).reshape(len(idx), 2 * D * C)
-            # accumulate per *occupied* angular sub-cell only (sums in index order, as before)
-            cells, inv = np.unique(cell[idx], return_inverse=True)
-            U = torch.zeros((len(cells), 2 * D * C), dtype=torch.float32)
-            U.index_add_(0, torch.from_numpy(inv.astype(np.int64)), resp)
-            u_e, u_a = np.divmod(cells, Ma)  # sorted by (elevation, azimuth) sub-cell
-            e_starts = np.flatnonzero(np.r_[True, u_e[1:] != u_e[:-1]])
-            e_bounds = np.r_[e_starts, len(u_e)]
-            # azimuth response per occupied elevation sub-cell, over its occupied azimuth sub-cells
-            V = torch.empty((len(e_starts), A, 2 * D * C), dtype=torch.float32)
-            for j in range(len(e_starts)):
-                s0, s1 = e_bounds[j], e_bounds[j + 1]
-                torch.matmul(torch.from_numpy(ha_np[:, u_a[s0:s1]]), U[s0:s1], out=V[j])
-            he_c = torch.from_numpy(he_np[:, u_e[e_starts]])
-            Y = (he_c @ V.reshape(len(e_starts), A * 2 * D * C)).reshape(E, A, D * C, 2)
+            resp = torch.view_as_real(resp).reshape(len(idx), F)  # re/im interleaved: (d·C + c)·2 + ri
+            cells = e_cell[idx]
+            starts = np.flatnonzero(np.r_[True, cells[1:] != cells[:-1]])
+            bounds = np.r_[starts, len(cells)]
+            sa = torch.from_numpy(steer_a[idx])  # (Kc, Qa)
+            V = torch.empty((len(starts), Qa, F), dtype=torch.float32)
+            for j in range(len(starts)):
+                s0, s1 = bounds[j], bounds[j + 1]
+                torch.matmul(sa[s0:s1].T, resp[s0:s1], out=V[j])
+            occ = cells[starts]
+            missing = [c for c in occ.tolist() if c not in steer_e_all]
+            if missing:
+                st = ax_e.steer(np.array(missing) * response.elevation_subgrid_deg)
+                steer_e_all.update({c: st[i] for i, c in enumerate(missing)})
+            se = torch.from_numpy(np.stack([steer_e_all[c] for c in occ.tolist()], 1))  # (Qe, n_e)
+            X = (se @ V.reshape(len(starts), Qa * F)).reshape(Qe, Qa, F)
         else:
-            Y = torch.zeros((E, A, D * C, 2), dtype=torch.float32)
-        if noise_power > 0:  # circular complex Gaussian: each component has variance N0 / 2
-            # drawn in the (…, re/im, D·C) order as always (same stream), added to the interleaved cube
-            noise = torch.randn((E, A, 2, D * C), generator=noise_gen, dtype=torch.float32)
-            Y = torch.add(Y, noise.permute(0, 1, 3, 2), alpha=float(np.sqrt(noise_power / 2.0)))
+            X = torch.zeros((Qe, Qa, F), dtype=torch.float32)
+        if noisy:  # circular complex Gaussian in the real channels: each component has variance P / 2
+            p_dc = var_r[None, r0:r1] * np.ones((D, 1))
+            if vol is not None:
+                p_dc = p_dc + vol[None, r0:r1] * dop_share[:, None]
+            scale = torch.from_numpy(np.sqrt(p_dc / 2.0).astype(np.float32))[None, None, :, :, None]
+            noise = torch.randn((Qe, Qa, D, C, 2), generator=noise_gen, dtype=torch.float32)
+            X = X + (noise * std_ea * scale).reshape(Qe, Qa, F)
+        if az_first:
+            Z = torch.matmul(beam_a, X)  # (Qe, A, F)
+            Y = (beam_e @ Z.reshape(Qe, A * F)).reshape(E, A, D * C, 2)
+        else:
+            Z = (beam_e @ X.reshape(Qe, Qa * F)).reshape(E, Qa, F)
+            Y = torch.matmul(beam_a, Z).reshape(E, A, D * C, 2)
         P = torch.addcmul(Y[..., 0] * Y[..., 0], Y[..., 1], Y[..., 1]).reshape(E, A, D, C)
         out[:, r0:r1] = P.permute(2, 3, 0, 1).numpy()
     return out

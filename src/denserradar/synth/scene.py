@@ -22,8 +22,9 @@ import numpy as np
 from denserradar.geometry.se3 import make_pose, rot_z
 from denserradar.synth.config import SceneConfig
 
-MATERIALS = ("asphalt", "concrete", "metal", "vegetation", "human")
-ASPHALT, CONCRETE, METAL, VEGETATION, HUMAN = range(len(MATERIALS))
+MATERIALS = ("asphalt", "concrete", "metal", "vegetation", "human", "vehicle")
+ASPHALT, CONCRETE, METAL, VEGETATION, HUMAN, VEHICLE = range(len(MATERIALS))
+FOLIAGE_MIN_RADIUS_M = 0.5  # vegetation cylinders wider than this are crowns (trunks are thinner)
 
 
 # ---------------------------------------------------------------------------------------- road
@@ -212,16 +213,16 @@ class SceneObject:
 
 
 def _vehicle_parts(length: float, width: float, height: float, truck: bool) -> list[Part]:
-    if truck:  # cab + cargo box, both metal
+    if truck:  # cab + cargo box: vehicle panels (radar: scattering centres + panel flash)
         cab = 0.22 * length
         return [Part("box", (length / 2 - cab / 2, 0, 0.4 + (0.85 * height - 0.4) / 2),
-                     (cab, width, 0.85 * height - 0.4), METAL),
+                     (cab, width, 0.85 * height - 0.4), VEHICLE),
                 Part("box", (-cab / 2 - 0.1, 0, 0.5 + (height - 0.5) / 2), (length - cab - 0.2, width, height - 0.5),
-                     METAL)]
+                     VEHICLE)]
     body_top = 0.62 * height
-    return [Part("box", (0, 0, 0.25 + (body_top - 0.25) / 2), (length, width, body_top - 0.25), METAL),
+    return [Part("box", (0, 0, 0.25 + (body_top - 0.25) / 2), (length, width, body_top - 0.25), VEHICLE),
             Part("box", (-0.08 * length, 0, body_top + (height - body_top) / 2), (0.55 * length, 0.92 * width,
-                                                                                    height - body_top), METAL)]
+                                                                                    height - body_top), VEHICLE)]
 
 
 def _object_primitives(obj: SceneObject, index: int, road: Road, ground: Ground, t: float,
@@ -253,6 +254,59 @@ def _object_primitives(obj: SceneObject, index: int, road: Road, ground: Ground,
         np.full(C, index, np.int64),
         np.array([part_velocity(b[0]) for b in boxes]).reshape(B, 3),
         np.array([part_velocity(c[0]) for c in cyls]).reshape(C, 3), np.full(B, yaw_rate), np.full(C, yaw_rate))
+
+
+# ----------------------------------------------------------------------------- radar properties
+def foliage_mask(prims: Primitives) -> tuple[np.ndarray, np.ndarray]:
+    """``(B,)``, ``(C,)`` bool: the static vegetation primitives that are canopy (hedges, tree crowns).
+
+    Canopy is partly transparent to 77 GHz radar (leaves and twigs, a loss per metre); trunks
+    (vegetation cylinders up to :data:`FOLIAGE_MIN_RADIUS_M`) are solid like every other primitive.
+    """
+    boxes = (prims.box_material == VEGETATION) & (prims.box_object < 0)
+    cyls = (prims.cyl_material == VEGETATION) & (prims.cyl_object < 0) & (prims.cyl_radius > FOLIAGE_MIN_RADIUS_M)
+    return boxes, cyls
+
+
+def object_frame(obj: SceneObject, road: Road, ground: Ground, t: float, dt: float = 0.05):
+    """Pose and motion of ``obj`` at ``t``: ``(origin (3,), heading (rad), velocity (3,), yaw_rate (rad/s))``."""
+    x, y, h = obj.pose2d(road, t)
+    x1, y1, h1 = obj.pose2d(road, t + dt)
+    x0, y0, h0 = obj.pose2d(road, t - dt)
+    z = float(ground.plane_height(x, y))
+    v = np.array([x1 - x0, y1 - y0, float(ground.plane_height(x1, y1)) - float(ground.plane_height(x0, y0))]) / (2 * dt)
+    return np.array([float(x), float(y), z]), float(h), v, float(np.angle(np.exp(1j * (h1 - h0)))) / (2 * dt)
+
+
+def centre_positions(size: tuple[float, float, float], centres) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Object-frame scattering centres of a box ``size`` (l, w, h) from ``ScatteringCentreConfig`` entries.
+
+    Returns ``(position (N, 3) m, facing_deg (N,), rcs_dbsm (N,), lobe_width_deg (N,))`` with mirrored
+    copies expanded.
+    """
+    L, W, H = size
+    pos, face, rcs, width = [], [], [], []
+    for c in centres:
+        copies = [(1.0, 1.0)] + ([(-1.0, -1.0)] if c.mirror else [])
+        for sy, sf in copies:
+            pos.append((c.position[0] * L / 2, sy * c.position[1] * W / 2, c.position[2] * H))
+            face.append(sf * c.facing_deg)
+            rcs.append(c.rcs_dbsm)
+            width.append(c.lobe_width_deg)
+    return (np.array(pos, float).reshape(-1, 3), np.array(face, float), np.array(rcs, float), np.array(width, float))
+
+
+def centre_rcs(aspect_deg: np.ndarray, facing_deg: np.ndarray, rcs_dbsm: np.ndarray,
+               lobe_width_deg: np.ndarray) -> np.ndarray:
+    """RCS (m²) of scattering centres seen from ``aspect_deg`` (object frame direction towards the radar).
+
+    ``10^(rcs/10) · exp(−(Δ/width)²)`` for ``|Δ| < 90°``, 0 behind; isotropic where ``width ≥ 180``.
+    """
+    delta = np.abs(np.angle(np.exp(1j * np.deg2rad(np.asarray(aspect_deg) - facing_deg)), deg=True))
+    lobe = np.exp(-(delta / lobe_width_deg) ** 2)
+    iso = lobe_width_deg >= 180.0
+    lobe = np.where(iso, 1.0, np.where(delta < 90.0, lobe, 0.0))
+    return 10 ** (rcs_dbsm / 10) * lobe
 
 
 # ----------------------------------------------------------------------------------------- scene
@@ -420,7 +474,7 @@ def generate_scene(rng: np.random.Generator, cfg: SceneConfig, *, duration_s: fl
                    rng.uniform(0.0, 1.6), 1 if rng.random() < 0.5 else -1)
     # cyclists at the right road edge
     for _ in range(cfg.cyclists):
-        parts = [Part("box", (0, 0, 0.5), (1.7, 0.12, 0.7), METAL),
+        parts = [Part("box", (0, 0, 0.5), (1.7, 0.12, 0.7), VEHICLE),
                  Part("cyl", (-0.1, 0, 0.85), (0.22, 0.9, 0), HUMAN)]
         new_object("Bicycle", (1.8, 0.6, 1.75), parts, rng.uniform(0, ego_end + 80), -(half_road - 0.7),
                    rng.uniform(3, 7), 1)

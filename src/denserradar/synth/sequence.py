@@ -2,8 +2,10 @@
 whole dataset written in K-Radar's layout (:func:`synthesize_dataset`).
 
 Radar-visible truth: the radar's scene-sampling rays (jittered, ``rays_per_bin`` per grid bin and
-axis, first hit = occlusion) give both the scatterers and ``sim_truth/surface_RRRRR.npy`` (their hit
-points inside the grid's range and field of view: ground included, ghosts and clutter excluded).
+axis, first solid hit = occlusion; canopy is partly transparent) give both the surface scatterers and
+``sim_truth/surface_RRRRR.npy`` (their hit points inside the grid's range and field of view: ground
+included, surfaces behind canopy with ≤ 10 dB two-way loss included, ghosts and clutter excluded).
+Objects add their scattering centres and, under cars and trucks, the chassis via the ground bounce.
 Labels: objects near the radar's field of view with at least 3 LiDAR points in their box.
 
 Randomness: every draw comes from ``np.random.default_rng([seed, sequence_index, stream])``
@@ -26,25 +28,47 @@ from pathlib import Path
 
 import numpy as np
 
-from denserradar.geometry.grid import RadarGrid, polar_to_cartesian
+from denserradar.geometry.grid import RadarGrid, cartesian_to_polar, polar_to_cartesian
 from denserradar.geometry.se3 import Calibration, invert, yaw_of
 from denserradar.io import sim_truth
 from denserradar.io.batch import FrameResult, map_frames
 from denserradar.io.types import Box3D, Labels, LidarScan, RadarFrame
 from denserradar.synth.config import WEATHER_CONDITIONS, SynthConfig
+from denserradar.synth.foliage import canopy_path_length, select_primitives
 from denserradar.synth.lidar import simulate_lidar
 from denserradar.synth.radar import (
     ArrayResponse,
     Scatterers,
+    VolumeReturn,
     backscatter_coefficient,
     footprint_spread,
+    highpass_gain,
+    noise_floor,
     radar_constant,
     render_power,
 )
 from denserradar.synth.raycast import cast_rays
-from denserradar.synth.scene import ASPHALT, CONCRETE, MATERIALS, Scene, generate_scene
+from denserradar.synth.scene import (
+    ASPHALT,
+    CONCRETE,
+    MATERIALS,
+    Scene,
+    centre_positions,
+    centre_rcs,
+    foliage_mask,
+    generate_scene,
+    object_frame,
+)
+from denserradar.synth.weather import (
+    beam_solid_angle,
+    doppler_share,
+    path_loss_db,
+    volume_power_per_bin,
+    volume_reflectivity,
+)
 
-KIND_SURFACE, KIND_GROUND_GHOST, KIND_WALL_GHOST, KIND_DOUBLE_BOUNCE, KIND_CLUTTER, KIND_LEAKAGE = range(6)
+(KIND_SURFACE, KIND_GROUND_GHOST, KIND_WALL_GHOST, KIND_DOUBLE_BOUNCE, KIND_CLUTTER, KIND_LEAKAGE, KIND_CENTRE,
+ KIND_UNDERBODY) = range(8)
 
 
 @dataclass
@@ -115,8 +139,14 @@ class SequenceSimulator:
         self.response = ArrayResponse.build(
             self.grid, azimuth_elements=rc.azimuth_elements, elevation_elements=rc.elevation_elements,
             azimuth_sidelobe_db=rc.azimuth_sidelobe_db, elevation_sidelobe_db=rc.elevation_sidelobe_db,
-            element_pattern_exponent=rc.element_pattern_exponent, subgrid_deg=rc.angular_subgrid_deg,
-            margin_deg=rc.fov_margin_deg)
+            element_pattern_exponent=rc.element_pattern_exponent, elevation_subgrid_deg=rc.elevation_subgrid_deg,
+            margin_deg=rc.fov_margin_deg, angle_gain_exponent=rc.noise_angle_gain_exponent)
+        self.noise_floor = noise_floor(self.grid.range_m, noise_power=rc.noise_power,
+                                       highpass_corner_m=rc.if_highpass_corner_m, highpass_order=rc.if_highpass_order,
+                                       post_filter_noise_share=rc.post_filter_noise_share,
+                                       phase_noise_skirt_db=rc.phase_noise_skirt_db,
+                                       phase_noise_skirt_range_m=rc.phase_noise_skirt_range_m)
+        self.beam_solid_angle = beam_solid_angle(self.response.elevation.weights, self.response.azimuth.weights)
         self.radar_k = radar_constant(noise_power=rc.noise_power, anchor_rcs_dbsm=rc.anchor_rcs_dbsm,
                                       anchor_range_m=rc.anchor_range_m, anchor_snr_db=rc.anchor_snr_db)
         mats = [cfg.materials[m] for m in MATERIALS]
@@ -173,9 +203,9 @@ class SequenceSimulator:
         timings["scatterers"] = time.perf_counter() - t2
         t3 = time.perf_counter()
         rc = self.cfg.radar
-        power = render_power(scatterers, self.grid, self.response, noise_power=rc.noise_power, rng=rng,
+        power = render_power(scatterers, self.grid, self.response, noise_power=self.noise_floor, rng=rng,
                              range_half_width_bins=rc.range_kernel_half_width_bins,
-                             range_chunk_bins=rc.range_chunk_bins)
+                             range_chunk_bins=rc.range_chunk_bins, volume=self.volume_return(T_lidar, t, rng))
         radar = RadarFrame(power, self.grid, self.sequence, ri)
         timings["render"] = time.perf_counter() - t3
 
@@ -218,44 +248,66 @@ class SequenceSimulator:
 
     # ------------------------------------------------------------------ radar scatterers
     def _radar_rays(self, rng: np.random.Generator):
-        """Jittered rays over the angular sub-grid: radar-frame dirs, sub-cells, angular width (rad)."""
-        g, se, sa = self.grid, self.response.sub_elevation, self.response.sub_azimuth
-        ne = max(1, -(-self.cfg.radar.rays_per_bin // se.oversampling))  # rays per sub-cell, elevation
-        na = max(1, -(-self.cfg.radar.rays_per_bin // sa.oversampling))
-        me, ma, je, ja = np.meshgrid(np.arange(se.size), np.arange(sa.size), np.arange(ne), np.arange(na),
+        """Jittered scene-sampling rays, ``rays_per_bin`` per grid bin and axis over the field of view plus
+        its margin: radar-frame dirs, exact elevation and azimuth (deg), angular widths (rad)."""
+        g, rc = self.grid, self.cfg.radar
+        n = rc.rays_per_bin
+        _, _, E, A = g.shape
+        me = int(np.ceil(rc.fov_margin_deg / abs(g.elevation_step_deg) - 1e-9))
+        ma = int(np.ceil(rc.fov_margin_deg / abs(g.azimuth_step_deg) - 1e-9))
+        be, ba, je, ja = np.meshgrid(np.arange(-me, E + me), np.arange(-ma, A + ma), np.arange(n), np.arange(n),
                                      indexing="ij")
-        me, ma, je, ja = me.ravel(), ma.ravel(), je.ravel(), ja.ravel()
-        e_idx = se.positions[me] + ((je + rng.random(me.size)) / ne - 0.5) / se.oversampling
-        a_idx = sa.positions[ma] + ((ja + rng.random(ma.size)) / na - 0.5) / sa.oversampling
+        be, ba, je, ja = be.ravel(), ba.ravel(), je.ravel(), ja.ravel()
+        e_idx = be + (je + rng.random(be.size)) / n - 0.5
+        a_idx = ba + (ja + rng.random(ba.size)) / n - 0.5
         _, el, az = g.index_to_polar(0, e_idx, a_idx)
         dirs = polar_to_cartesian(1.0, el, az)
-        d_el = np.deg2rad(abs(g.elevation_step_deg)) / (se.oversampling * ne)
-        d_az = np.deg2rad(abs(g.azimuth_step_deg)) / (sa.oversampling * na)
-        return dirs, me, ma, el, d_el, d_az
+        return dirs, el, az, np.deg2rad(abs(g.elevation_step_deg)) / n, np.deg2rad(abs(g.azimuth_step_deg)) / n
 
     def radar_scatterers(self, T_lidar: np.ndarray, prims, t: float,
                          rng: np.random.Generator) -> tuple[Scatterers, np.ndarray]:
-        """Scatterers of the frame (surfaces, ghosts, clutter, leakage) and the truth surface samples."""
+        """Scatterers of the frame (surfaces, scattering centres, ghosts, clutter, leakage) and the truth
+        surface samples (radar frame, inside the grid)."""
         rc, g = self.cfg.radar, self.grid
         T_radar = self.radar_pose(T_lidar)
         Rw, o = T_radar[:3, :3], T_radar[:3, 3]
-        dirs_r, me, ma, el_deg, d_el, d_az = self._radar_rays(rng)
+        dirs_r, el_ray, az_ray, d_el, d_az = self._radar_rays(rng)
         dirs_w = dirs_r @ Rw.T
         max_r = g.max_range_m + rc.range_kernel_half_width_bins * g.range_step_m
         hits = cast_rays(o, dirs_w, ground=self.scene.ground, prims=prims, max_range_m=max_r)
-        h = hits.hit
-        rng_m = hits.t[h]
+        h = np.flatnonzero(hits.hit)
+        t_hit, normal, mat, prim, obj = hits.t[h], hits.normal[h], hits.material[h], hits.prim[h], hits.obj[h]
+        loss_db = np.zeros(len(h))
+        # canopy is partly transparent: rays that hit leaves also reach the next solid surface
+        fol_b, fol_c = foliage_mask(prims)
+        if rc.foliage_loss_db_per_m > 0 and (fol_b.any() or fol_c.any()):
+            fol_ids = np.concatenate([np.flatnonzero(fol_b), prims.num_boxes + np.flatnonzero(fol_c)])
+            thru = h[np.isin(hits.prim[h], fol_ids)]
+            if thru.size:
+                solid, ids = select_primitives(prims, ~fol_b, ~fol_c)
+                behind = cast_rays(o, dirs_w[thru], ground=self.scene.ground, prims=solid, max_range_m=max_r)
+                bh = np.flatnonzero(behind.hit)
+                chord = canopy_path_length(o, dirs_w[thru[bh]], behind.t[bh], prims, fol_b, fol_c)
+                bprim = np.where(behind.prim[bh] >= 0, ids[np.maximum(behind.prim[bh], 0)], behind.prim[bh])
+                h = np.concatenate([h, thru[bh]])
+                t_hit = np.concatenate([t_hit, behind.t[bh]])
+                normal = np.concatenate([normal, behind.normal[bh]])
+                mat = np.concatenate([mat, behind.material[bh]])
+                prim = np.concatenate([prim, bprim])
+                obj = np.concatenate([obj, behind.obj[bh]])
+                loss_db = np.concatenate([loss_db, 2 * rc.foliage_loss_db_per_m * chord])
+        rng_m = t_hit
         u_w = dirs_w[h]
         p_w = o + u_w * rng_m[:, None]
         p_r = dirs_r[h] * rng_m[:, None]
-        cos_i = np.abs(np.einsum("ij,ij->i", hits.normal[h], u_w))
-        mat = hits.material[h]
-        surface = p_r[g.fov_mask(p_r)].astype(np.float32)
+        el_h, az_h = el_ray[h], az_ray[h]
+        cos_i = np.abs(np.einsum("ij,ij->i", normal, u_w))
+        truth = loss_db <= 10.0  # radar-visible truth: first hits and surfaces behind thin canopy
+        surface = p_r[truth & g.fov_mask(p_r)].astype(np.float32)
 
         # velocity of each hit point (rigid motion of its primitive), and of the radar
         v_w = np.zeros_like(p_w)
-        prim = hits.prim[h]
-        moving = hits.obj[h] >= 0
+        moving = obj >= 0
         if moving.any():  # prim ids index boxes first, then cylinders
             pid = prim[moving]
             centre = np.concatenate([prims.box_center, prims.cyl_base])[pid]
@@ -271,49 +323,122 @@ class SequenceSimulator:
                                          diffuse_exponent=self._mat["radar_diffuse_exponent"][mat],
                                          specular=self._mat["radar_specular"][mat],
                                          specular_width_deg=self._mat["radar_specular_width_deg"][mat])
-        solid_angle = d_el * d_az * np.cos(np.deg2rad(el_deg[h]))
+        solid_angle = d_el * d_az * np.cos(np.deg2rad(el_h))
         area = rng_m ** 2 * solid_angle / np.maximum(cos_i, 0.05)
-        power = self._received_power(sigma0 * area, rng_m)
+        power = self._received_power(sigma0 * area, rng_m) * 10 ** (-loss_db / 10)
 
         # Patches far below the noise floor are invisible: drop them (and never split a patch into
         # sub-scatterers weaker than that floor). Sub-scatterers share the patch power.
         floor = rc.noise_power * 10 ** (rc.min_scatterer_snr_db / 10)
         keep = power >= floor
         rng_m, v_rad, cos_i, power, mat = rng_m[keep], v_rad[keep], cos_i[keep], power[keep], mat[keep]
-        p_w, v_w, prim, me_h, ma_h = p_w[keep], v_w[keep], prim[keep], me[h][keep], ma[h][keep]
+        p_w, v_w, prim, el_h, az_h = p_w[keep], v_w[keep], prim[keep], el_h[keep], az_h[keep]
         n_max = np.clip(np.floor(power / floor), 1, rc.max_footprint_scatterers)
         src, r_sub = footprint_spread(rng_m, cos_i, max(d_el, d_az), g.range_step_m, n_max, rng)
         counts = np.bincount(src, minlength=len(rng_m))
-        primary = Scatterers(r_sub, v_rad[src], me_h[src], ma_h[src], power[src] / counts[src],
+        primary = Scatterers(r_sub, v_rad[src], el_h[src], az_h[src], power[src] / counts[src],
                              np.full(len(src), KIND_SURFACE, np.int8))
-        parts = [primary]
+        centres, c_pw, c_vw, c_power, c_kind = self._object_centres(prims, t, o, Rw, v_radar)
+        parts = [primary, centres]
         strong = (power > rc.noise_power * 10 ** (rc.ghost_min_snr_db / 10)) & (mat != ASPHALT)
-        parts.append(self._ground_ghosts(p_w[strong], v_w[strong], power[strong], o, Rw, v_radar))
-        parts.append(self._wall_ghosts(p_w[strong], v_w[strong], power[strong], prim[strong], prims, o, Rw, v_radar))
+        c_strong = (c_power > rc.noise_power * 10 ** (rc.ghost_min_snr_db / 10)) & (c_kind == KIND_CENTRE)
+        g_pw = np.concatenate([p_w[strong], c_pw[c_strong]])
+        g_vw = np.concatenate([v_w[strong], c_vw[c_strong]])
+        g_power = np.concatenate([power[strong], c_power[c_strong]])
+        g_prim = np.concatenate([prim[strong], np.full(int(c_strong.sum()), -3, np.int64)])
+        parts.append(self._ground_ghosts(g_pw, g_vw, g_power, o, Rw, v_radar))
+        parts.append(self._wall_ghosts(g_pw, g_vw, g_power, g_prim, prims, o, Rw, v_radar))
         db = strong & (power > rc.noise_power * 10 ** ((rc.ghost_min_snr_db - rc.double_bounce_gain_db) / 10))
-        parts.append(Scatterers(2 * rng_m[db], 2 * v_rad[db], me_h[db], ma_h[db],
+        parts.append(Scatterers(2 * rng_m[db], 2 * v_rad[db], el_h[db], az_h[db],
                                 power[db] * 10 ** (rc.double_bounce_gain_db / 10),
                                 np.full(int(db.sum()), KIND_DOUBLE_BOUNCE, np.int8)))
         parts.append(self._clutter(rng, Rw, v_radar))
         return Scatterers.concat(parts), surface
 
     def _received_power(self, sigma: np.ndarray, range_m: np.ndarray) -> np.ndarray:
-        """``K σ / R⁴`` with the weather's two-way attenuation."""
-        att_db = 2 * self.weather.radar_attenuation_db_per_km * range_m / 1000.0
-        return self.radar_k * sigma / np.maximum(range_m, 0.5) ** 4 * 10 ** (-att_db / 10)
+        """``K σ / R⁴`` with the weather's two-way loss (path attenuation + wet radome) and the IF high-pass."""
+        rc = self.cfg.radar
+        loss_db = path_loss_db(range_m, self.weather, rc.precipitation)
+        return (self.radar_k * sigma / np.maximum(range_m, 0.5) ** 4 * 10 ** (-loss_db / 10) *
+                highpass_gain(range_m, rc.if_highpass_corner_m, rc.if_highpass_order))
+
+    def _object_centres(self, prims, t: float, o: np.ndarray, Rw: np.ndarray, v_radar: np.ndarray):
+        """Scattering centres of the objects (aspect-dependent RCS, visible if the line of sight is open)
+        and the chassis seen via the ground bounce under cars and trucks.
+
+        Returns ``(Scatterers, p_world (N, 3), v_world (N, 3), power (N,), kind (N,))``.
+        """
+        rc = self.cfg.radar
+        pos, vel, sig, kind = [], [], [], []
+        max_r = self.grid.max_range_m + 10.0
+        for obj in self.scene.objects:
+            centres = rc.scattering_centres.get(obj.class_name)
+            origin, heading, v0, yaw_rate = object_frame(obj, self.scene.road, self.scene.ground, t)
+            if np.linalg.norm(origin[:2] - o[:2]) > max_r:
+                continue
+            c, s = np.cos(heading), np.sin(heading)
+            Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            local = []
+            if centres:
+                p_loc, face, rcs, width = centre_positions(obj.size, centres)
+                to_radar = (o - (origin + p_loc @ Rz.T)) @ Rz  # object frame
+                aspect = np.degrees(np.arctan2(to_radar[:, 1], to_radar[:, 0]))
+                local.append((p_loc, centre_rcs(aspect, face, rcs, width), KIND_CENTRE))
+            if obj.class_name in ("Sedan", "Bus or Truck") and rc.underbody_points > 0:
+                L = obj.size[0]
+                xs = (np.arange(rc.underbody_points) + 0.5) / rc.underbody_points - 0.5
+                p_loc = np.stack([xs * 0.7 * L, np.zeros_like(xs), np.full_like(xs, 0.3)], 1)
+                local.append((p_loc, np.full(len(xs), 10 ** (rc.underbody_rcs_dbsm / 10)), KIND_UNDERBODY))
+            for p_loc, sigma, k in local:
+                p = origin + p_loc @ Rz.T
+                v = v0 + yaw_rate * np.stack([-(p - origin)[:, 1], (p - origin)[:, 0], np.zeros(len(p))], 1)
+                pos.append(p)
+                vel.append(v)
+                sig.append(sigma)
+                kind.append(np.full(len(p), k, np.int8))
+        if not pos:
+            return Scatterers.empty(), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int8)
+        p_w, v_w, sigma, kind = np.concatenate(pos), np.concatenate(vel), np.concatenate(sig), np.concatenate(kind)
+        gnd = self.scene.ground
+        n = gnd.normal
+        under = kind == KIND_UNDERBODY
+        # under the body the path runs radar → ground → chassis (and back): the chassis' mirror image
+        p_img = p_w.copy()
+        p_img[under] = p_w[under] - 2 * ((p_w[under] @ n) - gnd.z0 * n[2])[:, None] * n
+        v_img = v_w.copy()
+        v_img[under] = v_w[under] - 2 * (v_w[under] @ n)[:, None] * n
+        rel = p_img - o
+        dist = np.linalg.norm(rel, axis=1)
+        live = (sigma > 0) & (dist > 0.5)
+        # open line of sight: the first solid hit towards a centre is within 0.4 m of it (its own body's
+        # corner counts); towards a chassis image it is the ground (the bounce point before the body).
+        # Canopy on the way costs its two-way loss per metre.
+        u = rel / np.maximum(dist, 1e-9)[:, None]
+        fol_b, fol_c = foliage_mask(prims)
+        solid, _ = select_primitives(prims, ~fol_b, ~fol_c)
+        hits = cast_rays(o, u, ground=gnd, prims=solid, max_range_m=max_r + 5.0)
+        seen = np.where(under, hits.prim == -1, hits.t >= dist - 0.4)
+        ok = live & seen
+        gain = np.where(under, 10 ** (rc.ground_bounce_gain_db / 10), 1.0)
+        if rc.foliage_loss_db_per_m > 0 and (fol_b.any() or fol_c.any()) and ok.any():
+            chord = canopy_path_length(o, u[ok], np.where(under, hits.t, dist)[ok], prims, fol_b, fol_c)
+            gain[ok] *= 10 ** (-2 * rc.foliage_loss_db_per_m * chord / 10)
+        power = self._received_power(sigma * gain, dist)
+        ok &= power >= rc.noise_power * 10 ** (rc.min_scatterer_snr_db / 10)
+        r_, el, az = cartesian_to_polar(rel[ok] @ Rw)
+        v_rad = np.einsum("ij,ij->i", v_img[ok] - v_radar, u[ok])
+        sc = Scatterers(r_, v_rad, el, az, power[ok], kind[ok])
+        return sc, p_w[ok], v_w[ok], power[ok], kind[ok]
 
     def _image_scatterers(self, p_img: np.ndarray, v_img: np.ndarray, power: np.ndarray, o: np.ndarray,
                           Rw: np.ndarray, v_radar: np.ndarray, kind: int) -> Scatterers:
         """Scatterers at mirror-image positions (world) seen by the real radar."""
         rel = p_img - o
-        r = np.linalg.norm(rel, axis=1)
+        r, el, az = cartesian_to_polar(rel @ Rw)  # world → radar frame (rows · R = R^T p)
         u = rel / np.maximum(r, 1e-6)[:, None]
-        idx = self.grid.cartesian_to_index(rel @ Rw)  # world → radar frame (rows · R = R^T p)
-        se = self.response.sub_elevation.cell_of(idx[:, 1])
-        sa = self.response.sub_azimuth.cell_of(idx[:, 2])
-        keep = (se >= 0) & (sa >= 0)
+        keep = self.response.inside(el, az)
         v_rad = np.einsum("ij,ij->i", v_img - v_radar, u)
-        return Scatterers(r[keep], v_rad[keep], se[keep], sa[keep], power[keep],
+        return Scatterers(r[keep], v_rad[keep], el[keep], az[keep], power[keep],
                           np.full(int(keep.sum()), kind, np.int8))
 
     def _ground_ghosts(self, p_w, v_w, power, o, Rw, v_radar) -> Scatterers:
@@ -333,7 +458,7 @@ class SequenceSimulator:
         rc = self.cfg.radar
         out = []
         if rc.max_wall_mirrors == 0 or prims.num_boxes == 0 or len(p_w) == 0:
-            return Scatterers.concat([_empty_scatterers()])
+            return Scatterers.concat([Scatterers.empty()])
         big = np.flatnonzero((prims.box_material == CONCRETE) & (prims.box_size[:, 0] > 6.0) &
                              (prims.box_size[:, 2] > 2.0) & (prims.box_object < 0))
         if big.size:
@@ -364,33 +489,48 @@ class SequenceSimulator:
                 gain = 10 ** (rc.wall_mirror_gain_db / 10) * (r / r_img) ** 4
                 out.append(self._image_scatterers(p_img[ok], v_img, power[ok] * gain, o, Rw, v_radar,
                                                   KIND_WALL_GHOST))
-        return Scatterers.concat(out or [_empty_scatterers()])
+        return Scatterers.concat(out or [Scatterers.empty()])
 
     def _clutter(self, rng: np.random.Generator, Rw: np.ndarray, v_radar: np.ndarray) -> Scatterers:
-        """Diffuse point clutter (exponential RCS, uniform in range and field of view) and Tx→Rx leakage."""
+        """Diffuse point clutter (exponential RCS, uniform in range and field of view) and Tx→Rx leakage.
+
+        Weather does not add points here: precipitation is a volume return (:meth:`volume_return`).
+        """
         rc, g = self.cfg.radar, self.grid
-        se, sa = self.response.sub_elevation, self.response.sub_azimuth
         _, _, E, A = g.shape
-        n = int(rng.poisson(rc.volume_clutter_density_per_m * g.max_range_m * self.weather.radar_clutter_factor))
+        n = int(rng.poisson(rc.volume_clutter_density_per_m * g.max_range_m))
         r = rng.uniform(2.0, g.max_range_m, n)
         e_idx = rng.uniform(-0.5, E - 0.5, n)
         a_idx = rng.uniform(-0.5, A - 0.5, n)
         _, el, az = g.index_to_polar(0, e_idx, a_idx)
         u_w = polar_to_cartesian(1.0, el, az) @ Rw.T
         sigma = rng.exponential(10 ** (rc.volume_clutter_rcs_dbsm / 10), n)
-        clutter = Scatterers(r, -(u_w @ v_radar), se.cell_of(e_idx), sa.cell_of(a_idx),
-                             self._received_power(sigma, r), np.full(n, KIND_CLUTTER, np.int8))
-        leak = Scatterers(np.array([0.05]), np.array([0.0]), se.cell_of(np.array([(E - 1) / 2])),
-                          sa.cell_of(np.array([(A - 1) / 2])),
+        clutter = Scatterers(r, -(u_w @ v_radar), el, az, self._received_power(sigma, r),
+                             np.full(n, KIND_CLUTTER, np.int8))
+        leak = Scatterers(np.array([0.05]), np.array([0.0]), np.zeros(1), np.zeros(1),
                           np.array([rc.noise_power * 10 ** (rc.leakage_power_db / 10)]),
                           np.array([KIND_LEAKAGE], np.int8))
         return Scatterers.concat([clutter, leak])
 
-
-def _empty_scatterers() -> Scatterers:
-    z = np.zeros(0)
-    zi = np.zeros(0, np.int64)
-    return Scatterers(z, z, zi, zi, z, np.zeros(0, np.int8))
+    def volume_return(self, T_lidar: np.ndarray, t: float, rng: np.random.Generator) -> VolumeReturn | None:
+        """Precipitation backscatter of the frame (``None`` in dry weather): ``∝ r⁻²`` per cell, with the
+        two-way path and radome loss and the IF high-pass, spread over Doppler by the falling particles."""
+        rc, g, w = self.cfg.radar, self.grid, self.weather
+        eta = volume_reflectivity(w, rc.precipitation)
+        if eta <= 0:
+            return None
+        pr = rc.precipitation
+        r = g.range_m
+        power = volume_power_per_bin(r, radar_k=self.radar_k, eta=eta, solid_angle_sr=self.beam_solid_angle,
+                                     range_step_m=g.range_step_m, loss_db=path_loss_db(r, w, pr))
+        power = power * highpass_gain(r, rc.if_highpass_corner_m, rc.if_highpass_order)
+        snow_share = w.snow_rate_mm_per_h / max(w.snow_rate_mm_per_h + w.rain_rate_mm_per_h, 1e-12)
+        fall = snow_share * pr.snow_fall_speed_mps + (1 - snow_share) * pr.rain_fall_speed_mps
+        T_radar = self.radar_pose(T_lidar)
+        share = doppler_share(g, radar_velocity_world=self.scene.ego_velocity(t, -self.calibration.translation),
+                              R_world_from_radar=T_radar[:3, :3], fall_speed_mps=fall,
+                              spread_mps=pr.fall_speed_spread_mps, rng=rng)
+        return VolumeReturn(power, share)
 
 
 # ---------------------------------------------------------------------------------------- writing

@@ -1,0 +1,276 @@
+"""Realism report of a simulated radar world, measured the way an independent reader would.
+
+Only the written-out products are used (the power tensor, the LiDAR scan, the labels, the
+calibration): nothing of the simulator's internals, so the same code measures any version of the
+simulator (``python -m denserradar.synth.realism`` with another ``PYTHONPATH`` measures an older one).
+
+Statistics (each printed beside the value or range it should match; sources in ``benchmarks/synth.md``):
+
+* **noise correlation per axis**: Pearson correlation of power between adjacent bins in noise-only
+  cells (upper elevation rows, beyond 20 m, no label box), per axis (D, R, E, A);
+* **vehicle cells above 13 dB**: the share of cells holding LiDAR points of a labelled object whose
+  Doppler-maximum power is 13 dB over the floor, by class and range band;
+* **peak asymmetry**: ``|P(a−1) − P(a+1)|`` (dB) along azimuth at isolated strong peaks;
+* **floor vs range**: noise-only mean power per range band over the configured noise power (dB);
+* **weather**: change of the share of cells 13 dB over the clear-sky floor, clear → each condition.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+import numpy as np
+
+RANGE_BANDS_M = ((0.0, 2.0), (2.0, 5.0), (5.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, 80.0), (80.0, 120.0))
+THRESHOLD_DB = 13.0
+
+
+def _noise_region(power: np.ndarray, grid) -> np.ndarray:
+    """``(R, E, A)`` bool: cells unlikely to hold signal (sky over the road: upper third of the elevation
+    rows, |azimuth| ≤ 15°, ≥ 20 m)."""
+    _, R, E, A = power.shape
+    el = grid.elevation_deg
+    mask = np.zeros((R, E, A), bool)
+    mask[np.ix_(grid.range_m >= 20.0, el >= el.max() - (el.max() - el.min()) / 3,
+                np.abs(grid.azimuth_deg) <= 15.0)] = True
+    return mask
+
+
+def noise_correlation(frames, grid) -> dict[str, float]:
+    """Adjacent-bin power correlation along each axis inside the noise region (mean over frames)."""
+    out = {k: [] for k in ("doppler", "range", "elevation", "azimuth")}
+    for f in frames:
+        P = f["power"].astype(np.float64)
+        m = _noise_region(P, grid)
+        for axis, name in enumerate(("doppler", "range", "elevation", "azimuth")):
+            a = np.take(P, np.arange(P.shape[axis] - 1), axis=axis)
+            b = np.take(P, np.arange(1, P.shape[axis]), axis=axis)
+            if axis == 0:
+                mm = np.broadcast_to(m, a.shape)
+            else:
+                ma = np.take(m, np.arange(m.shape[axis - 1] - 1), axis=axis - 1)
+                mb = np.take(m, np.arange(1, m.shape[axis - 1]), axis=axis - 1)
+                mm = np.broadcast_to(ma & mb, a.shape)
+            if mm.sum() > 100:
+                out[name].append(float(np.corrcoef(a[mm], b[mm])[0, 1]))
+    return {k: float(np.mean(v)) if v else float("nan") for k, v in out.items()}
+
+
+def floor_estimate(power: np.ndarray) -> np.ndarray:
+    """``(R,)`` noise floor per range bin: median over Doppler and angle / ln 2 (exponential noise)."""
+    return np.median(power.reshape(power.shape[0], power.shape[1], -1).transpose(1, 0, 2).reshape(power.shape[1], -1),
+                     axis=1) / math.log(2)
+
+
+def vehicle_cells(frames, grid, calibration_of) -> dict:
+    """Share of LiDAR-visible object cells over the floor by ``THRESHOLD_DB``, per class and range band."""
+    counts: dict = {}
+    for f in frames:
+        P = f["power"]
+        peak = P.max(axis=0)  # (R, E, A)
+        floor = floor_estimate(P)
+        to_radar = calibration_of(f).lidar_to_radar
+        xyz = f["lidar_xyz"]
+        for b in f["boxes"]:
+            ch, sh = np.cos(b.heading_rad), np.sin(b.heading_rad)
+            rel = xyz - b.center
+            local = np.stack([rel[:, 0] * ch + rel[:, 1] * sh, -rel[:, 0] * sh + rel[:, 1] * ch, rel[:, 2]], 1)
+            inside = np.all(np.abs(local) <= np.asarray(b.size) / 2 + 0.05, axis=1)
+            if inside.sum() < 3:
+                continue
+            pts = (np.c_[xyz[inside], np.ones(inside.sum())] @ to_radar.T)[:, :3]
+            cells, ok = grid.cartesian_to_cell(pts)
+            cells = np.unique(cells[ok], axis=0)
+            if not len(cells):
+                continue
+            r_c = float(np.linalg.norm((np.r_[b.center, 1.0] @ to_radar.T)[:3]))
+            band = next((bd for bd in RANGE_BANDS_M if bd[0] <= r_c < bd[1]), None)
+            if band is None:
+                continue
+            snr = 10 * np.log10(peak[cells[:, 0], cells[:, 1], cells[:, 2]] / floor[cells[:, 0]])
+            key = (b.class_name, f"{band[0]:g}-{band[1]:g} m")
+            c = counts.setdefault(key, [0, 0])
+            c[0] += int((snr > THRESHOLD_DB).sum())
+            c[1] += len(cells)
+    return {f"{k[0]} @ {k[1]}": {"share": v[0] / v[1], "cells": v[1]} for k, v in sorted(counts.items())}
+
+
+def peak_asymmetry(frames, grid, *, min_snr_db: float = 20.0, isolation_bins: int = 3) -> dict:
+    """``|P(a−1) − P(a+1)|`` (dB) at isolated azimuth peaks ``min_snr_db`` over the floor."""
+    vals = []
+    for f in frames:
+        P = f["power"]
+        floor = floor_estimate(P)
+        Pm = P.max(axis=0)  # (R, E, A)
+        A = Pm.shape[2]
+        snr = 10 * np.log10(Pm / floor[:, None, None])
+        for r, e in zip(*np.nonzero((snr.max(axis=2) > min_snr_db))):
+            row = snr[r, e]
+            a = int(row.argmax())
+            if not isolation_bins <= a < A - isolation_bins:
+                continue
+            if row[a] < min_snr_db:
+                continue
+            # isolated: a single peak within ±isolation_bins, and neighbours in range/elevation smaller
+            win = row[a - isolation_bins:a + isolation_bins + 1]
+            locmax = (win[1:-1] > win[:-2]) & (win[1:-1] > win[2:])
+            if locmax.sum() != 1:
+                continue
+            if (r > 0 and snr[r - 1, e, a] > row[a]) or (r + 1 < snr.shape[0] and snr[r + 1, e, a] > row[a]):
+                continue
+            if (e > 0 and snr[r, e - 1, a] > row[a]) or (e + 1 < snr.shape[1] and snr[r, e + 1, a] > row[a]):
+                continue
+            vals.append(abs(row[a - 1] - row[a + 1]))
+    v = np.array(vals)
+    return {"peaks": len(v), "mean_db": float(v.mean()) if len(v) else float("nan"),
+            "median_db": float(np.median(v)) if len(v) else float("nan")}
+
+
+def expected_asymmetry_db(n_elements: int, sidelobe_db: float, step_deg: float, samples: int = 2001) -> float:
+    """Mean ``|P(−1) − P(+1)|`` (dB) of a point target at a uniformly random sub-bin offset (continuous angle)."""
+    from denserradar.synth.radar import array_factor, taylor_weights
+
+    w = taylor_weights(n_elements, sidelobe_db)
+    off = np.linspace(-0.5, 0.5, samples)
+    u = lambda k: np.sin(np.deg2rad((k - off) * step_deg))  # noqa: E731
+    lo = array_factor(u(-1), w) ** 2
+    hi = array_factor(u(1), w) ** 2
+    return float(np.mean(np.abs(10 * np.log10(np.maximum(lo, 1e-12) / np.maximum(hi, 1e-12)))))
+
+
+def expected_noise_correlation(n_elements: int, sidelobe_db: float, step_deg: float) -> float:
+    """|ρ|² of beamformed white channel noise one bin apart at boresight (power correlation)."""
+    from denserradar.synth.radar import array_factor, taylor_weights
+
+    w = taylor_weights(n_elements, sidelobe_db)
+    return float(array_factor(np.array([np.sin(np.deg2rad(step_deg))]), w ** 2)[0] ** 2)
+
+
+def floor_vs_range(frames, grid, noise_power: float) -> dict:
+    """Noise-region mean power per range band over ``noise_power`` (dB); near bands use the upper rows only."""
+    out = {}
+    el, az = grid.elevation_deg, grid.azimuth_deg
+    upper = el >= el.max() - (el.max() - el.min()) / 3
+    central = np.abs(az) <= 15.0
+    for lo, hi in RANGE_BANDS_M:
+        sel = (grid.range_m >= lo) & (grid.range_m < hi)
+        if not sel.any():
+            continue
+        vals = [np.median(f["power"][:, sel][:, :, upper][..., central]) / math.log(2) for f in frames]
+        out[f"{lo:g}-{hi:g} m"] = float(10 * np.log10(np.mean(vals) / noise_power))
+    return out
+
+
+def share_above(frames, floor_ref: np.ndarray) -> float:
+    """Share of cells (Doppler maximum) ``THRESHOLD_DB`` over a reference floor ``(R,)``."""
+    s = [float((f["power"].max(axis=0) > floor_ref[:, None, None] * 10 ** (THRESHOLD_DB / 10)).mean()) for f in frames]
+    return float(np.mean(s))
+
+
+# ------------------------------------------------------------------------------------------ driver
+def simulate(preset: str, weather: str, frames: int, seed: int, sequence: int = 0):
+    """Frames of one world as plain dicts (power, LiDAR xyz, boxes) and its simulator."""
+    from denserradar.synth.config import SynthConfig
+    from denserradar.synth.sequence import SequenceSimulator
+
+    cfg = SynthConfig(preset=preset, frames=frames, seed=seed)
+    sim = SequenceSimulator(cfg, sequence_index=sequence, weather=weather)
+    out = []
+    for i in range(frames):
+        f = sim.simulate_frame(i)
+        out.append({"power": f.radar.power, "lidar_xyz": f.lidar.xyz, "boxes": f.labels.boxes})
+    return out, sim
+
+
+def realism_report(preset: str = "mini", *, frames: int = 3, seed: int = 101,
+                   weathers=("rain", "heavysnow", "fog")) -> dict:
+    """Every statistic of the module docstring for one world (``seed``) and its weather variants."""
+    clear, sim = simulate(preset, "normal", frames, seed)
+    g, rc = sim.grid, sim.cfg.radar
+    step_a, step_e = abs(g.azimuth_step_deg), abs(g.elevation_step_deg)
+    rep = {"preset": preset, "seed": seed, "frames": frames,
+           "noise_correlation": noise_correlation(clear, g),
+           "noise_correlation_expected": {
+               "doppler": 0.0, "range": 0.0,
+               "elevation": expected_noise_correlation(rc.elevation_elements, rc.elevation_sidelobe_db, step_e),
+               "azimuth": expected_noise_correlation(rc.azimuth_elements, rc.azimuth_sidelobe_db, step_a)},
+           "vehicle_cells_above_13db": vehicle_cells(clear, g, lambda f: sim.calibration),
+           "peak_asymmetry": peak_asymmetry(clear, g),
+           "peak_asymmetry_expected_db": expected_asymmetry_db(rc.azimuth_elements, rc.azimuth_sidelobe_db, step_a),
+           "floor_vs_range_db": floor_vs_range(clear, g, rc.noise_power)}
+    ref_floor = np.mean([floor_estimate(f["power"]) for f in clear], axis=0)
+    base = share_above(clear, ref_floor)
+    rep["weather"] = {"normal": {"share_above_13db": base}}
+    for w in weathers:
+        wf, _ = simulate(preset, w, frames, seed)
+        s = share_above(wf, ref_floor)
+        near = (g.range_m > 1.0) & (g.range_m < 5.0)
+        near_db = 10 * np.log10(np.mean([floor_estimate(f["power"])[near].mean() for f in wf]) / ref_floor[near].mean())
+        rep["weather"][w] = {"share_above_13db": s, "relative_change": s / base - 1, "near_floor_change_db": near_db}
+    return rep
+
+
+LITERATURE = {
+    "noise_correlation": "range, Doppler ≈ 0 (FFT of white noise); angle = |ρ|² of the array's noise response "
+                         "one bin apart (noise born per channel, Richards, Fundamentals of Radar Signal Processing, ch. 5)",
+    "vehicle_cells": "a handful of aspect-dependent centres per vehicle (Bühren & Yang 2006; Kamel et al. 2017): "
+                     "well under half of the LiDAR-visible cells, more at short range where centres fill the cells",
+    "peak_asymmetry": "continuous target angles: the value of the array response for a uniform sub-bin offset",
+    "floor": "flat beyond a few metres; a phase-noise skirt and the IF high-pass shape the first metres "
+             "(TI AWR1843 datasheet; Richards ch. 2)",
+    "weather": "77 GHz: rain attenuation ≈ 6 dB/km at 10 mm/h (ITU-R P.838-3), weak volume clutter within a few "
+               "metres; snow and fog change the radar little (radar-physics brief)",
+}
+
+
+def format_report(rep: dict) -> str:
+    lines = [f"realism report: preset {rep['preset']}, seed {rep['seed']}, {rep['frames']} frames per condition", ""]
+    lines.append("noise correlation (adjacent bins, power)      measured   expected")
+    for k, v in rep["noise_correlation"].items():
+        lines.append(f"  {k:10s}                                   {v:7.3f}   {rep['noise_correlation_expected'][k]:7.3f}")
+    lines.append(f"  [{LITERATURE['noise_correlation']}]")
+    lines.append("")
+    lines.append(f"vehicle cells > {THRESHOLD_DB:g} dB over the floor (LiDAR-visible cells of labelled objects)")
+    for k, v in rep["vehicle_cells_above_13db"].items():
+        lines.append(f"  {k:34s} {100 * v['share']:6.1f} %  of {v['cells']} cells")
+    lines.append(f"  [{LITERATURE['vehicle_cells']}]")
+    lines.append("")
+    pa = rep["peak_asymmetry"]
+    lines.append(f"peak asymmetry |P(a-1) - P(a+1)| at {pa['peaks']} isolated azimuth peaks: mean {pa['mean_db']:.2f} dB, "
+                 f"median {pa['median_db']:.2f} dB; continuous angles: {rep['peak_asymmetry_expected_db']:.2f} dB")
+    lines.append(f"  [{LITERATURE['peak_asymmetry']}]")
+    lines.append("")
+    lines.append("noise floor vs range (upper elevation rows, over the configured noise power)")
+    lines.append("  " + "  ".join(f"{k}: {v:+.1f} dB" for k, v in rep["floor_vs_range_db"].items()))
+    lines.append(f"  [{LITERATURE['floor']}]")
+    lines.append("")
+    lines.append(f"weather: share of cells > {THRESHOLD_DB:g} dB over the clear floor")
+    for k, v in rep["weather"].items():
+        extra = "" if k == "normal" else (f"  change {100 * v['relative_change']:+.1f} %, floor 1-5 m "
+                                          f"{v['near_floor_change_db']:+.1f} dB")
+        lines.append(f"  {k:10s} {100 * v['share_above_13db']:6.2f} %{extra}")
+    lines.append(f"  [{LITERATURE['weather']}]")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--preset", default="mini", choices=["mini", "kradar"])
+    ap.add_argument("--frames", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=101)
+    ap.add_argument("--json", default=None, help="also write the numbers here")
+    args = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    rep = realism_report(args.preset, frames=args.frames, seed=args.seed)
+    print(format_report(rep))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rep, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
