@@ -257,3 +257,26 @@ def test_volume_clutter_falls_as_range_squared():
     n0 = cfg.radar.noise_power
     assert excess[g.range_index(3.0).round().astype(int)] > n0
     assert excess[g.range_m > 30].mean() < 0.2 * n0
+
+
+def test_render_of_scattering_centres_matches_the_naive_sum():
+    """The naive 4-deep reference of the renderer, on a real frame's scattering centres and floor bounce."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_synth_radar import naive_render
+
+    from denserradar.synth.radar import render_power
+
+    cfg = config()
+    sim = SequenceSimulator(cfg, scene=open_scene([car(np.deg2rad(200.0)), car(np.deg2rad(75.0), x=14.0, y=4.0)]),
+                            calibration=CALIB)
+    sc, _ = scatterers_of(sim)
+    sc = sc.select(np.isin(sc.kind, (KIND_CENTRE, KIND_UNDERBODY)))
+    assert len(sc) >= 8 and (sc.kind == KIND_UNDERBODY).any()
+    phases = np.random.default_rng(1).uniform(0, 2 * np.pi, len(sc))
+    got = render_power(sc, sim.grid, sim.response, noise_power=0.0, rng=np.random.default_rng(0),
+                       range_half_width_bins=sim.grid.shape[1], range_chunk_bins=16, phases=phases)
+    ref = naive_render(sc, sim.grid, sim.response, phases)
+    np.testing.assert_allclose(got, ref, rtol=2e-3, atol=2e-4 * ref.max())
