@@ -12,14 +12,15 @@ def gt(
     data: Path = typer.Argument(..., help="Dataset root (K-Radar layout or `denserradar synth` output) or one sequence."),
     out: Path = typer.Argument(..., help="GT folder (created; a rerun resumes it)."),
     window: int | None = typer.Option(None, "--window", "-t", help="Frames stitched before and after (0 = single frame). Default 10."),
-    odometry: str | None = typer.Option(None, "--odometry", help="loam-icp | kiss-icp | truth | file:PATH (.npz lidar_index+poses, or .npy N×4×4; a folder of <seq>.npz/.npy)."),
+    odometry: str | None = typer.Option(None, "--odometry", help="map-icp (default) | loam-icp (the paper's) | kiss-icp | truth | file:PATH (.npz lidar_index+poses, or .npy N×4×4; a folder of <seq>.npz/.npy)."),
     gate: str | None = typer.Option(None, "--gate", help="Radar gate: top30 | topP | percentile:Q | abs:LOG10 | none."),
     factor: int | None = typer.Option(None, "--factor", help="GT grid = native grid up-sampled by this (2 = the paper; 1 = native, for RPD-Net)."),
     ground: str | None = typer.Option(None, "--ground", help="Ground removal: ransac | patchwork | none."),
     config: Path | None = typer.Option(None, "--config", "-c", help="YAML with a `gt:` section of overrides."),
     workers: int = typer.Option(1, "--workers", "-j", min=1, help="Processes (sequences and frame ranges in parallel)."),
     sequences: list[str] | None = typer.Option(None, "--sequences", "-s", help="Only these sequences (repeat the option)."),
-    strict: bool = typer.Option(False, "--strict", help="Stop at the first bad frame instead of skipping it."),
+    strict: bool = typer.Option(False, "--strict", help="Stop at the first bad frame instead of skipping it, and "
+                                "refuse (exit non-zero) when a sequence fails its quality gates."),
     save_stitched: bool = typer.Option(False, "--save-stitched", help="Also write <seq>/stitched/<RRRRR>.pcd (radar frame)."),
     no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
 ):
@@ -64,15 +65,19 @@ def _print_summary(summary, out: Path) -> None:
     table = Table(title=f"dense GT → {out} (config {summary.config_hash}{', resumed' if summary.resumed else ''})")
     # means per frame; ATE / RPE (m per frame) of the odometry and voxel precision / recall (±1 cell)
     # against the simulator's truth, when the data has it
+    # quality signals without truth: registration inliers, forward-vs-backward odometry (m/frame), map thickness
     for col in ("seq", "done", "skip", "fail", "occupied", "ungated", "stitched pts", "ATE m", "RPE m", "P±1",
-                "R±1"):
+                "R±1", "inliers", "fb m", "thick m"):
         table.add_column(col, justify="left" if col == "seq" else "right")
     for row in summary.per_sequence():
         table.add_row(row["sequence"], str(row["done"]), str(row["skipped"]), str(row["failed"]),
                       _fmt(row["mean_occupied"]), _fmt(row["mean_occupied_ungated"]),
                       _fmt(row["mean_stitched_points"], 0), _fmt(row["odometry_ate_m"], 3),
-                      _fmt(row["odometry_rpe_m"], 4), _fmt(row["precision_tol1"], 3), _fmt(row["recall_tol1"], 3))
+                      _fmt(row["odometry_rpe_m"], 4), _fmt(row["precision_tol1"], 3), _fmt(row["recall_tol1"], 3),
+                      _fmt(row["inlier_ratio"], 3), _fmt(row["fb_rpe_m"], 4), _fmt(row["thickness_m"], 3))
     console.print(table)
+    for name, reasons in summary.flags.items():
+        console.print(f"[yellow]flagged[/yellow] sequence {name}: {', '.join(reasons)}")
     stages = summary.stage_seconds()
     if stages:
         console.print("seconds per frame: " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in stages.items()))

@@ -60,13 +60,56 @@ class RegistrationConfig(StrictModel):
     max_iterations: int = Field(30, ge=1)
     covariance_neighbours: int = Field(10, ge=5)  # GICP covariances from this many feature neighbours
     threads: int = Field(1, ge=1)  # small_gicp threads (its default is 1)
+    # map-icp (gt/registration.py): scan-to-local-map GICP, constant-velocity prior, adaptive gate,
+    # Geman-McClure kernel, degeneracy-aware updates; values chosen on the development worlds of benchmarks/gt.md
+    map_voxel_m: float = Field(0.3, gt=0)  # registered scans enter the local map on this grid (m)
+    source_voxel_m: float = Field(0.6, gt=0)  # each scan is registered with points averaged on this grid (m)
+    map_scans: int = Field(10, ge=1)  # scans in the local map
+    max_range_m: float = Field(80.0, gt=0)  # registration uses points within this horizontal range (m)
+    initial_gate_m: float = Field(2.0, gt=0)  # correspondence gate before any motion was seen (m)
+    min_gate_m: float = Field(0.5, gt=0)  # lower bound of the adaptive (3σ) gate (m)
+    degeneracy_ratio: float = Field(1e-2, ge=0, lt=1)  # Hessian eigenvalue / largest below → prior direction
+    lever_arm_m: float = Field(10.0, gt=0)  # metres per radian when comparing eigenvalues
     kiss_max_range_m: float = Field(100.0, gt=0)  # kiss-icp backend
     kiss_voxel_m: float | None = None  # kiss-icp voxel size (None → its max_range / 100)
 
 
+class WeatherFilterConfig(StrictModel):
+    """LiDAR weather-noise removal before stitching (gt/weather.py: DROR, Charron et al. 2018)."""
+
+    enabled: Literal["auto", "on", "off"] = "auto"  # auto: on when description.txt's weather is rain/snow/sleet/fog
+    beta: float = Field(3.0, gt=0)  # search radius multiplier (Charron et al.: 3)
+    min_neighbours: int = Field(3, ge=1)  # fewer neighbours within the radius → noise (Charron et al.: 3)
+    min_radius_m: float = Field(0.04, ge=0)  # smallest search radius (m) (Charron et al.: 0.04)
+    max_range_m: float = Field(30.0, gt=0)  # points beyond are kept untested (particles are short-range) (m)
+    azimuth_resolution_deg: float | None = None  # None → measured along the scan's rings (else 0.35)
+
+
+class QualityConfig(StrictModel):
+    """Per-sequence quality signals that need no truth (gt/quality.py) and the limits that flag a sequence.
+
+    Signals: ``inlier_ratio`` / ``rms_residual_m`` (registration, mean over the scans; map-icp and loam-icp),
+    ``fb_rpe_m`` / ``fb_end_m`` (forward vs backward odometry over the same scans), ``thickness_m`` (mean
+    point-to-plane thickness of the stitched static map around sampled frames, the worst of them). Limits chosen on the
+    development worlds of benchmarks/gt.md (clean runs sit well inside them; one 0.3 m pose jump exceeds them).
+    """
+
+    backward_check: bool = True  # run the odometry backwards too (doubles the odometry's cost)
+    thickness_every: int = Field(10, ge=1)  # thickness of the stitched map around every this-many-th frame
+    thickness_window: int = Field(5, ge=1)  # ... stitching this many scans on each side
+    min_inlier_ratio: float | None = 0.7
+    max_rms_residual_m: float | None = 0.08
+    max_fb_rpe_m: float | None = 0.02
+    max_fb_end_m: float | None = 0.5
+    max_thickness_m: float | None = 0.06
+
+    def limits(self) -> dict:
+        return {k: v for k, v in self.model_dump().items() if k.startswith(("min_", "max_"))}
+
+
 class GTConfig(StrictModel):
     window: int = Field(10, ge=0)  # t: frames stitched before and after frame k (0 = single frame)
-    odometry: str = "loam-icp"  # loam-icp | kiss-icp | truth | file:PATH
+    odometry: str = "map-icp"  # map-icp | loam-icp (the paper's) | kiss-icp | truth | file:PATH
     gate: str = "top30"  # radar-intensity gate: top30 | topP | percentile:P | abs:LOG10 | none
     factor: int = Field(2, ge=1, le=4)  # GT grid = grid.upsampled(factor); 1 = the native grid
     z_offset_m: float | None = None  # radar↔LiDAR vertical offset; None → the sequence's calibration
@@ -76,13 +119,15 @@ class GTConfig(StrictModel):
     ground: GroundConfig = Field(default_factory=GroundConfig)
     features: FeatureConfig = Field(default_factory=FeatureConfig)
     registration: RegistrationConfig = Field(default_factory=RegistrationConfig)
+    weather_filter: WeatherFilterConfig = Field(default_factory=WeatherFilterConfig)
+    quality: QualityConfig = Field(default_factory=QualityConfig)
 
     @field_validator("odometry")
     @classmethod
     def _check_odometry(cls, value: str) -> str:
-        if value in ("loam-icp", "kiss-icp", "truth") or (value.startswith("file:") and len(value) > 5):
+        if value in ("map-icp", "loam-icp", "kiss-icp", "truth") or (value.startswith("file:") and len(value) > 5):
             return value
-        raise ValueError(f"odometry must be loam-icp, kiss-icp, truth or file:PATH, got {value!r}")
+        raise ValueError(f"odometry must be map-icp, loam-icp, kiss-icp, truth or file:PATH, got {value!r}")
 
     @field_validator("gate")
     @classmethod

@@ -51,6 +51,7 @@ class LoamIcpOdometry:
         self._prev = None  # (cloud, tree) of the previous scan
         self._pose = np.eye(4)
         self._delta = np.eye(4)
+        self.diagnostics: dict[int, dict] = {}  # lidar index → registration inlier ratio (quality gates)
 
     def prepare(self, planar: np.ndarray, edges: np.ndarray):
         """small_gicp cloud + KdTree of one scan's features, with per-class covariances."""
@@ -78,6 +79,7 @@ class LoamIcpOdometry:
         result = small_gicp.align(target[0], source[0], target[1], init_T_target_source=init,
                                   registration_type="GICP", max_correspondence_distance=self.max_correspondence_m,
                                   num_threads=self.threads, max_iterations=self.max_iterations)
+        self._last_inlier_ratio = result.num_inliers / max(source[0].size(), 1)
         return np.asarray(result.T_target_source)
 
     def next_pose(self, lidar_index: int, *, static_xyz: np.ndarray, features) -> np.ndarray:
@@ -88,6 +90,7 @@ class LoamIcpOdometry:
             return self._pose.copy()
         if self._prev is not None:
             rel = self.register(self._prev, current, self._delta)
+            self.diagnostics[int(lidar_index)] = {"inlier_ratio": float(self._last_inlier_ratio)}
             self._delta = rel
             self._pose = self._pose @ rel
         self._prev = current

@@ -34,9 +34,11 @@ from denserradar.gt.features import Features, extract_features, voxel_thin
 from denserradar.gt.gate import apply_gate, gate_cells_from_power, parse_gate
 from denserradar.gt.ground import GroundRemover
 from denserradar.gt.odometry import KissIcpOdometry, LoamIcpOdometry, PoseTable
+from denserradar.gt.registration import MapIcpOdometry, voxel_downsample
 from denserradar.gt.split import split_scan
 from denserradar.gt.stitch import stitch_dynamic, stitch_static, transform_f32
 from denserradar.gt.visibility import first_return, visible_until
+from denserradar.gt.weather import azimuth_resolution_from_rings, dror_outliers, removal_scores, weather_wants_filter
 from denserradar.gt.voxelize import fov_prefilter, point_cells, unique_cells
 from denserradar.io import sim_truth
 
@@ -51,6 +53,8 @@ class ScanParts:
         object_points: ``track_id → (K, 3)`` float32 object points in their box frame.
         observed_xyz: ``(N, 3)`` float32 every kept return (ground included), for visibility.
         features: LOAM features (``None`` unless the odometry uses them).
+        registration_xyz: ``(R, 3)`` float32 static points, ground included, on the map grid (``map-icp``
+            only, else ``None``).
         counts: points per part; timings: seconds per stage.
     """
 
@@ -59,6 +63,7 @@ class ScanParts:
     object_points: dict[int, np.ndarray]
     observed_xyz: np.ndarray
     features: Features | None
+    registration_xyz: np.ndarray | None = None
     counts: dict[str, int] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
 
@@ -108,6 +113,10 @@ class _SequenceState:
         self.ground = None
         self.labels: dict[int, object] = {}
         self.problems: dict[int, DenserRadarError] = {}
+        self.weather_filter: bool | None = None  # decided once per sequence
+        self.weather_scores: dict[int, dict] = {}  # by position: removal precision / recall vs particle truth
+        self.odometry_inputs: dict[int, tuple] = {}  # by position: (lidar index, xyz, features) for the backward run
+        self.quality_clouds: dict[int, np.ndarray] = {}  # by position: static points on a 0.2 m grid (thickness)
 
 
 class GTPipeline:
@@ -148,6 +157,13 @@ class GTPipeline:
         if spec == "loam-icp":
             return LoamIcpOdometry(max_correspondence_m=reg.max_correspondence_m, max_iterations=reg.max_iterations,
                                    covariance_neighbours=reg.covariance_neighbours, threads=reg.threads)
+        if spec == "map-icp":
+            return MapIcpOdometry(voxel_m=reg.source_voxel_m, map_voxel_m=reg.map_voxel_m, map_scans=reg.map_scans,
+                                   max_range_m=reg.max_range_m, covariance_neighbours=reg.covariance_neighbours,
+                                   initial_gate_m=reg.initial_gate_m, min_gate_m=reg.min_gate_m,
+                                   degeneracy_ratio=reg.degeneracy_ratio,
+                                   lever_arm_m=reg.lever_arm_m, max_iterations=reg.max_iterations,
+                                   threads=reg.threads)
         if spec == "kiss-icp":
             return KissIcpOdometry(max_range_m=reg.kiss_max_range_m, voxel_m=reg.kiss_voxel_m, threads=reg.threads)
         return PoseTable.for_sequence(spec, sequence.name, sequence.root)
@@ -211,9 +227,22 @@ class GTPipeline:
         lidar_index = sequence.lidar_index_for(st.frames[pos])
         scan = sequence.read_lidar(lidar_index)
         timings["read_lidar"] = time.perf_counter() - t0
+        xyz_all = scan.xyz
+        weather_removed = 0
+        if self.weather_filter_on(sequence):
+            t0 = time.perf_counter()
+            noise = self.weather_noise(scan)
+            weather_removed = int(noise.sum())
+            particle_rows = sim_truth.read_lidar_particles(sequence.root, lidar_index)
+            if particle_rows is not None:
+                is_particle = np.zeros(len(scan), dtype=bool)
+                is_particle[particle_rows[particle_rows < len(scan)]] = True
+                st.weather_scores[pos] = removal_scores(noise, is_particle)
+            xyz_all = np.where(noise[:, None], np.float32(0), scan.xyz)  # → no-return rows, dropped by the split
+            timings["weather_filter"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         s = cfg.split
-        parts = split_scan(scan.xyz, labels.boxes, box_scale=s.box_scale, box_margin_m=s.box_margin_m,
+        parts = split_scan(xyz_all, labels.boxes, box_scale=s.box_scale, box_margin_m=s.box_margin_m,
                            ground_clearance_m=s.ground_clearance_m, ego_box_center_m=s.ego_box_center_m,
                            ego_box_size_m=s.ego_box_size_m, min_range_m=s.min_range_m)
         timings["split"] = time.perf_counter() - t0
@@ -232,17 +261,55 @@ class GTPipeline:
                                         max_range_jump_m=f.max_range_jump_m, planar_voxel_m=f.planar_voxel_m,
                                         edge_voxel_m=f.edge_voxel_m, num_rings=f.num_rings)
             timings["features"] = time.perf_counter() - t0
+        registration_xyz = None
+        if cfg.odometry == "map-icp":  # static points with the ground: it pins z, roll and pitch
+            t0 = time.perf_counter()
+            xyz = parts.static_xyz[np.hypot(parts.static_xyz[:, 0], parts.static_xyz[:, 1]) <=
+                                   cfg.registration.max_range_m]
+            registration_xyz = voxel_downsample(xyz, cfg.registration.map_voxel_m).astype(np.float32)
+            timings["registration_points"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         static_ng = parts.static_xyz[~ground]
         static_ng = static_ng[voxel_thin(static_ng, cfg.stitch_voxel_m)]
-        kept_xyz = np.ascontiguousarray(scan.xyz[parts.kept], dtype=np.float32)
+        kept_xyz = np.ascontiguousarray(xyz_all[parts.kept], dtype=np.float32)
         timings["thin"] = time.perf_counter() - t0
         counts = {"points": len(scan), "static": int(parts.static_xyz.shape[0]), "ground": int(ground.sum()),
                   "static_nonground_kept": int(static_ng.shape[0]),
-                  "object": int(sum(v.shape[0] for v in parts.object_points.values()))}
+                  "object": int(sum(v.shape[0] for v in parts.object_points.values())),
+                  "weather_removed": weather_removed}
         if features is not None:
             counts.update(planar_features=int(features.planar.shape[0]), edge_features=int(features.edges.shape[0]))
-        return ScanParts(lidar_index, static_ng, parts.object_points, kept_xyz, features, counts, timings)
+        st.quality_clouds[pos] = static_ng[voxel_thin(static_ng, 0.2)]
+        return ScanParts(lidar_index, static_ng, parts.object_points, kept_xyz, features, registration_xyz, counts,
+                         timings)
+
+    def weather_filter_on(self, sequence) -> bool:
+        """Whether the weather filter runs on ``sequence`` (``auto``: its description names rain/snow/sleet/fog)."""
+        st = self.state(sequence)
+        if st.weather_filter is None:
+            mode = self.config.weather_filter.enabled
+            if mode == "auto":
+                try:
+                    weather = sequence.description.get("weather", "")
+                except DenserRadarError:  # no or bad description.txt: no weather known
+                    weather = ""
+                st.weather_filter = weather_wants_filter(weather)
+            else:
+                st.weather_filter = mode == "on"
+        return st.weather_filter
+
+    def weather_noise(self, scan) -> np.ndarray:
+        """``(N,)`` bool: the scan's returns the weather filter removes (no-return rows are never noise)."""
+        wf = self.config.weather_filter
+        xyz = scan.xyz
+        has_return = np.einsum("ij,ij->i", xyz, xyz) > self.config.split.min_range_m ** 2
+        ring = scan.field("ring")[has_return] if "ring" in scan.fields else None
+        res = wf.azimuth_resolution_deg or azimuth_resolution_from_rings(xyz[has_return], ring, 0.35)
+        noise = np.zeros(len(scan), dtype=bool)
+        noise[has_return] = dror_outliers(xyz[has_return], azimuth_resolution_deg=res, beta=wf.beta,
+                                          min_neighbours=wf.min_neighbours, min_radius_m=wf.min_radius_m,
+                                          max_range_m=wf.max_range_m, threads=self.config.registration.threads)
+        return noise
 
     def pose(self, sequence, radar_index: int) -> np.ndarray:
         """Odometry pose of the scan of a labelled frame (LiDAR → the backend's world).
@@ -260,6 +327,8 @@ class GTPipeline:
             parts = self.prepare_scan(sequence, radar_index)
             st.poses[pos] = st.odometry.pose(parts.lidar_index)
             return st.poses[pos]
+        if st.odometry_next is not None and pos < st.odometry_next:
+            st.odometry_inputs.clear()
         if st.odometry_next is None or pos < st.odometry_next:
             st.odometry.reset()
             st.poses.clear()
@@ -272,9 +341,11 @@ class GTPipeline:
                 st.odometry_next += 1  # an unreadable scan: the chain bridges it
                 continue
             t0 = time.perf_counter()
-            st.poses[p] = st.odometry.next_pose(parts.lidar_index, static_xyz=parts.static_xyz,
-                                                features=parts.features)
+            xyz = parts.registration_xyz if parts.registration_xyz is not None else parts.static_xyz
+            st.poses[p] = st.odometry.next_pose(parts.lidar_index, static_xyz=xyz, features=parts.features)
             parts.timings["odometry"] = time.perf_counter() - t0
+            if self.config.quality.backward_check:
+                st.odometry_inputs[p] = (parts.lidar_index, xyz, parts.features)
             st.odometry_next += 1
         if pos not in st.poses:
             raise st.problems.get(pos, DenserRadarError(f"no pose for {sequence.name}/{radar_index:05d}"))
@@ -400,6 +471,10 @@ class GTPipeline:
                       occupied=int(occupied.shape[0]))
         quality = self.truth_quality(sequence, radar_index, occupied_ungated, occupied) if with_quality else {}
         parts_k = self.prepare_scan(sequence, radar_index)
+        counts["weather_removed"] = int(parts_k.counts.get("weather_removed", 0))
+        scores = self.state(sequence).weather_scores.get(self.state(sequence).position[radar_index])
+        if with_quality and scores:
+            quality.update(weather_removed_precision=scores["precision"], weather_removed_recall=scores["recall"])
         # each scan is frame k of exactly one frame: its one-off costs are reported with that frame
         timings.update({f"scan_{name}": sec for name, sec in parts_k.timings.items()})
         return GTFrame(sequence.name, radar_index, parts_k.lidar_index, occupied,
@@ -420,6 +495,49 @@ class GTPipeline:
         if not all(i in truth for i in lidar):
             return {}
         return trajectory_errors(np.stack([st.poses[p] for p in positions]), np.stack([truth.pose(i) for i in lidar]))
+
+    def quality_signals(self, sequence) -> dict:
+        """Per-sequence quality signals that need no truth (:class:`~denserradar.gt.config.QualityConfig`):
+        registration inlier ratio / RMS residual, forward vs backward odometry, stitched-map thickness."""
+        from denserradar.gt.quality import chain_consistency, surface_thickness
+
+        st = self.state(sequence)
+        qc = self.config.quality
+        out: dict[str, float] = {}
+        diags = [d for d in getattr(st.odometry, "diagnostics", {}).values() if "inlier_ratio" in d]
+        if diags:
+            out["inlier_ratio"] = float(np.mean([d["inlier_ratio"] for d in diags]))
+            out["min_inlier_ratio"] = float(np.min([d["inlier_ratio"] for d in diags]))
+            rms = [d["rms_residual_m"] for d in diags if "rms_residual_m" in d and np.isfinite(d["rms_residual_m"])]
+            if rms:
+                out["rms_residual_m"] = float(np.mean(rms))
+            out["degenerate_scans"] = float(sum(d.get("degenerate_directions", 0) > 0 for d in diags))
+        positions = sorted(p for p in st.odometry_inputs if p in st.poses)
+        if qc.backward_check and len(positions) >= 3 and not isinstance(st.odometry, PoseTable):
+            backward = self._make_odometry(sequence)
+            rev = {}
+            for p in reversed(positions):
+                lidar_index, xyz, features = st.odometry_inputs[p]
+                rev[p] = backward.next_pose(lidar_index, static_xyz=xyz, features=features)
+            out.update(chain_consistency(np.stack([st.poses[p] for p in positions]),
+                                         np.stack([rev[p] for p in positions])))
+        thick = []
+        have = sorted(p for p in st.quality_clouds if p in st.poses)
+        for p in have[::qc.thickness_every]:
+            near = [q for q in have if abs(q - p) <= qc.thickness_window]
+            if len(near) < 2:
+                continue
+            inv = invert(st.poses[p])
+            cloud = np.concatenate([transform_f32(inv @ st.poses[q], st.quality_clouds[q]) for q in near])
+            thick.append(surface_thickness(cloud))
+        thick = [t for t in thick if np.isfinite(t)]
+        if thick:  # the worst stretch of the sequence
+            out["thickness_m"] = float(np.max(thick))
+        return out
+
+    def sequence_report(self, sequence) -> dict:
+        """Truth errors (when the simulator's poses exist) and the truth-free quality signals of a sequence."""
+        return {**self.odometry_quality(sequence), **self.quality_signals(sequence)}
 
     # ------------------------------------------------------------------ whole runs
     def run(self, data: str | Path, out: str | Path, **kwargs):

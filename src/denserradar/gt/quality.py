@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from denserradar.errors import DenserRadarError
 from denserradar.geometry.se3 import invert
+
+
+class QualityGateError(DenserRadarError):
+    """A sequence's GT failed its quality gates (``--strict``)."""
 
 
 def _rotation_angle_deg(R: np.ndarray) -> np.ndarray:
@@ -67,3 +72,54 @@ def voxel_precision_recall(predicted: np.ndarray, truth: np.ndarray, shape: tupl
     precision = float((pred & true_near).sum() / n_pred) if n_pred else float("nan")
     recall = float((true & pred_near).sum() / n_true) if n_true else float("nan")
     return {"precision": precision, "recall": recall}
+
+
+# ------------------------------------------------------------------------------ signals without truth
+def surface_thickness(points: np.ndarray, *, samples: int = 2000, neighbours: int = 20, radius_m: float = 0.5,
+                      seed: int = 0) -> float:
+    """Crispness of a stitched cloud ``(N, 3)`` (m): the mean over ``samples`` random points of
+    ``sqrt(λ_min)`` of the covariance of their ``neighbours`` nearest points within ``radius_m`` — the RMS
+    point-to-plane residual of the local surface. Misaligned scans smear surfaces into thick slabs (the mean,
+    not the median: one misaligned scan among several thickens a minority of the neighbourhoods).
+    Points with fewer neighbours in the radius are skipped; NaN when none qualifies."""
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if pts.shape[0] < neighbours:
+        return float("nan")
+    rng = np.random.default_rng(seed)
+    query = pts[rng.choice(pts.shape[0], size=min(samples, pts.shape[0]), replace=False)]
+    dist, idx = cKDTree(pts).query(query, k=neighbours, distance_upper_bound=radius_m)
+    full = np.isfinite(dist[:, -1])
+    if not full.any():
+        return float("nan")
+    nb = pts[idx[full]]
+    d = nb - nb.mean(axis=1, keepdims=True)
+    lam = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", d, d) / neighbours)
+    return float(np.mean(np.sqrt(np.maximum(lam[:, 0], 0.0))))
+
+
+def chain_consistency(forward: np.ndarray, backward: np.ndarray) -> dict[str, float]:
+    """Forward vs backward odometry of the same scans, both ``(N, 4, 4)`` in scan order (LiDAR → world).
+
+    Without loops or truth, two runs over the scans in opposite orders still disagree where either went
+    wrong. Returns ``fb_rpe_m`` / ``fb_rpe_deg`` (mean per-frame difference of relative poses) and
+    ``fb_end_m`` (difference of the first-to-last relative pose, m)."""
+    err = trajectory_errors(backward, forward)
+    return {"fb_rpe_m": err["rpe_m"], "fb_rpe_deg": err["rpe_deg"], "fb_end_m": err["end_drift_m"]}
+
+
+def gate_sequence(signals: dict, limits: dict) -> list[str]:
+    """Reasons a sequence fails its quality gates: each ``limits`` key ``min_X`` / ``max_X`` bounds signal ``X``
+    (missing or NaN signals are not judged)."""
+    reasons = []
+    for key, bound in limits.items():
+        if bound is None:
+            continue
+        kind, name = key.split("_", 1)
+        value = signals.get(name)
+        if value is None or (isinstance(value, float) and np.isnan(value)):
+            continue
+        if (kind == "min" and value < bound) or (kind == "max" and value > bound):
+            reasons.append(f"{name} {value:.4g} {'<' if kind == 'min' else '>'} {bound:g}")
+    return reasons

@@ -20,12 +20,14 @@ import numpy as np
 
 from denserradar.errors import DataFormatError, DenserRadarError
 from denserradar.gt.config import GTConfig
+from denserradar.gt.quality import QualityGateError, gate_sequence
 from denserradar.gt.store import frame_path, load_gt, save_gt, stitched_path
 from denserradar.io.atomic import write_json
 from denserradar.io.batch import FrameResult, claim_output, map_frames
 
 SUMMARY_FILE = "summary.json"
 ODOMETRY_FILE = "odometry_tasks.json"  # per task (a contiguous frame range) its odometry errors, kept across runs
+QUALITY_SIGNALS = ("inlier_ratio", "rms_residual_m", "fb_rpe_m", "fb_end_m", "thickness_m")  # need no truth
 
 
 def _frame_stats(result: FrameResult, key: str) -> dict:
@@ -40,7 +42,9 @@ class RunSummary:
     Attributes:
         frames: one :class:`~denserradar.io.batch.FrameResult` per frame (key ``seq/RRRRR``, status
             ``done`` / ``skipped`` / ``failed``, value ``{"counts", "timings", "quality"}``).
-        odometry: per sequence the mean errors over every task (frame range) that built the folder.
+        odometry: per sequence the mean errors and truth-free quality signals over every task (frame range)
+            that built the folder.
+        flags: per sequence the quality gates it failed (``GTConfig.quality``).
     """
 
     gt_dir: Path
@@ -49,6 +53,7 @@ class RunSummary:
     frames: list[FrameResult]
     odometry: dict[str, dict] = field(default_factory=dict)
     seconds: float = 0.0
+    flags: dict[str, list[str]] = field(default_factory=dict)
 
     def per_sequence(self) -> list[dict]:
         """One row per sequence: frame counts, means of occupied voxels / stitched points, drift, quality
@@ -72,7 +77,13 @@ class RunSummary:
                          "odometry_ate_m": odo.get("ate_m", float("nan")),
                          "odometry_rpe_m": odo.get("rpe_m", float("nan")),
                          "precision_tol1": mean("ungated_precision_tol1", "quality"),
-                         "recall_tol1": mean("ungated_recall_tol1", "quality")})
+                         "recall_tol1": mean("ungated_recall_tol1", "quality"),
+                         "odometry_end_drift_m": odo.get("end_drift_m", float("nan")),
+                         **{k: odo.get(k, float("nan")) for k in QUALITY_SIGNALS},
+                         "weather_removed": mean("weather_removed"),
+                         "weather_removed_precision": mean("weather_removed_precision", "quality"),
+                         "weather_removed_recall": mean("weather_removed_recall", "quality"),
+                         "flagged": "; ".join(self.flags.get(name, []))})
         return rows
 
     def stage_seconds(self) -> dict[str, float]:
@@ -87,7 +98,7 @@ class RunSummary:
     def to_json(self) -> dict:
         return {"gt_dir": str(self.gt_dir), "config_hash": self.config_hash, "resumed": self.resumed,
                 "seconds": self.seconds, "frames": len(self.frames), "sequences": self.per_sequence(),
-                "stage_seconds": self.stage_seconds(), "odometry": self.odometry,
+                "stage_seconds": self.stage_seconds(), "odometry": self.odometry, "flags": self.flags,
                 "failed": [{"frame": f.key, "error": f.error} for f in self.failures()]}
 
 
@@ -174,7 +185,7 @@ def process_task(config: GTConfig, sequence_root: str, radar_indices: Sequence[i
         finally:
             pipeline.evict(sequence, radar_index)
             tick(1)
-    return results, pipeline.odometry_quality(sequence)
+    return results, pipeline.sequence_report(sequence)
 
 
 def run_gt(config: GTConfig, data: str | Path, out: str | Path, *, sequences: Sequence[str] | None = None,
@@ -188,7 +199,8 @@ def run_gt(config: GTConfig, data: str | Path, out: str | Path, *, sequences: Se
         out: the GT folder.
         sequences: only these sequence names.
         workers: processes (tasks are sequences split into contiguous frame ranges).
-        strict: stop at the first failing frame instead of skipping it.
+        strict: stop at the first failing frame instead of skipping it, and raise
+            :class:`~denserradar.gt.quality.QualityGateError` when a sequence fails its quality gates.
         save_stitched: also write ``<seq>/stitched/<RRRRR>.pcd``.
         progress: show a progress bar (frames).
         min_task_frames: smallest frame range of a parallel task (each task re-reads ``t`` scans).
@@ -232,11 +244,26 @@ def run_gt(config: GTConfig, data: str | Path, out: str | Path, *, sequences: Se
         write_json(Path(out) / ODOMETRY_FILE, odometry)
     order = {s.name: i for i, s in enumerate(seqs)}
     results.sort(key=lambda f: (order[f.sequence], f.radar_index))
-    merged = {name: {k: float(np.mean([o[k] for o in odos.values()])) for k in next(iter(odos.values()))}
-              for name, odos in odometry.items() if name in order and odos}
-    summary = RunSummary(Path(out), meta["config_hash"], resumed, results, merged, time.perf_counter() - start)
+    merged = {name: _merge_tasks(odos) for name, odos in odometry.items() if name in order and odos}
+    flags = {name: reasons for name, sig in merged.items()
+             if (reasons := gate_sequence(sig, config.quality.limits()))}
+    summary = RunSummary(Path(out), meta["config_hash"], resumed, results, merged, time.perf_counter() - start,
+                         flags)
     write_json(Path(out) / SUMMARY_FILE, summary.to_json())
+    if strict and flags:
+        raise QualityGateError("; ".join(f"sequence {n}: {', '.join(r)}" for n, r in flags.items())
+                               + f" (summary in {Path(out) / SUMMARY_FILE})")
     return summary
+
+
+def _merge_tasks(odos: dict[str, dict]) -> dict[str, float]:
+    """Mean of every signal over the tasks that have it (JSON ``null`` = NaN is skipped)."""
+    keys = dict.fromkeys(k for o in odos.values() for k in o)
+    out = {}
+    for k in keys:
+        vals = [o[k] for o in odos.values() if isinstance(o.get(k), (int, float)) and not math.isnan(o[k])]
+        out[k] = float(np.mean(vals)) if vals else float("nan")
+    return out
 
 
 def _read_odometry(out: str | Path) -> dict[str, dict[str, dict]]:

@@ -3,6 +3,9 @@
 * ``ego_poses.npz``: ``lidar_index`` ``(N,)`` int64, ``poses`` ``(N, 4, 4)`` float64 — LiDAR frame → world.
 * ``surface_RRRRR.npy``: ``(M, 3)`` float32 dense samples of the true visible surfaces, radar frame (m),
   inside the radar's range and field of view.
+* ``lidar_particles_LLLLL.npy``: ``(P,)`` int64 rows of LiDAR scan ``LLLLL`` *as read* (no-return rows
+  dropped, :func:`denserradar.io.pcd.read_pcd`) that are weather-particle returns (rain, snow, fog): the
+  truth a de-noising filter is scored against (``gt/weather.py``).
 
 Every reader and writer of these files goes through this module (the folder name is spelled here only).
 """
@@ -19,6 +22,7 @@ from denserradar.io.atomic import save_npy, save_npz
 TRUTH_DIR = "sim_truth"
 EGO_POSES_FILE = "ego_poses.npz"
 SURFACE_FILE = "surface_{:05d}.npy"
+LIDAR_PARTICLES_FILE = "lidar_particles_{:05d}.npy"
 
 
 def truth_dir(sequence_root: str | Path) -> Path:
@@ -94,5 +98,37 @@ def read_surface(sequence_root: str | Path, radar_index: int) -> np.ndarray | No
     return np.asarray(arr, dtype=np.float32).reshape(-1, 3)
 
 
-__all__ = ["EGO_POSES_FILE", "SURFACE_FILE", "TRUTH_DIR", "ego_poses_path", "read_ego_poses", "read_pose_file",
+def lidar_particles_path(sequence_root: str | Path, lidar_index: int) -> Path:
+    """``<seq>/sim_truth/lidar_particles_LLLLL.npy``."""
+    return truth_dir(sequence_root) / LIDAR_PARTICLES_FILE.format(int(lidar_index))
+
+
+def write_lidar_particles(sequence_root: str | Path, lidar_index: int, rows: np.ndarray) -> Path:
+    """Write the ``(P,)`` particle rows of a scan (as read) atomically."""
+    rows = np.asarray(rows, dtype=np.int64).ravel()
+    if rows.size and rows.min() < 0:
+        raise ValueError("particle rows must be >= 0")
+    path = lidar_particles_path(sequence_root, lidar_index)
+    save_npy(path, rows)
+    return path
+
+
+def read_lidar_particles(sequence_root: str | Path, lidar_index: int) -> np.ndarray | None:
+    """``(P,)`` int64 particle rows of a scan, or ``None`` when the sequence has none (real data, or simulated
+    before the file existed). Raises :class:`DataFormatError` for a damaged file."""
+    path = lidar_particles_path(sequence_root, lidar_index)
+    if not path.is_file():
+        return None
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except Exception as exc:
+        raise DataFormatError(path, f"cannot read particle rows ({exc})") from exc
+    arr = np.asarray(arr)
+    if arr.ndim != 1 or not np.issubdtype(arr.dtype, np.integer):
+        raise DataFormatError(path, f"particle rows must be a 1-D integer array, got {arr.dtype} {arr.shape}")
+    return arr.astype(np.int64)
+
+
+__all__ = ["EGO_POSES_FILE", "LIDAR_PARTICLES_FILE", "SURFACE_FILE", "lidar_particles_path", "read_lidar_particles",
+           "write_lidar_particles", "TRUTH_DIR", "ego_poses_path", "read_ego_poses", "read_pose_file",
            "read_surface", "surface_path", "truth_dir", "write_ego_poses", "write_surface"]

@@ -139,6 +139,16 @@ class SceneConfig(StrictModel):
     ground_slope_max: float = Field(0.02, ge=0)  # largest ground gradient (m/m), per axis
     ground_roughness_m: float = Field(0.02, ge=0)  # RMS height of the ground undulation (m)
     building_probability: float = Field(0.75, ge=0, le=1)  # per facade segment
+    # Street layout (benchmarks/gt.md, issue 16): real streets are not a corridor of two flat walls. Building
+    # blocks are deep boxes whose fronts step back and forth (their side walls face along the road), side
+    # streets open the block rows, traffic signs and street cabinets stand on the sidewalks.
+    building_depth_min_m: float = Field(6.0, gt=0)  # depth of a building block away from the road (m)
+    building_depth_max_m: float = Field(16.0, gt=0)
+    building_setback_max_m: float = Field(4.0, ge=0)  # front of a block behind the building line (m)
+    side_street_spacing_m: float = Field(70.0, ge=0)  # mean distance between side streets per side (0 = none)
+    side_street_width_m: float = Field(10.0, gt=0)  # mean width of a side street (m)
+    sign_spacing_m: float = Field(35.0, ge=0)  # traffic signs per side (0 = none)
+    cabinet_spacing_m: float = Field(30.0, ge=0)  # street cabinets / bus-stop walls per side (0 = none)
     guard_rail_probability: float = Field(0.35, ge=0, le=1)  # per 20 m road stretch and side
     pole_spacing_m: float = Field(22.0, gt=0)  # mean spacing of street-light poles per side
     tree_spacing_m: float = Field(14.0, gt=0)  # mean spacing of trees per side (where no building)

@@ -37,13 +37,15 @@ def lidar_directions(beams: int, columns: int, vertical_fov_deg: float) -> tuple
 
 def simulate_lidar(pose: np.ndarray, *, ground: Ground, prims: Primitives, cfg: LidarConfig, columns: int,
                    materials: dict[str, MaterialConfig], weather: WeatherConditionConfig,
-                   rng: np.random.Generator, night: bool = False) -> np.ndarray:
+                   rng: np.random.Generator, night: bool = False, return_particles: bool = False):
     """One scan in the LiDAR frame: ``(beams · columns, 9)`` float32 in :data:`LIDAR_FIELDS` order.
 
     Args:
         pose: 4 × 4 LiDAR frame → world.
         columns: azimuth steps per revolution.
         night: lower ambient light.
+        return_particles: also return the ``(rows,)`` bool mask of weather-particle returns (rain, snow,
+            fog), aligned with the returned rows: the truth a de-noising filter is scored against.
 
     Fields: x, y, z (m), intensity (0..~1000 counts), t (ns since scan start), reflectivity (0..255),
     ring, ambient (counts), range (mm). Rays without a return are all-zero rows except t, ring and
@@ -89,5 +91,7 @@ def simulate_lidar(pose: np.ndarray, *, ground: Ground, prims: Primitives, cfg: 
     out[:, 7] = np.round(rng.gamma(4.0, 30.0 if night else 150.0, n))  # ambient light counts
     out[valid, 8] = np.round(rng_t[valid] * 1000.0)  # range (mm)
     if not cfg.write_no_return_points:
-        out = out[valid]
+        out, particle = out[valid], particle[valid]
+    if return_particles:
+        return out.astype(np.float32), particle
     return out.astype(np.float32)

@@ -391,14 +391,43 @@ def generate_scene(rng: np.random.Generator, cfg: SceneConfig, *, duration_s: fl
         # kerbs: 5 m concrete segments, 0.15 m high
         for s in np.arange(s_lo, s_hi, 5.0):
             add_box_along(s, s + 4.95, kerb, 0.3, 0.15, 0.0, CONCRETE)
-        # facades with gaps; trees and hedges where there is no building
+        # side streets: gaps of the block row with a building row across their far end (seen through the gap)
+        crossings = []
+        if cfg.side_street_spacing_m > 0:
+            s = s_lo + rng.uniform(0, cfg.side_street_spacing_m)
+            while s < s_hi:
+                width = rng.uniform(cfg.side_street_width_m * 0.8, cfg.side_street_width_m * 1.2)
+                crossings.append((s, s + width))
+                far = building_line + side * rng.uniform(18.0, 40.0)
+                add_box_along(s - 4.0, s + width + 4.0, far + side * 5.0, 10.0, rng.uniform(5, 15), 0.0, CONCRETE)
+                s += width + rng.uniform(0.6, 1.4) * cfg.side_street_spacing_m
+
+        def in_crossing(a: float, b: float) -> float | None:
+            """End of the side street that [a, b) runs into, else None."""
+            for c0, c1 in crossings:
+                if a < c1 and b > c0:
+                    return c1
+            return None
+
+        # building blocks (deep boxes: fronts at varying setbacks, so their side walls face along the road);
+        # trees and hedges where there is no building
         s = s_lo
         while s < s_hi:
             length = rng.uniform(8, 30)
+            end = in_crossing(s, s + length)
+            if end is not None:  # the block row stops at the side street
+                c0 = max(c for c, _ in crossings if c < end)
+                if c0 - s > 4.0:
+                    length = c0 - s
+                else:
+                    s = end
+                    continue
             if rng.random() < cfg.building_probability:
                 height = rng.uniform(4, 16)
-                setback = rng.uniform(0, 3.0)
-                add_box_along(s, s + length, building_line + side * (setback + 0.3), 0.6, height, 0.0, CONCRETE)
+                setback = rng.uniform(0, cfg.building_setback_max_m)
+                depth = rng.uniform(cfg.building_depth_min_m, cfg.building_depth_max_m)
+                add_box_along(s, s + length, building_line + side * (setback + depth / 2), depth, height, 0.0,
+                              CONCRETE)
             else:
                 for st in np.arange(s + rng.uniform(0, cfg.tree_spacing_m), s + length, cfg.tree_spacing_m):
                     lat = side * (half_road + rng.uniform(1.5, cfg.sidewalk_width_m + 2.0))
@@ -409,6 +438,24 @@ def generate_scene(rng: np.random.Generator, cfg: SceneConfig, *, duration_s: fl
                     add_box_along(s, s + length, building_line + side * 0.5, 0.8, rng.uniform(0.6, 1.4), 0.0,
                                   VEGETATION)
             s += length + rng.uniform(0, 6)
+        # traffic signs: a metal panel on a post, facing the traffic (its normal along the road)
+        if cfg.sign_spacing_m > 0:
+            for s in np.arange(s_lo + rng.uniform(0, cfg.sign_spacing_m), s_hi, cfg.sign_spacing_m):
+                s_p = s + rng.uniform(-5, 5)
+                lat = side * (half_road + rng.uniform(0.5, 1.2))
+                add_cyl(s_p, lat, 0.04, 2.0, 0.0, METAL)
+                size = rng.uniform(0.6, 0.9)
+                add_box_along(s_p - 0.03, s_p + 0.03, lat, size, size, 2.0, METAL)
+        # street cabinets / bus-stop walls on the sidewalk: small boxes of every orientation
+        if cfg.cabinet_spacing_m > 0:
+            for s in np.arange(s_lo + rng.uniform(0, cfg.cabinet_spacing_m), s_hi, cfg.cabinet_spacing_m):
+                s_c = s + rng.uniform(-5, 5)
+                lat = side * (half_road + rng.uniform(1.0, max(1.2, cfg.sidewalk_width_m - 0.8)))
+                along, across = rng.uniform(0.5, 2.5), rng.uniform(0.4, 1.2)
+                if rng.random() < 0.5:
+                    along, across = across, along
+                add_box_along(s_c - along / 2, s_c + along / 2, lat, across, rng.uniform(1.0, 2.2), 0.0,
+                              CONCRETE if rng.random() < 0.5 else METAL)
         # guard rails: 20 m stretches just inside the kerb line
         for s in np.arange(s_lo, s_hi, 20.0):
             if rng.random() < cfg.guard_rail_probability:

@@ -80,6 +80,7 @@ class SimFrame:
         lidar: the scan ``(N, 9)`` in the LiDAR frame.
         labels: boxes in the LiDAR frame with stable track ids.
         surface: ``(M, 3)`` float32 true radar-visible surface samples, radar frame, inside the grid.
+        lidar_particles: ``(P,)`` int64 rows of ``lidar`` that are weather-particle returns (truth).
         pose: 4 × 4 LiDAR frame → world.
         scatterers: the scatterers that made the tensor (diagnostics).
         timings: seconds per stage.
@@ -96,6 +97,7 @@ class SimFrame:
     pose: np.ndarray
     scatterers: Scatterers
     timings: dict = field(default_factory=dict)
+    lidar_particles: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
 
 class SequenceSimulator:
@@ -192,9 +194,9 @@ class SequenceSimulator:
         timings["scene"] = time.perf_counter() - t0
 
         t1 = time.perf_counter()
-        points = simulate_lidar(T_lidar, ground=self.scene.ground, prims=prims, cfg=self.cfg.lidar,
-                                columns=self.columns, materials=self.cfg.materials, weather=self.weather, rng=rng,
-                                night=self.cfg.time_of_day == "night")
+        points, particles = simulate_lidar(T_lidar, ground=self.scene.ground, prims=prims, cfg=self.cfg.lidar,
+                                           columns=self.columns, materials=self.cfg.materials, weather=self.weather,
+                                           rng=rng, night=self.cfg.time_of_day == "night", return_particles=True)
         scan = LidarScan(points, sequence=self.sequence, lidar_index=li)
         timings["lidar"] = time.perf_counter() - t1
 
@@ -212,7 +214,8 @@ class SequenceSimulator:
         labels = Labels(self.sequence, ri, li, self.labels_at(T_lidar, t, lidar_xyz=scan.xyz), version="v2.0",
                         timestamp=t)
         timings["total"] = time.perf_counter() - t0
-        return SimFrame(self.sequence, li, ri, t, radar, scan, labels, surface, T_lidar, scatterers, timings)
+        return SimFrame(self.sequence, li, ri, t, radar, scan, labels, surface, T_lidar, scatterers, timings,
+                        np.flatnonzero(particles).astype(np.int64))
 
     def labels_at(self, T_lidar: np.ndarray, t: float, *, lidar_xyz: np.ndarray | None = None,
                   min_points: int = 3) -> list[Box3D]:
@@ -568,9 +571,24 @@ def open_writer(root: str | Path, sim: SequenceSimulator):
     return writer
 
 
+def particle_rows_as_read(points: np.ndarray, particle_rows: np.ndarray) -> np.ndarray:
+    """Particle rows renumbered as :func:`denserradar.io.pcd.read_pcd` returns the scan (it drops no-return
+    rows at the origin, as K-Radar's devkit does)."""
+    from denserradar.io.pcd import ORIGIN_TOLERANCE_M
+
+    xyz = points[:, :3]
+    kept = np.isfinite(xyz).all(axis=1) & ~((np.abs(xyz[:, 0]) <= ORIGIN_TOLERANCE_M) &
+                                            (np.abs(xyz[:, 1]) <= ORIGIN_TOLERANCE_M))
+    row_as_read = np.cumsum(kept) - 1
+    rows = np.asarray(particle_rows, dtype=np.int64)
+    return row_as_read[rows[kept[rows]]].astype(np.int64)
+
+
 def write_frame(writer, root: str | Path, frame: SimFrame) -> None:
     """Write one simulated frame (each file atomically; labels last)."""
     sim_truth.write_surface(Path(root) / frame.sequence, frame.radar_index, frame.surface)
+    sim_truth.write_lidar_particles(Path(root) / frame.sequence, frame.lidar_index,
+                                    particle_rows_as_read(frame.lidar.points, frame.lidar_particles))
     writer.write_lidar(frame.lidar)
     writer.write_radar(frame.radar)
     writer.write_labels(frame.labels)

@@ -1,0 +1,86 @@
+"""LiDAR weather-noise removal (DROR): hand case, a naive reference, and a simulated snowy scan."""
+
+import numpy as np
+import pytest
+
+from denserradar.gt.weather import (
+    azimuth_resolution_from_rings,
+    dror_outliers,
+    removal_scores,
+    weather_wants_filter,
+)
+from denserradar.synth.config import SynthConfig
+from denserradar.synth.lidar import simulate_lidar
+from denserradar.synth.scene import CONCRETE, METAL, Ground, Primitives
+
+
+def test_dror_hand_case():
+    # a 5 × 5 patch at 10 m with 5 cm spacing, and one isolated point at 3 m
+    a, b = np.meshgrid(np.arange(5) * 0.05, np.arange(5) * 0.05)
+    patch = np.stack([np.full(25, 10.0), a.ravel(), b.ravel()], 1)
+    pts = np.concatenate([patch, [[3.0, 0.0, 0.0]]])
+    # radius at 10 m: 3 · 10 · 0.2° = 0.105 m ≥ the 5 cm spacing: ≥ 3 neighbours for every patch point
+    out = dror_outliers(pts, azimuth_resolution_deg=0.2)
+    assert out.tolist() == [False] * 25 + [True]
+    # beyond max_range_m nothing is tested
+    assert not dror_outliers(pts, azimuth_resolution_deg=0.2, max_range_m=2.0).any()
+    with pytest.raises(ValueError):
+        dror_outliers(pts, azimuth_resolution_deg=0.0)
+
+
+def test_dror_matches_a_naive_count():
+    rng = np.random.default_rng(3)
+    pts = np.concatenate([rng.uniform(-8, 8, (400, 3)), rng.normal(0, 0.3, (300, 3)) + [5, 0, 0]])
+    out = dror_outliers(pts, azimuth_resolution_deg=1.0, beta=3.0, min_neighbours=3, min_radius_m=0.04,
+                        max_range_m=9.0)
+    r_xy = np.hypot(pts[:, 0], pts[:, 1])
+    radius = np.maximum(0.04, 3.0 * r_xy * np.deg2rad(1.0))
+    d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2)
+    neighbours = (d <= radius[:, None]).sum(1) - 1
+    naive = (neighbours < 3) & (r_xy <= 9.0)
+    assert out.tolist() == naive.tolist()
+    assert 0 < naive.sum() < len(pts)
+
+
+def test_weather_words_and_resolution():
+    assert weather_wants_filter("heavysnow") and weather_wants_filter("Rain") and weather_wants_filter("fog")
+    assert weather_wants_filter("sleet") and not weather_wants_filter("normal") and not weather_wants_filter("overcast")
+    az = np.deg2rad(np.arange(0, 360, 360 / 2048))[::3]  # every third column returned
+    xyz = np.stack([np.cos(az), np.sin(az), np.zeros_like(az)], 1).repeat(2, axis=0) * 10
+    ring = np.tile([0, 1], len(az))
+    assert azimuth_resolution_from_rings(xyz, ring, 0.35) == pytest.approx(3 * 360 / 2048)
+    assert azimuth_resolution_from_rings(xyz, None, 0.35) == 0.35
+
+
+def test_removal_scores_hand_case():
+    s = removal_scores(np.array([1, 1, 0, 0, 1], bool), np.array([1, 0, 1, 0, 1], bool))
+    assert s["precision"] == pytest.approx(2 / 3) and s["recall"] == pytest.approx(2 / 3)
+
+
+def test_dror_on_a_simulated_heavy_snow_scan():
+    """Particles injected by the simulator (heavy snow) are removed with high precision and recall; the
+    walls, pole and ground of a clear scan lose almost nothing."""
+    cfg = SynthConfig()
+    B = 3
+    prims = Primitives(np.array([[12.0, 0, 2.0], [0.0, 9.0, 3.0], [-15.0, 0.0, 3.0]]),
+                       np.array([[0.4, 30.0, 4.0], [40.0, 0.5, 6.0], [0.5, 20.0, 6.0]]), np.zeros(B),
+                       np.array([CONCRETE] * B), np.full(B, -1), np.array([[6.0, -4.0, 0.0]]), np.array([0.1]),
+                       np.array([5.0]), np.array([METAL]), np.array([-1]))
+    pose = np.eye(4)
+    pose[2, 3] = 1.9
+    kw = dict(ground=Ground(0.0, 0.0, 0.0), prims=prims, cfg=cfg.lidar, columns=1024, materials=cfg.materials,
+              return_particles=True)
+    snow, particle = simulate_lidar(pose, weather=cfg.weather_for("heavysnow"), rng=np.random.default_rng(1), **kw)
+    has = np.linalg.norm(snow[:, :3], axis=1) > 0.5
+    removed = np.zeros(len(snow), bool)
+    res = azimuth_resolution_from_rings(snow[has, :3], snow[has, 6], 0.35)
+    assert res == pytest.approx(360 / 1024, rel=0.01)
+    removed[has] = dror_outliers(snow[has, :3], azimuth_resolution_deg=res)
+    s = removal_scores(removed[has], particle[has])
+    assert s["particles"] > 200
+    assert s["recall"] > 0.9 and s["precision"] > 0.8
+    clear, none = simulate_lidar(pose, weather=cfg.weather_for("normal"), rng=np.random.default_rng(1), **kw)
+    assert not none.any()
+    hc = np.linalg.norm(clear[:, :3], axis=1) > 0.5
+    lost = dror_outliers(clear[hc, :3], azimuth_resolution_deg=res)
+    assert lost.mean() < 0.01
