@@ -20,8 +20,6 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
-
 
 def world(root: Path, seed: int, weather: str, frames: int, sequences: int) -> Path:
     from denserradar.synth.sequence import synthesize_dataset

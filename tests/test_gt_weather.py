@@ -68,8 +68,8 @@ def test_dror_on_a_simulated_heavy_snow_scan():
                        np.array([5.0]), np.array([METAL]), np.array([-1]))
     pose = np.eye(4)
     pose[2, 3] = 1.9
-    kw = dict(ground=Ground(0.0, 0.0, 0.0), prims=prims, cfg=cfg.lidar, columns=1024, materials=cfg.materials,
-              return_particles=True)
+    kw = {"ground": Ground(0.0, 0.0, 0.0), "prims": prims, "cfg": cfg.lidar, "columns": 1024,
+          "materials": cfg.materials, "return_particles": True}
     snow, particle = simulate_lidar(pose, weather=cfg.weather_for("heavysnow"), rng=np.random.default_rng(1), **kw)
     has = np.linalg.norm(snow[:, :3], axis=1) > 0.5
     removed = np.zeros(len(snow), bool)

@@ -38,8 +38,13 @@ from denserradar.gt.registration import MapIcpOdometry, voxel_downsample
 from denserradar.gt.split import split_scan
 from denserradar.gt.stitch import stitch_dynamic, stitch_static, transform_f32
 from denserradar.gt.visibility import first_return, visible_until
-from denserradar.gt.weather import azimuth_resolution_from_rings, dror_outliers, removal_scores, weather_wants_filter
 from denserradar.gt.voxelize import fov_prefilter, point_cells, unique_cells
+from denserradar.gt.weather import (
+    azimuth_resolution_from_rings,
+    dror_outliers,
+    removal_scores,
+    weather_wants_filter,
+)
 from denserradar.io import sim_truth
 
 

@@ -35,7 +35,6 @@ from scipy.spatial.transform import Rotation
 from denserradar.geometry.se3 import invert
 
 
-
 def se3_exp_approx(delta: np.ndarray) -> np.ndarray:
     """4 × 4 ``[[Exp(ω), v], [0, 1]]`` of ``δ = (ω, v)`` (rad, m): the update the Jacobians are taken for."""
     T = np.eye(4)

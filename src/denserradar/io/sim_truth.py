@@ -129,6 +129,20 @@ def read_lidar_particles(sequence_root: str | Path, lidar_index: int) -> np.ndar
     return arr.astype(np.int64)
 
 
-__all__ = ["EGO_POSES_FILE", "LIDAR_PARTICLES_FILE", "SURFACE_FILE", "lidar_particles_path", "read_lidar_particles",
-           "write_lidar_particles", "TRUTH_DIR", "ego_poses_path", "read_ego_poses", "read_pose_file",
-           "read_surface", "surface_path", "truth_dir", "write_ego_poses", "write_surface"]
+__all__ = [
+    "EGO_POSES_FILE",
+    "LIDAR_PARTICLES_FILE",
+    "SURFACE_FILE",
+    "TRUTH_DIR",
+    "ego_poses_path",
+    "lidar_particles_path",
+    "read_ego_poses",
+    "read_lidar_particles",
+    "read_pose_file",
+    "read_surface",
+    "surface_path",
+    "truth_dir",
+    "write_ego_poses",
+    "write_lidar_particles",
+    "write_surface",
+]

@@ -402,7 +402,7 @@ def generate_scene(rng: np.random.Generator, cfg: SceneConfig, *, duration_s: fl
                 add_box_along(s - 4.0, s + width + 4.0, far + side * 5.0, 10.0, rng.uniform(5, 15), 0.0, CONCRETE)
                 s += width + rng.uniform(0.6, 1.4) * cfg.side_street_spacing_m
 
-        def in_crossing(a: float, b: float) -> float | None:
+        def in_crossing(a: float, b: float, crossings=crossings) -> float | None:
             """End of the side street that [a, b) runs into, else None."""
             for c0, c1 in crossings:
                 if a < c1 and b > c0:
