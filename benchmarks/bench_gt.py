@@ -1,12 +1,13 @@
 """Benchmark of the dense GT pipeline on OS2-64-size scans (64 × 2048 rays), t = 10, K-Radar's grid.
 
 Measures the whole pipeline except reading the 4D radar tensor (an in-memory K-Radar-size tensor is
-gated instead), frames processed in order with the per-scan cache, and prints each stage's time. The
-baseline, run side by side in the same process, is the same pipeline without the cache (every frame
-recomputes split, ground, features and odometry of its 21 scans), on a few frames.
+gated instead), frames processed in order with the per-scan cache, and prints each stage's time, for
+today's pipeline (loam-icp, no weather filter, no quality signals) and the new default (map-icp, DROR
+on, quality signals) side by side in the same process. ``--baseline-frames N`` also times the uncached
+pipeline (every frame recomputes its 21 scans).
 
-    python benchmarks/bench_gt.py                       # 30 frames, t = 10, loam-icp
-    python benchmarks/bench_gt.py --frames 10 --odometry truth --data /tmp/gt_bench_data
+    python benchmarks/bench_gt.py                       # 30 frames, t = 10: today's pipeline vs the new default
+    python benchmarks/bench_gt.py --frames 10 --workers 2 --data /tmp/gt_bench_data
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ def make_data(root: Path, n_frames: int, columns: int) -> Path:
     return root
 
 
-def run_frames(sequence, cfg, radar_indices, power, *, cached: bool) -> tuple[float, list]:
+def run_frames(sequence, cfg, radar_indices, power, *, cached: bool) -> tuple[float, float, list]:
+    """Wall and CPU seconds of the frames (in order, per-scan cache on) plus the sequence's quality signals."""
     from denserradar.gt.pipeline import GTPipeline
 
     pipe = GTPipeline(cfg)
@@ -49,7 +51,20 @@ def run_frames(sequence, cfg, radar_indices, power, *, cached: bool) -> tuple[fl
             pipe = GTPipeline(cfg)  # fresh caches: all 21 scans of the window recomputed
         frames.append(pipe.process_frame(sequence, r, radar_power=power, with_quality=False))
         pipe.evict(sequence, r)
+    if cached:  # the per-sequence quality signals (backward odometry, map thickness) are part of the cost
+        pipe.quality_signals(sequence)
     return time.perf_counter() - t0, time.process_time() - c0, frames
+
+
+def configs(args):
+    """Today's pipeline (before issue 16: loam-icp, no weather filter, no quality signals) and the new default
+    (map-icp, weather filter on as for a snowy sequence, quality signals)."""
+    from denserradar.gt.config import GTConfig
+
+    today = GTConfig(window=args.window, odometry="loam-icp", gate=args.gate, weather_filter={"enabled": "off"},
+                     quality={"backward_check": False, "thickness_every": 10 ** 6})
+    new = GTConfig(window=args.window, odometry=args.odometry, gate=args.gate, weather_filter={"enabled": "on"})
+    return [("today (loam-icp, no filter, no quality)", today), (f"new default ({args.odometry}, DROR, quality)", new)]
 
 
 def main(argv=None) -> None:
@@ -57,9 +72,9 @@ def main(argv=None) -> None:
     ap.add_argument("--frames", type=int, default=30, help="frames to time (after t warm-up scans)")
     ap.add_argument("--window", type=int, default=10)
     ap.add_argument("--columns", type=int, default=2048)
-    ap.add_argument("--odometry", default="loam-icp")
+    ap.add_argument("--odometry", default="map-icp", help="the new default's odometry")
     ap.add_argument("--gate", default="top30")
-    ap.add_argument("--baseline-frames", type=int, default=2)
+    ap.add_argument("--baseline-frames", type=int, default=0, help="also time the uncached pipeline on this many")
     ap.add_argument("--data", type=Path, default=Path("/tmp/denserradar_gt_bench"))
     ap.add_argument("--workers", type=int, default=1, help="also time run_gt with 1 and this many processes")
     args = ap.parse_args(argv)
@@ -75,48 +90,45 @@ def main(argv=None) -> None:
     frames = sequence.labelled_radar_indices()[:n_total]
     grid = RadarGrid.kradar()
     power = np.random.default_rng(0).exponential(1e12, grid.shape).astype(np.float32)
-    cfg = GTConfig(window=t, odometry=args.odometry, gate=args.gate)
     n_points = len(sequence.read_lidar(sequence.lidar_index_for(frames[0])))
+    print(f"scan points: {n_points:,} (64 × {args.columns} rays); window t = {t}; gate {args.gate}; "
+          f"GT grid {grid.upsampled(2).spatial_shape}")
+    timed = frames[t:t + args.frames + 1]  # frames k = t … t + frames in order (the first t scans: warm-up)
+    for name, cfg in configs(args):
+        wall, cpu, out = run_frames(sequence, cfg, timed, power, cached=True)
+        stages: dict[str, float] = {}
+        for f in out:
+            for k, v in f.timings.items():
+                stages[k] = stages.get(k, 0.0) + v
+        print(f"\n== {name}")
+        print(f"{'stage':<26}{'ms / frame':>12}")
+        for k in sorted(stages, key=lambda k: -stages[k]):
+            print(f"{k:<26}{1000 * stages[k] / len(out):>12.1f}")
+        read = stages.get("scan_read_lidar", 0.0)
+        print(f"{'whole pipeline':<26}{1000 * wall / len(out):>12.1f}   -> {len(out) / wall:.2f} frames/s wall "
+              f"({len(out) / max(wall - read, 1e-9):.2f} without reading the LiDAR); CPU {1000 * cpu / len(out):.0f} "
+              f"ms/frame -> {len(out) / cpu:.2f} frames/s per busy core")
+        if args.baseline_frames:
+            _, bc, _ = run_frames(sequence, cfg, timed[: args.baseline_frames], power, cached=False)
+            print(f"uncached: CPU {1000 * bc / args.baseline_frames:.0f} ms/frame "
+                  f"(cached is {bc / args.baseline_frames / (cpu / len(out)):.1f}x faster)")
+        occ = np.mean([f.counts["occupied"] for f in out])
+        pts = np.mean([f.counts["stitched_points"] for f in out])
+        print(f"mean occupied voxels {occ:,.0f}, mean stitched points in the field of view {pts:,.0f}")
+        if args.workers > 1:
+            import shutil
+            import tempfile
 
-    # the measured run: frames k = t … t + frames − 1 in order (the first t scans are read as warm-up)
-    timed = frames[t:t + args.frames + 1]
-    wall, cpu, out = run_frames(sequence, cfg, timed, power, cached=True)
-    base_wall, base_cpu, _ = run_frames(sequence, cfg, timed[: args.baseline_frames], power, cached=False)
-    fps = len(out) / wall
-    base_fps = args.baseline_frames / base_wall
+            from denserradar.gt.runner import run_gt
 
-    stages: dict[str, float] = {}
-    for f in out:
-        for k, v in f.timings.items():
-            stages[k] = stages.get(k, 0.0) + v
-    print(f"scan points: {n_points:,} (64 × {args.columns} rays); window t = {t}; odometry {args.odometry}; "
-          f"gate {args.gate}; GT grid {grid.upsampled(2).spatial_shape}")
-    print(f"{'stage':<22}{'ms / frame':>12}")
-    for k in sorted(stages, key=lambda k: -stages[k]):
-        print(f"{k:<22}{1000 * stages[k] / len(out):>12.1f}")
-    read = stages.get("scan_read_lidar", 0.0)
-    print(f"{'whole pipeline':<22}{1000 * wall / len(out):>12.1f}   -> {fps:.2f} frames/s wall "
-          f"({len(out) / max(wall - read, 1e-9):.2f} frames/s without reading the LiDAR); "
-          f"CPU {1000 * cpu / len(out):.0f} ms/frame -> {len(out) / cpu:.2f} frames/s per busy core")
-    print(f"baseline (no per-scan cache): {base_fps:.3f} frames/s wall, CPU {1000 * base_cpu / args.baseline_frames:.0f}"
-          f" ms/frame  -> cached / baseline = {fps / base_fps:.1f}x wall, {base_cpu / args.baseline_frames / (cpu / len(out)):.1f}x CPU")
-    if args.workers > 1:
-        import shutil
-        import tempfile
-
-        from denserradar.gt.runner import run_gt
-
-        for workers in (1, args.workers):
-            out_dir = Path(tempfile.mkdtemp(prefix="gt_bench_"))
-            cfg_none = GTConfig(window=t, odometry=args.odometry, gate="none")
-            summary = run_gt(cfg_none, args.data, out_dir, workers=workers, progress=False, min_task_frames=10)
-            done = sum(f.status == "done" for f in summary.frames)
-            print(f"run_gt --workers {workers} (gate none, LiDAR reading included, every frame of the sequence): "
-                  f"{done / summary.seconds:.2f} frames/s ({done} frames in {summary.seconds:.1f} s)")
-            shutil.rmtree(out_dir)
-    occ = np.mean([f.counts["occupied"] for f in out])
-    pts = np.mean([f.counts["stitched_points"] for f in out])
-    print(f"mean occupied voxels {occ:,.0f}, mean stitched points in the field of view {pts:,.0f}")
+            for workers in (1, args.workers):
+                out_dir = Path(tempfile.mkdtemp(prefix="gt_bench_"))
+                cfg_none = GTConfig.model_validate({**cfg.model_dump(), "gate": "none"})
+                summary = run_gt(cfg_none, args.data, out_dir, workers=workers, progress=False, min_task_frames=10)
+                done = sum(f.status == "done" for f in summary.frames)
+                print(f"run_gt --workers {workers} (gate none, LiDAR reading included, every frame): "
+                      f"{done / summary.seconds:.2f} frames/s ({done} frames in {summary.seconds:.1f} s)")
+                shutil.rmtree(out_dir)
 
 
 if __name__ == "__main__":
