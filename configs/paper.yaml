@@ -29,7 +29,8 @@ experiment:
   out: runs/paper
   sequences: ["1", "2", "3", "4", "5"]   # the paper uses the first five K-Radar sequences
   cfar_methods: [ca, os]
-  cfar_domain: polar
+  cfar_domains: [cube, polar]   # cube = the K-Radar devkit's CA-/OS-CFAR, the paper's baselines;
+                                # polar = CFAR on the polar tensor, extra rows
   figure_frames: 4
   # runs: the defaults are A (DenserRadar), B (no attention), C (focal at the end only),
   #       D (single-frame GT) and RPD-Net; `denserradar experiment --check` prints the plan.

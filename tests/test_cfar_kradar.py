@@ -1,5 +1,6 @@
 """K-Radar-faithful cube CFAR: identical detections to the devkit's algorithm (naive reference written
-from its description), offsets, column order, cube geometry and the cube builder."""
+from its description) — both as its dataset loader feeds it (−1 clipped to 0, the default) and on a raw
+cube (its own mean-fill branch) — offsets, column order, cube geometry and the cube builder."""
 
 import math
 
@@ -27,6 +28,11 @@ def devkit_normalise_ref(cube):
     norm = norm / 1e13
     norm[invalid] = np.mean(norm)
     return norm
+
+
+def devkit_loader_ref(cube):
+    """The devkit's dataset loader (``get_cube``, linear power): ``np.maximum(arr_cube, 0.)``."""
+    return np.maximum(cube, 0.0)
 
 
 def devkit_points(idx, cube, min_values, offset):
@@ -76,34 +82,83 @@ def random_cube(shape, seed, invalid_fraction=0.05):
 
 
 # ------------------------------------------------------------------ identical detections
+LOADERS = {"zero": devkit_loader_ref, "mean_fill": lambda cube: cube}  # what the devkit's CFAR is given
+
+
+@pytest.mark.parametrize("invalid", ["zero", "mean_fill"])
 @pytest.mark.parametrize("guard, train, shape", [((1, 1, 2), (1, 2, 3), (8, 12, 20)),
                                                   ((1, 2, 4), (4, 8, 16), (12, 23, 44))])
-def test_ca_identical_to_devkit(guard, train, shape):
+def test_ca_identical_to_devkit(guard, train, shape, invalid):
     cube = random_cube(shape, 0)
     grid = small_grid(shape)
-    params = CubeCFARParams(guard_cells=guard, train_cells=train, pfa=0.001)
+    params = CubeCFARParams(guard_cells=guard, train_cells=train, pfa=0.001, invalid=invalid)
     ours = cube_cfar_points(cube, grid, method="ca", params=params)
-    ref = devkit_ca_ref(cube, guard, train, 0.001, grid.min_m)
+    ref = devkit_ca_ref(LOADERS[invalid](cube), guard, train, 0.001, grid.min_m)
     assert ours.shape == (len(ref), 6) and len(ref) > 0
     np.testing.assert_allclose(ours[:, :4], ref.astype(np.float32), rtol=1e-6, atol=1e-5)
 
 
+@pytest.mark.parametrize("invalid", ["zero", "mean_fill"])
 @pytest.mark.parametrize("guard, train, shape", [((1, 1, 2), (1, 2, 3), (7, 10, 16)),
                                                   ((1, 2, 4), (4, 8, 16), (12, 23, 44))])
-def test_os_identical_to_devkit(guard, train, shape):
+def test_os_identical_to_devkit(guard, train, shape, invalid):
     cube = random_cube(shape, 1)
     cube[tuple(s // 2 for s in shape)] = 5e15  # a sure detection inside the tested region
     grid = small_grid(shape)
-    params = CubeCFARParams(guard_cells=guard, train_cells=train, os_rate=0.02)
+    params = CubeCFARParams(guard_cells=guard, train_cells=train, os_rate=0.02, invalid=invalid)
     ours = cube_cfar_points(cube, grid, method="os", params=params)
-    ref = devkit_os_ref(cube, guard, train, 0.02, grid.min_m)
+    ref = devkit_os_ref(LOADERS[invalid](cube), guard, train, 0.02, grid.min_m)
     assert ours.shape == (len(ref), 6) and len(ref) > 0
     np.testing.assert_allclose(ours[:, :4], ref.astype(np.float32), rtol=1e-6, atol=1e-5)
 
 
 def test_normalisation_matches_devkit():
     cube = random_cube((4, 5, 6), 2, invalid_fraction=0.3)
-    np.testing.assert_array_equal(devkit_normalize(cube), devkit_normalise_ref(cube))
+    np.testing.assert_array_equal(devkit_normalize(cube, invalid="mean_fill"), devkit_normalise_ref(cube))
+    # the loader's clip leaves the CFAR's own branch nothing to fill
+    np.testing.assert_array_equal(devkit_normalize(cube), devkit_normalise_ref(devkit_loader_ref(cube)))
+    np.testing.assert_array_equal(devkit_normalize(cube), np.maximum(cube, 0).astype(np.float64) / 1e13)
+    with pytest.raises(ValueError, match="invalid"):
+        devkit_normalize(cube, invalid="nan")
+
+
+def test_out_of_view_cells_hand_computed():
+    """A 1 × 1 × 6 cube, the last two cells −1 (out of view); CA with no guard and one training cell each
+    side (N = 2), Pfa = 0.25 → α = 2 (2^1 − 1) = 2, mirror boundary.
+
+    Loader (−1 → 0): norm = [1, 1, 1, 1.5, 0, 0]; cell 3 has noise (1 + 0) / 2 = 0.5, threshold 1 < 1.5:
+    detected; every other valid cell has threshold 2 (noise 1) or more. Mean-fill: the cube mean is
+    4.5 / 6 = 0.75, so cell 3's noise is (1 + 0.75) / 2, threshold 1.75 > 1.5: nothing detected.
+    """
+    cube = np.array([1.0, 1.0, 1.0, 1.5, -1.0, -1.0]).reshape(1, 1, 6) * 1e13
+    cube[cube < 0] = -1.0
+    grid = small_grid(cube.shape)
+    kw = dict(guard_cells=(0, 0, 0), train_cells=(0, 0, 1), pfa=0.25)
+    zero = cube_cfar_points(cube, grid, method="ca", params=CubeCFARParams(**kw))
+    assert zero.shape[0] == 1 and zero[0, 0] == pytest.approx(3 * 0.4 - 0.2, abs=1e-6)
+    assert zero[0, 5] == pytest.approx(1.5 / 1.0, rel=1e-6)  # score = power / threshold
+    mean_fill = cube_cfar_points(cube, grid, method="ca", params=CubeCFARParams(**kw, invalid="mean_fill"))
+    assert mean_fill.shape[0] == 0
+
+
+@pytest.mark.parametrize("method", ["ca", "os"])
+def test_zero_fill_detections_contain_mean_fill(method):
+    """Zero-filled out-of-view cells can only lower a valid cell's threshold (CA: non-negative weights;
+    OS: a quantile is monotone), so the devkit's pipeline detects a superset of mean-fill's cells. CA
+    finds more near the border; OS agrees here (the fill value, the cube mean, lies below the 98th
+    percentile of the training cells either way, so it does not move the quantile)."""
+    shape = (12, 26, 84)
+    cube = random_cube(shape, 5, invalid_fraction=0.0)
+    cube[:, :, 45:] = -1.0  # a field-of-view border inside the cells OS-CFAR tests
+    grid = small_grid(shape)
+    zero = cube_cfar_points(cube, grid, method=method)
+    mean_fill = cube_cfar_points(cube, grid, method=method, params=CubeCFARParams(invalid="mean_fill"))
+    as_set = lambda pts: {tuple(np.round(p[:3], 4)) for p in pts}  # noqa: E731
+    assert as_set(mean_fill) <= as_set(zero)
+    if method == "ca":
+        assert len(zero) > 2 * len(mean_fill)  # the border makes a difference (71 vs 21)
+    else:
+        assert len(zero) == len(mean_fill) > 0
 
 
 # ------------------------------------------------------------------ a target, offsets, columns
@@ -152,6 +207,8 @@ def test_bad_arguments():
         cube_cfar_points(np.ones((8, 12, 20)), grid, method="ca", min_score=0)
     with pytest.raises(ValueError, match="offsets"):
         CubeCFARParams(offsets="centre")
+    with pytest.raises(ValueError, match="invalid"):
+        CubeCFARParams(invalid="mean")
 
 
 # ------------------------------------------------------------------ cube geometry

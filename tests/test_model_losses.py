@@ -7,7 +7,14 @@ import math
 import pytest
 import torch
 
-from denserradar.models.losses import dice_loss, focal_last_loss, focal_loss, hybrid_loss, pyramid_targets
+from denserradar.models.losses import (
+    dice_loss,
+    focal_last_loss,
+    focal_loss,
+    hybrid_loss,
+    pyramid_targets,
+    voxel_weights,
+)
 
 torch.set_num_threads(1)
 
@@ -127,6 +134,65 @@ def test_masked_voxels_do_not_influence_the_loss():
     a = hybrid_loss([logits], target, mask)[0]
     b = hybrid_loss([other], target, mask)[0]
     assert a.item() == pytest.approx(b.item(), rel=1e-6)
+
+
+def naive_weighted_focal(logits, target, weight, alpha, gamma):
+    total = wsum = 0.0
+    for z, t, w in zip(logits.flatten().tolist(), target.flatten().tolist(), weight.flatten().tolist()):
+        p = 1 / (1 + math.exp(-z))
+        pt = p if t == 1 else 1 - p
+        at = alpha if t == 1 else 1 - alpha
+        total += w * -at * (1 - pt) ** gamma * math.log(pt)
+        wsum += w
+    return total / wsum
+
+
+def naive_weighted_dice(prob, target, weight, smooth):
+    inter = sp = st = 0.0
+    for p, t, w in zip(prob.flatten().tolist(), target.flatten().tolist(), weight.flatten().tolist()):
+        inter += w * p * w * t
+        sp += w * p
+        st += w * t
+    return 1 - (2 * inter + smooth) / (sp + st + smooth)
+
+
+def test_unobserved_weight_matches_naive_references_and_limits():
+    torch.manual_seed(8)
+    logits = torch.randn(2, 6, 4, 5) * 2
+    target = (torch.rand(2, 6, 4, 5) < 0.2).float()
+    observed = (torch.rand(2, 6, 4, 5) < 0.6) | target.bool()
+    w = voxel_weights(observed, 0.1)
+    assert torch.unique(w).tolist() == pytest.approx([0.1, 1.0])
+    assert focal_loss(logits, target, w, alpha=0.9, gamma=2).item() == pytest.approx(
+        naive_weighted_focal(logits, target, w, 0.9, 2), rel=1e-5)
+    prob = torch.sigmoid(logits)
+    assert dice_loss(prob, target, w).item() == pytest.approx(naive_weighted_dice(prob, target, w, 1.0), rel=1e-5)
+    # weight 0 = the ignore mask, weight 1 = no mask
+    lg = [logits.unsqueeze(1)]
+    assert hybrid_loss(lg, target, voxel_weights(observed, 0.0))[0].item() == pytest.approx(
+        hybrid_loss(lg, target, observed)[0].item(), rel=1e-6)
+    assert hybrid_loss(lg, target, voxel_weights(observed, 1.0))[0].item() == pytest.approx(
+        hybrid_loss(lg, target, None)[0].item(), rel=1e-6)
+    with pytest.raises(ValueError, match="unobserved_weight"):
+        voxel_weights(observed, 1.5)
+
+
+def test_unobserved_weight_penalises_confidence_in_unseen_space():
+    """Raising the logits of unobserved negatives raises the loss in proportion to their weight (zero at
+    weight 0): a model is no longer free to put points where nothing was seen."""
+    torch.manual_seed(9)
+    target = (torch.rand(1, 8, 4, 6) < 0.2).float()
+    observed = (torch.rand(1, 8, 4, 6) < 0.6) | target.bool()
+    logits = torch.randn(1, 1, 8, 4, 6) - 2
+    hot = logits.clone()
+    hot[0, 0][~observed[0]] += 6.0
+    rise = {u: (hybrid_loss([hot], target, voxel_weights(observed, u))[0]
+                - hybrid_loss([logits], target, voxel_weights(observed, u))[0]).item() for u in (0.0, 0.05, 0.5)}
+    assert rise[0.0] == pytest.approx(0.0, abs=1e-6)
+    assert 0 < rise[0.05] < rise[0.5]
+    # the pyramid max-pools a weight map (a coarse voxel weighs as its most-observed fine voxel)
+    levels = pyramid_targets(target, voxel_weights(observed, 0.05), 2)
+    torch.testing.assert_close(levels[1][1], naive_maxpool(voxel_weights(observed, 0.05), 2))
 
 
 def test_focal_finite_for_extreme_logits_and_gradient_flows():

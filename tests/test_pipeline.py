@@ -22,6 +22,7 @@ def test_paper_config_validates_and_plans_every_run():
     assert (variants["single"].window, variants["single"].factor) == (0, 2)
     assert (variants["single_native"].window, variants["single_native"].factor) == (0, 1)
     assert cfg.experiment.runs["no_attention"].model == {"attention": "none"}
+    assert cfg.experiment.cfar_domains == ["cube", "polar"]  # the devkit's cube CFAR = the paper's baselines
     # the paper's first five sequences restrict training (and GT, detect, CFAR) of every run
     assert cfg.experiment.sequences == ["1", "2", "3", "4", "5"]
     rc = run_config(cfg, cfg.experiment.runs["no_attention"])
@@ -52,12 +53,13 @@ def test_demo_quick_end_to_end(tmp_path):
     res = run_demo(tmp_path / "demo", quick=True)
     out = tmp_path / "demo"
     table = (out / "results" / "comparison" / "table.md").read_text()
-    for method in ("DenserRadar", "RPD-Net", "CA-CFAR", "OS-CFAR"):
+    for method in ("DenserRadar", "RPD-Net", "CA-CFAR", "OS-CFAR", "CA-CFAR (polar)"):
         assert method in table
     assert list((out / "results" / "comparison").rglob("*.png")), "figures written"
     summary = (out / "summary.md").read_text()
     assert "Table II" in summary and "Step timings" in summary
-    assert set(res.comparison.methods) == {"DenserRadar", "RPD-Net", "CA-CFAR", "OS-CFAR"}
+    assert set(res.comparison.methods) == {"DenserRadar", "RPD-Net", "CA-CFAR", "OS-CFAR", "CA-CFAR (polar)",
+                                           "OS-CFAR (polar)"}
     # A rerun reuses every cached step.
     again = run_demo(out, quick=True)
     assert again.timings["train denserradar"] < res.timings["train denserradar"]

@@ -29,6 +29,10 @@ class CFARConfig(StrictModel):
     cube_train_cells: tuple[int, int, int] = (4, 8, 16)
     cube_offsets: Literal["devkit", "physical"] = "devkit"  # devkit: -0.2 m (CA) / +0.2 m (OS) offsets
     cube_source: Literal["auto", "file", "tensor"] = "auto"  # auto: radar_zyx_cube file if present
+    # cells outside the tensor's span (-1 in arr_zyx): "zero" = the devkit's dataset loader clips them to 0
+    # before its CFAR (get_cube: np.maximum(arr_cube, 0.)), the pipeline the paper's baselines ran;
+    # "mean_fill" = the CFAR function's own branch (-1 <- cube mean), which only fires on unclipped cubes
+    cube_invalid: Literal["zero", "mean_fill"] = "zero"
 
     # polar domain (Doppler-reduced (R, E, A) power of the 4D tensor)
     polar_guard_cells: tuple[int, int, int] = (4, 2, 2)  # half-widths (R, E, A), cells

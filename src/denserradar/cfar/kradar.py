@@ -5,8 +5,13 @@ What the devkit does (``docs/kradar-format.md`` of the shared material), reprodu
 * Cube: the Doppler-averaged tensor trilinearly resampled at the 0.4 m cell centres (MATLAB
   generation script; −1 outside the tensor's span), z flipped on load, cropped to the ROI
   ``z [−2, 5.6]``, ``y [−40, 39.6]``, ``x [0, 98.8]`` → 20 × 200 × 248 (:class:`~denserradar.geometry.cube.CubeGrid`).
-* Normalisation: −1 cells set to 0, the cube divided by 1e13 (float64), then the −1 cells set to the
-  mean of that normalised cube.
+* −1 cells (outside the tensor's span): the devkit's dataset loader clips them to 0 before anything else
+  (``get_cube``: ``np.maximum(arr_cube, 0.)`` for linear power), so on data loaded the devkit's way its
+  CFAR sees no −1 at all. That is the default here (``invalid="zero"``). The CFAR functions' own branch
+  (−1 → 0, ``/ 1e13``, then −1 ← mean of the normalised cube) only fires on a raw, unclipped cube; it is
+  the option ``invalid="mean_fill"``. Zero-filled out-of-view cells lower the CA noise estimate next to
+  the field-of-view border, so the devkit's pipeline reports more detections there than mean-fill.
+* Normalisation: the cube divided by 1e13 (float64).
 * Window (Z, Y, X): guard [1, 2, 4], train [4, 8, 16] half-widths → N = 9,336 training cells.
 * CA-CFAR: ``α · mean(training)`` with the ``"mirror"`` boundary, α = N (Pfa^(−1/N) − 1), Pfa 0.001.
 * OS-CFAR: ``np.quantile(training, 1 − 0.02, method="linear")``; cells within (5, 10, 20) of a
@@ -39,6 +44,7 @@ DEVKIT_OS_RATE = 0.02
 INVALID_VALUE = -1.0
 FLOAT32_MAX = float(np.finfo(np.float32).max)
 POINT_COLUMNS = PREDICTION_COLUMNS  # the PRED_DIR format's columns (denserradar.io.predictions)
+INVALID_HANDLING = ("zero", "mean_fill")
 
 
 @dataclass(frozen=True)
@@ -50,21 +56,33 @@ class CubeCFARParams:
     pfa: float = DEVKIT_PFA  # CA-CFAR
     os_rate: float = DEVKIT_OS_RATE  # OS-CFAR: threshold = quantile 1 - os_rate
     offsets: str = "devkit"  # "devkit": ∓0.2 m half-grid offsets; "physical": where the data really is
+    invalid: str = "zero"  # −1 cells: "zero" = the devkit's loader (clip to 0); "mean_fill" = the CFAR's own branch
 
     def __post_init__(self):
         if self.offsets not in ("devkit", "physical"):
             raise ValueError(f"offsets must be 'devkit' or 'physical', got {self.offsets!r}")
+        if self.invalid not in INVALID_HANDLING:
+            raise ValueError(f"invalid must be one of {INVALID_HANDLING}, got {self.invalid!r}")
         if not 0.0 < self.os_rate < 1.0:
             raise ValueError(f"os_rate must be in (0, 1), got {self.os_rate}")
 
 
 # ---------------------------------------------------------------------------------------------- cube
-def devkit_normalize(cube: np.ndarray) -> np.ndarray:
-    """The devkit's normalisation: −1 → 0, ``/ 1e13`` (float64), then −1 cells ← mean of the result."""
+def devkit_normalize(cube: np.ndarray, *, invalid: str = "zero") -> np.ndarray:
+    """The devkit's normalisation of a raw cube (−1 = outside the span), float64.
+
+    ``invalid="zero"`` (default): the dataset loader's ``max(cube, 0)`` then ``/ 1e13`` — what the devkit's
+    CFAR sees in its pipeline. ``invalid="mean_fill"``: the CFAR function on an unclipped cube: −1 → 0,
+    ``/ 1e13``, then the −1 cells ← the mean of that normalised cube.
+    """
+    if invalid not in INVALID_HANDLING:
+        raise ValueError(f"invalid must be one of {INVALID_HANDLING}, got {invalid!r}")
     cube = np.asarray(cube)
-    invalid = cube == INVALID_VALUE
-    norm = np.where(invalid, 0.0, cube.astype(np.float64)) / DEVKIT_NORMALIZER
-    norm[invalid] = norm.mean()
+    if invalid == "zero":
+        return np.maximum(cube.astype(np.float64), 0.0) / DEVKIT_NORMALIZER
+    bad = cube == INVALID_VALUE
+    norm = np.where(bad, 0.0, cube.astype(np.float64)) / DEVKIT_NORMALIZER
+    norm[bad] = norm.mean()
     return norm
 
 
@@ -207,13 +225,14 @@ def cube_cfar_points(cube: np.ndarray, cube_grid: CubeGrid, *, method: str,
         raise ValueError(f"doppler_cube shape {np.shape(doppler_cube)} differs from the cube {cube.shape}")
     if not np.isfinite(min_score) or min_score <= 0:
         raise ValueError(f"min_score must be > 0, got {min_score}")
-    norm = devkit_normalize(cube)
+    norm = devkit_normalize(cube, invalid=params.invalid)
     thr = devkit_threshold(norm, method=method, params=params, engine=engine)
     if min_score == 1.0:
         detected = norm > thr  # exactly the detector's decision
     else:  # on the stored (float32) score, so the files agree with the threshold
         detected = np.minimum(cfar_score(norm, thr), FLOAT32_MAX).astype(np.float32) > np.float32(min_score)
-    detected &= cube != INVALID_VALUE  # the devkit drops detections whose raw power is -1
+    detected &= cube != INVALID_VALUE  # the devkit drops detections whose raw power is -1 (mean_fill; with
+    # "zero" such a cell is 0 and never above a threshold >= 0)
     idx = np.stack(np.nonzero(detected), axis=1)
     if params.offsets == "devkit":
         xyz = cube_grid.index_to_xyz(idx, offset_m=DEVKIT_CA_OFFSET_M if method == "ca" else DEVKIT_OS_OFFSET_M)
@@ -229,6 +248,7 @@ def cube_cfar_points(cube: np.ndarray, cube_grid: CubeGrid, *, method: str,
 
 __all__ = [
     "DEVKIT_NORMALIZER",
+    "INVALID_HANDLING",
     "POINT_COLUMNS",
     "CubeCFARParams",
     "CubeResampler",

@@ -62,7 +62,8 @@ class CFARPipeline:
         self.cfg = cfg
         self.cube_params = CubeCFARParams(guard_cells=tuple(cfg.cube_guard_cells),
                                           train_cells=tuple(cfg.cube_train_cells), pfa=cfg.design_pfa,
-                                          os_rate=cfg.os_rate, offsets=cfg.cube_offsets)
+                                          os_rate=cfg.os_rate, offsets=cfg.cube_offsets,
+                                          invalid=cfg.cube_invalid)
         self.polar_params = PolarCFARParams(guard_cells=tuple(cfg.polar_guard_cells),
                                             train_cells=tuple(cfg.polar_train_cells), pfa=cfg.design_pfa,
                                             os_rate=cfg.os_rate, mode=cfg.polar_mode, doppler=cfg.doppler)
@@ -112,7 +113,7 @@ class CFARPipeline:
         cfg = self.cfg
         if cfg.domain == "cube":
             cube, _ = self.load_cube(seq, radar_index)
-            norm = devkit_normalize(cube)
+            norm = devkit_normalize(cube, invalid=self.cube_params.invalid)
             thr = devkit_threshold(norm, method=cfg.method, params=self.cube_params, engine=cfg.engine)
             s = cfar_score(norm, thr)
             s[cube == INVALID_VALUE] = 0.0  # never reported as points
@@ -157,14 +158,19 @@ class CFARRunSummary:
         return d
 
 
-def list_frames(dataset_path, *, sequences=None, max_frames: int | None = None):
-    """``[(KRadarSequence, radar_index)]`` of the labelled frames of a dataset."""
+def list_frames(dataset_path, *, sequences=None, max_frames: int | None = None, frame_keys=None):
+    """``[(KRadarSequence, radar_index)]`` of the labelled frames of a dataset (only those named in
+    ``frame_keys``, ``"seq/RRRRR"`` strings, when given)."""
     from denserradar.io.kradar import open_dataset
 
     seqs = open_dataset(dataset_path, sequences=sequences)
     frames = [(s, i) for s in seqs for i in s.labelled_radar_indices()]
+    if frame_keys is not None:
+        wanted = {str(k) for k in frame_keys}
+        frames = [(s, i) for s, i in frames if f"{s.name}/{i:05d}" in wanted]
     if not frames:
-        raise MissingDataError(Path(dataset_path), "no labelled frames (info_label/*.txt) found")
+        raise MissingDataError(Path(dataset_path), "no labelled frames (info_label/*.txt) found"
+                               + (" among the requested frames" if frame_keys is not None else ""))
     if max_frames is not None:
         frames = frames[:max_frames]
     return frames
@@ -179,7 +185,8 @@ def _evenly_spaced(n: int, k: int) -> list[int]:
 def run_cfar(dataset_path, out_dir, *, method: str | None = None, domain: str | None = None,
              points: int | None = None, pfa: float | None = None, min_score: float | None = None,
              config: CFARConfig | None = None, workers: int = 1, strict: bool = False,
-             sequences=None, max_frames: int | None = None, progress: bool = True) -> CFARRunSummary:
+             sequences=None, max_frames: int | None = None, frame_keys=None,
+             progress: bool = True) -> CFARRunSummary:
     """Run CFAR on every labelled frame of a dataset and write candidate point clouds.
 
     Args:
@@ -194,6 +201,7 @@ def run_cfar(dataset_path, out_dir, *, method: str | None = None, domain: str | 
         workers: processes (frames in parallel).
         strict: fail on the first bad frame instead of skipping and reporting it.
         sequences, max_frames: restrict the frames (demos, tests).
+        frame_keys: only these frames (``"seq/RRRRR"``), e.g. an experiment's test frames.
 
     Returns:
         :class:`CFARRunSummary` (also written to ``summary.json``).
@@ -221,7 +229,7 @@ def run_cfar(dataset_path, out_dir, *, method: str | None = None, domain: str | 
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
     out = Path(out_dir)
-    frames = list_frames(dataset_path, sequences=sequences, max_frames=max_frames)
+    frames = list_frames(dataset_path, sequences=sequences, max_frames=max_frames, frame_keys=frame_keys)
     grid = frames[0][0].grid
     if cfg.points is None and cfg.min_score is None and cfg.pfa is None:
         # Nothing asked: candidates for the paper's largest budget (50k on K-Radar), scaled to the grid,

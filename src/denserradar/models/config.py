@@ -24,12 +24,16 @@ class LossConfig(StrictModel):
     dice_smooth: float = 1.0  # additive smoothing of the soft Dice (numerator and denominator)
     scale_weight: float = 0.5  # w: output i weighs w**i (the paper's 1 / 2**i)
     ignore_unobserved: bool = True  # exclude voxels the GT never observed (mask from visible_until)
+    # with ignore_unobserved: weight of the unobserved voxels as negatives (0 = ignored; 1 = the same as
+    # ignore_unobserved: false). Small weights tell the model that space nobody saw holds nothing it can
+    # claim (below the ground, behind walls) without letting it dominate; benchmarks/model.md
+    unobserved_weight: float = 0.0
 
-    @field_validator("focal_alpha")
+    @field_validator("focal_alpha", "unobserved_weight")
     @classmethod
-    def _alpha(cls, v: float) -> float:
+    def _unit(cls, v: float) -> float:
         if not 0.0 <= v <= 1.0:
-            raise ValueError("focal_alpha must be in [0, 1]")
+            raise ValueError("must be in [0, 1]")
         return v
 
 

@@ -23,7 +23,7 @@ from torch import nn
 from torch.utils.checkpoint import checkpoint
 
 from denserradar.models.blocks import ConvBlock, OutputHead, UpBlock, crop_to, pool2
-from denserradar.models.losses import focal_last_loss, hybrid_loss
+from denserradar.models.losses import focal_last_loss, hybrid_loss, voxel_weights
 from denserradar.train.task import Task
 
 
@@ -146,7 +146,11 @@ class DenserRadarTask(Task):
         """The configured loss of ``logits`` against ``batch["target"]`` (masked if configured)."""
         lc = self.model_config.loss
         target = batch["target"].to(self.device)
-        mask = batch["mask"].to(self.device) if lc.ignore_unobserved else None
+        mask = None
+        if lc.ignore_unobserved:
+            mask = batch["mask"].to(self.device)
+            if lc.unobserved_weight > 0:
+                mask = voxel_weights(mask, lc.unobserved_weight)
         if lc.kind == "focal_last":
             return focal_last_loss(logits, target, mask, alpha=lc.focal_alpha, gamma=lc.focal_gamma)
         return hybrid_loss(logits, target, mask, focal_weight=lc.focal_weight, alpha=lc.focal_alpha,

@@ -3,8 +3,11 @@
     L = Σ_{i=0..S-1} w^i (Dice_i + λ_F · Focal_i),   w = 1/2, λ_F = 700,
 
 over the deep-supervision outputs (i = 0 the finest, on the GT grid). Targets of the coarser outputs are
-the GT max-pooled by 2^i (a coarse voxel is occupied if any fine voxel inside is); so is the observed
-mask. Voxels outside ``mask`` (never observed by the GT) are excluded from both terms.
+the GT max-pooled by 2^i (a coarse voxel is occupied if any fine voxel inside is); so is the voxel
+weight. ``mask`` is either a bool "observed" mask (voxels outside it are excluded from both terms) or a
+float weight per voxel (:func:`voxel_weights`: 1 for observed voxels, a small weight for unobserved
+ones, so the model is told — softly — that space the LiDAR never saw is empty too): the focal term is
+the weighted mean, the Dice sums run over ``weight · p`` and ``weight · t``.
 
 Shapes: logits ``(B, 1, R_i, E_i, A_i)`` or ``(B, R_i, E_i, A_i)``; target and mask ``(B, R, E, A)`` on
 the finest grid; ``R_i = ⌈R / 2^i⌉`` (ceil-mode pooling, the sizes the model's heads are cropped to).
@@ -18,9 +21,19 @@ import torch.nn.functional as F
 from denserradar.models.blocks import pool2
 
 
+def voxel_weights(observed: torch.Tensor, unobserved_weight: float) -> torch.Tensor:
+    """Per-voxel loss weight: 1 where ``observed``, ``unobserved_weight`` elsewhere (float32, same shape).
+    ``unobserved_weight = 0`` is the ignore mask, 1 treats every voxel alike."""
+    if not 0.0 <= unobserved_weight <= 1.0:
+        raise ValueError(f"unobserved_weight must be in [0, 1], got {unobserved_weight}")
+    obs = observed.float()
+    return obs + (1.0 - obs) * float(unobserved_weight)
+
+
 def focal_loss(logits: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None, *,
                alpha: float = 0.95, gamma: float = 2.0) -> torch.Tensor:
-    """Mean binary focal loss ``-α_t (1 - p_t)^γ log p_t`` over the voxels in ``mask`` (all if None).
+    """Mean binary focal loss ``-α_t (1 - p_t)^γ log p_t`` over the voxels in ``mask`` (all if None; a
+    float ``mask`` is a weight: ``Σ w·loss / Σ w``).
 
     ``p = σ(logits)``; ``p_t = p`` where target = 1 else ``1 - p``; ``α_t = α`` for positives, ``1 - α``
     for negatives. Computed from logits (log-sigmoid), so it is finite for any logit.
@@ -39,7 +52,7 @@ def focal_loss(logits: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | 
 def dice_loss(probabilities: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None, *,
               smooth: float = 1.0) -> torch.Tensor:
     """Soft Dice on probabilities over the whole batch: ``1 - (2 Σ p t + s) / (Σ p + Σ t + s)``,
-    sums over the voxels in ``mask``."""
+    sums over the voxels in ``mask`` (a float ``mask`` weighs each voxel's p and t)."""
     p, t = probabilities.float(), target.float()
     if mask is not None:
         m = mask.to(p.dtype)
@@ -49,13 +62,15 @@ def dice_loss(probabilities: torch.Tensor, target: torch.Tensor, mask: torch.Ten
 
 
 def pyramid_targets(target: torch.Tensor, mask: torch.Tensor, levels: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
-    """[(target_i, mask_i)] for i = 0..levels-1: (B, R, E, A) max-pooled by 2^i (ceil mode)."""
+    """[(target_i, mask_i)] for i = 0..levels-1: (B, R, E, A) max-pooled by 2^i (ceil mode). A bool mask
+    stays bool (observed if any fine voxel is), a float weight is max-pooled as it is."""
     t = target.float().unsqueeze(1)
+    is_bool = mask.dtype == torch.bool
     m = mask.float().unsqueeze(1)
-    out = [(target.float(), mask.bool())]
+    out = [(target.float(), mask if is_bool else mask.float())]
     for _ in range(1, levels):
         t, m = pool2(t), pool2(m)
-        out.append((t[:, 0], m[:, 0] > 0))
+        out.append((t[:, 0], m[:, 0] > 0 if is_bool else m[:, 0]))
     return out
 
 

@@ -60,7 +60,7 @@ def experiment(
                                               for k, g in gt_variants(cfg).items()))
         for name, run in exp.runs.items():
             typer.echo(f"run {name}: {run.label}; gt={run.gt}; model overrides={run.model}; table={run.table}")
-        typer.echo(f"CFAR: {exp.cfar_methods} ({exp.cfar_domain}); budgets: {cfg.eval.budgets}")
+        typer.echo(f"CFAR: {exp.cfar_methods} ({', '.join(exp.cfar_domains)}); budgets: {cfg.eval.budgets}")
         return
     _print_result(run_protocol(cfg, out=out))
 

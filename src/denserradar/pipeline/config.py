@@ -43,7 +43,9 @@ class ExperimentSection(StrictModel):
     sequences: Optional[list[str]] = None  # restrict every step (GT, training, detect, CFAR) to these sequences
     runs: dict[str, RunSpec] = Field(default_factory=default_runs)
     cfar_methods: list[Literal["ca", "os"]] = ["ca", "os"]
-    cfar_domain: Literal["polar", "cube"] = "polar"
+    # "cube" = the K-Radar devkit's Cartesian-cube CA-/OS-CFAR, the paper's baselines (rows "CA-CFAR",
+    # "OS-CFAR"); "polar" = CFAR on the polar tensor, extra rows ("CA-CFAR (polar)", ...)
+    cfar_domains: list[Literal["cube", "polar"]] = ["cube", "polar"]
     nproc_per_node: int = Field(1, ge=1)  # >1: training steps run under torchrun (DDP) with this many processes
     workers: int = Field(2, ge=1)  # processes for synth / GT / CFAR
     figure_frames: int = Field(2, ge=0)
@@ -52,7 +54,19 @@ class ExperimentSection(StrictModel):
     def _runs(self):
         if not self.runs:
             raise ValueError("experiment.runs must name at least one run")
+        if len(set(self.cfar_domains)) != len(self.cfar_domains):
+            raise ValueError(f"experiment.cfar_domains repeats a domain: {self.cfar_domains}")
         return self
+
+
+def cfar_method_name(method: str, domain: str) -> str:
+    """The PRED_DIR name of a CFAR baseline (``ca_cfar`` for the paper's cube baselines, ``ca_cfar_polar``)."""
+    return f"{method}_cfar" if domain == "cube" else f"{method}_cfar_{domain}"
+
+
+def cfar_label(method: str, domain: str) -> str:
+    """Its row label: ``CA-CFAR`` (the paper's cube CFAR) or ``CA-CFAR (polar)``."""
+    return f"{method.upper()}-CFAR" if domain == "cube" else f"{method.upper()}-CFAR ({domain})"
 
 
 def build_experiment_model():

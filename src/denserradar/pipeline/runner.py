@@ -155,30 +155,35 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
             detect(ckpt, data, preds[name], frames="auto", sequences=exp.sequences, progress=not quiet,
                    budgets=cfg.eval.budgets)
 
-    # 5. CFAR baselines ---------------------------------------------------------------------------
+    # 5. CFAR baselines (on the test frames only: they need no training) ---------------------------
     from denserradar.cfar.pipeline import run_cfar
     from denserradar.geometry.grid import RadarGrid
     from denserradar.metrics.budget import scale_budgets
-
-    # Candidates down to the score that yields the largest budget, so every budget can be evaluated.
-    largest_budget = max(scale_budgets(cfg.eval.budgets, RadarGrid.find(data)))
-    for method in exp.cfar_methods:
-        name = f"{method}_cfar"
-        with _step(f"{method.upper()}-CFAR ({exp.cfar_domain})", t):
-            preds[name] = out / "pred" / name
-            run_cfar(data, preds[name], method=method, domain=exp.cfar_domain, config=cfg.cfar,
-                     points=largest_budget, workers=exp.workers, sequences=exp.sequences, progress=not quiet)
-
-    # 6. evaluation -------------------------------------------------------------------------------
     from denserradar.io.predictions import list_frames as list_prediction_frames
-    from denserradar.metrics.evaluate import evaluate_methods
+    from denserradar.pipeline.config import cfar_label, cfar_method_name
 
     first = next(iter(exp.runs))
     test_frames = [str(k) for k in list_prediction_frames(preds[first])]
+    # Candidates down to the score that yields the largest budget, so every budget can be evaluated.
+    largest_budget = max(scale_budgets(cfg.eval.budgets, RadarGrid.find(data)))
+    cfar_names: list[str] = []
     labels = {name: run.label for name, run in exp.runs.items()}
-    labels.update({f"{m}_cfar": f"{m.upper()}-CFAR" for m in exp.cfar_methods})
+    for domain in exp.cfar_domains:
+        for method in exp.cfar_methods:
+            name = cfar_method_name(method, domain)
+            cfar_names.append(name)
+            labels[name] = cfar_label(method, domain)
+            with _step(f"{method.upper()}-CFAR ({domain})", t):
+                preds[name] = out / "pred" / name
+                run_cfar(data, preds[name], method=method, domain=domain, config=cfg.cfar,
+                         points=largest_budget, workers=exp.workers, sequences=exp.sequences,
+                         frame_keys=test_frames, progress=not quiet)
+
+    # 6. evaluation -------------------------------------------------------------------------------
+    from denserradar.metrics.evaluate import evaluate_methods
+
     comparison = [n for n, r in exp.runs.items() if r.table in ("comparison", "both")]
-    comparison += [f"{m}_cfar" for m in exp.cfar_methods]
+    comparison += cfar_names
     ablation = [n for n, r in exp.runs.items() if r.table in ("ablation", "both")]
     with _step("evaluate (Table II)", t):
         res.comparison = evaluate_methods(gt_dirs["dense"], {labels[n]: preds[n] for n in comparison},
