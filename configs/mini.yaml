@@ -5,10 +5,10 @@ model:
   loss:
     focal_weight: 20.0   # the paper's 700 loses RPCD at small budgets on this grid (benchmarks/model.md)
 train:
-  steps: 240
+  steps: 120            # the demo trains three seeds at 120 steps instead of one at 240 (issue 12)
   batch_size: 2
   lr: 0.002
   val_every: 0
-  checkpoint_every: 120
+  checkpoint_every: 60
   log_every: 20
   tensorboard: false

@@ -153,7 +153,7 @@ def test_zero_fill_detections_contain_mean_fill(method):
     grid = small_grid(shape)
     zero = cube_cfar_points(cube, grid, method=method)
     mean_fill = cube_cfar_points(cube, grid, method=method, params=CubeCFARParams(invalid="mean_fill"))
-    as_set = lambda pts: {tuple(np.round(p[:3], 4)) for p in pts}  # noqa: E731
+    as_set = lambda pts: {tuple(np.round(p[:3], 4)) for p in pts}
     assert as_set(mean_fill) <= as_set(zero)
     if method == "ca":
         assert len(zero) > 2 * len(mean_fill)  # the border makes a difference (71 vs 21)

@@ -248,3 +248,38 @@ def test_stitched_gt_and_method_without_score(tmp_path):
     res_big = evaluate_methods(tmp_path / "gt", {"P": root}, None, budgets=[10 * N_GT],
                                config=_cfg(gt_points="stitched"))
     assert res_big.off_tolerance()["P"] == [10 * N_GT]
+
+
+def test_every_method_is_scored_on_the_same_region(tmp_path):
+    """Fair field of view: with a region, GT and every method's points outside it are left out alike. A
+    method that predicts exactly the in-region GT is perfect there (and was penalised without the region
+    for GT it was never given); one that predicts only outside the region has nothing left to score."""
+    from denserradar.metrics.config import EvalRegion
+    from denserradar.metrics.evaluate import in_region
+
+    rng = np.random.default_rng(7)
+    _, gts = write_gt(tmp_path / "gt", rng)
+    region = EvalRegion(elevation_deg=(-5.0, 5.0))
+    inside, outside = {}, {}
+    for key, xyz in gts.items():
+        m = in_region(xyz, region)
+        assert 0 < m.sum() < len(m)
+        inside[key] = (xyz[m], np.full(m.sum(), 0.9))
+        outside[key] = (xyz[~m], np.full((~m).sum(), 0.9))
+    write_pred(tmp_path / "in", inside)
+    write_pred(tmp_path / "out", outside)
+    preds = {"Inside": tmp_path / "in", "Outside": tmp_path / "out"}
+    whole = evaluate_methods(tmp_path / "gt", preds, None, budgets=[N_GT], config=_cfg())
+    fair = evaluate_methods(tmp_path / "gt", preds, tmp_path / "res", budgets=[N_GT], config=_cfg(region=region))
+    assert whole.budget_points["Inside"][N_GT]["rpcd"] < 0.9  # misses the GT it was never given
+    assert whole.budget_points["Outside"][N_GT]["rpca"] == 1.0
+    assert fair.budget_points["Inside"][N_GT]["rpcd"] == 1.0 and fair.budget_points["Inside"][N_GT]["rpca"] == 1.0
+    assert fair.budget_points["Outside"][N_GT]["mean_points"] == 0.0  # nothing of it inside the region
+    assert fair.budget_points["Outside"][N_GT]["rpcd"] < 0.5
+    assert "elevation -5° … 5°" in (tmp_path / "res" / "table.md").read_text()
+    # the mask: inclusive bounds on physical elevation and range
+    pts = np.array([[10.0, 0.0, 0.0], [10.0, 0.0, 10.0], [1.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(in_region(pts, EvalRegion(elevation_deg=(-5, 5), range_m=(2, 50))),
+                                  [True, False, False])
+    with pytest.raises(ValueError):
+        EvalRegion(range_m=(5, 1))

@@ -38,3 +38,30 @@ def test_matches_a_naive_loop():
     naive = np.mean([r >= vis[e, a] for r, e, a in cells])
     share, n = unobserved_share(xyz, vis, g)
     assert n == 200 and share == pytest.approx(naive)
+
+
+def test_shares_over_frames_at_operating_points(tmp_path):
+    """unobserved_shares pools the kept points (score > threshold) over frames, per budget."""
+    from denserradar.gt.store import GTStore
+    from denserradar.io.types import FrameKey
+    from denserradar.metrics.observed import unobserved_shares
+
+    native = tiny_grid()
+    fine = native.upsampled(2)
+    store = GTStore.create(tmp_path / "gt", native_grid=native, factor=2, config_hash="t", window=0)
+    vis = np.full(fine.spatial_shape[1:], 20)
+    for i in range(2):
+        store.write(FrameKey("1", i), np.array([[5, 1, 1]]), vis, {})
+    cells = np.array([[5, 2, 2], [25, 2, 2], [30, 3, 3]])  # one observed, two beyond 20
+    pts = np.zeros((3, 6), np.float32)
+    pts[:, :3] = fine.index_to_cartesian(cells)
+    pts[:, 5] = [0.9, 0.5, 0.1]
+    (tmp_path / "p" / "1").mkdir(parents=True)
+    import json
+    (tmp_path / "p" / "columns.json").write_text(json.dumps({"columns": ["x", "y", "z", "power", "doppler", "score"],
+                                                             "score_column": "score"}))
+    for i in range(2):
+        np.save(tmp_path / "p" / "1" / f"{i:05d}.npy", pts)
+    out = unobserved_shares(tmp_path / "gt", {"m": tmp_path / "p"}, {"m": {1: 0.6, 2: 0.3, 3: 0.0}},
+                            ["1/00000", "1/00001"])
+    assert out["m"] == {1: 0.0, 2: 0.5, 3: pytest.approx(2 / 3)}

@@ -52,10 +52,10 @@ def test_demo_quick_end_to_end(tmp_path):
 
     res = run_demo(tmp_path / "demo", quick=True)
     out = tmp_path / "demo"
-    table = (out / "results" / "comparison" / "table.md").read_text()
+    table = (out / "results" / "train" / "comparison" / "table.md").read_text()
     for method in ("DenserRadar", "RPD-Net", "CA-CFAR", "OS-CFAR", "CA-CFAR (polar)"):
         assert method in table
-    assert list((out / "results" / "comparison").rglob("*.png")), "figures written"
+    assert list((out / "results" / "train" / "comparison").rglob("*.png")), "figures written"
     summary = (out / "summary.md").read_text()
     assert "Table II" in summary and "Step timings" in summary
     assert set(res.comparison.methods) == {"DenserRadar", "RPD-Net", "CA-CFAR", "OS-CFAR", "CA-CFAR (polar)",
@@ -67,7 +67,8 @@ def test_demo_quick_end_to_end(tmp_path):
 
 @pytest.mark.slow
 def test_experiment_end_to_end_writes_both_tables(tmp_path):
-    """A tiny protocol: two ablation runs + one CFAR -> Table II and Table III."""
+    """A tiny cross-world protocol: two ablation runs x two seeds + one CFAR, scored on the training world's
+    held-out frames and on an unseen world -> Table II and Table III per world, mean ± std over seeds."""
     from denserradar.pipeline.runner import run_protocol
 
     cfg_path = tmp_path / "tiny.yaml"
@@ -76,20 +77,73 @@ def test_experiment_end_to_end_writes_both_tables(tmp_path):
         "gt: {window: 1}\n"
         "train: {steps: 2, batch_size: 1, val_every: 0, checkpoint_every: 2, log_every: 1, tensorboard: false}\n"
         "experiment:\n"
-        "  workers: 1\n  figure_frames: 0\n  cfar_methods: [ca]\n"
+        "  workers: 1\n  figure_frames: 0\n  cfar_methods: [ca]\n  cfar_domains: [cube]\n  seeds: [0, 1]\n"
+        "  test_worlds:\n"
+        "    unseen: {label: 'unseen streets (seed 6)', synth: {seed: 6, sequences: 1, frames: 6}}\n"
         "  runs:\n"
-        "    a: {label: A, table: both}\n"
-        "    b: {label: 'B: no attention', model: {attention: none}}\n")
+        "    a: {label: A, table: both, coverage_row: true}\n"
+        "    b: {label: 'B: no attention', model: {attention: none}, seeds: [0]}\n")
     cfg = load_experiment_config(cfg_path)
     assert set(cfg.experiment.runs) == {"a", "b"}  # a YAML `runs` replaces the default five
     res = run_protocol(cfg, out=tmp_path / "exp", quiet=True)
-    comparison = (tmp_path / "exp" / "results" / "comparison" / "table.md").read_text()
-    ablation = (tmp_path / "exp" / "results" / "ablation" / "table.md").read_text()
-    assert "A" in comparison and "CA-CFAR" in comparison and "no attention" not in comparison
-    assert "B: no attention" in ablation and "CA-CFAR" not in ablation
-    assert "Table III" in (tmp_path / "exp" / "summary.md").read_text()
-    assert res.ablation is not None
+    out = tmp_path / "exp"
+    for world in ("train", "unseen"):
+        comparison = (out / "results" / world / "comparison" / "table.md").read_text()
+        ablation = (out / "results" / world / "ablation" / "table.md").read_text()
+        assert "A [seed 1]" in comparison and "CA-CFAR" in comparison and "no attention" not in comparison
+        assert "A (coverage) [seed 0]" in comparison
+        assert "B: no attention" in ablation and "CA-CFAR" not in ablation
+        seeds = (out / "results" / world / "comparison" / "table_seeds.md").read_text()
+        assert "| A | 2 |" in seeds and "| CA-CFAR | 1 |" in seeds and "A vs" in seeds
+    assert "unseen streets (seed 6)" in (out / "results" / "unseen" / "comparison" / "table_seeds.md").read_text()
+    summary = (out / "summary.md").read_text()
+    assert "Table III" in summary and "unseen streets (seed 6)" in summary and "held-out frames" in summary
+    # the unseen world is scored on all its frames, the training world on its held-out frames only
+    assert len(res.results[("unseen", "comparison")].frames) == 6
+    assert len(res.results[("train", "comparison")].frames) < 28
+    assert {p.name for p in (out / "runs").iterdir()} >= {"a__s0", "a__s1", "b"}
     # A changed run config never reuses the old checkpoint silently.
     cfg.experiment.runs["b"] = cfg.experiment.runs["b"].model_copy(update={"train": {"lr": 0.5}})
     with pytest.raises(ConfigError, match="another config"):
         run_protocol(cfg, out=tmp_path / "exp", quiet=True)
+
+
+def test_cross_world_config_validation(tmp_path):
+    def load(worlds: str, extra: str = ""):
+        path = tmp_path / "w.yaml"
+        path.write_text("synth: {seed: 5}\nexperiment:\n" + extra + "  test_worlds:\n" + worlds)
+        return load_experiment_config(path)
+
+    cfg = load("    snow: {label: snow, synth: {seed: 9, weather: heavysnow}}\n")
+    assert cfg.experiment.test_worlds["snow"].synth == {"seed": 9, "weather": "heavysnow"}
+    with pytest.raises(ConfigError, match="same synth.seed"):
+        load("    snow: {label: snow, synth: {weather: heavysnow}}\n")  # same streets, only the weather
+    with pytest.raises(ConfigError, match="unchanged"):
+        load("    same: {label: same, synth: {seed: 5}}\n")
+    with pytest.raises(ConfigError, match="sed"):
+        load("    typo: {label: t, synth: {sed: 3}}\n")
+    with pytest.raises(ConfigError, match="weather"):
+        load("    w: {label: w, synth: {seed: 8, weather: blizzard}}\n")
+    with pytest.raises(ConfigError, match="training world"):
+        load("    empty: {label: e}\n")
+    with pytest.raises(ConfigError, match="not both"):
+        load(f"    both: {{label: b, data: {tmp_path}, synth: {{seed: 3}}}}\n")
+    with pytest.raises(ConfigError, match="training data"):
+        load(f"    same: {{label: s, data: {tmp_path}}}\n", extra=f"  data: {tmp_path}\n")
+    with pytest.raises(ConfigError, match="seeds"):
+        load("    u: {label: u, synth: {seed: 8}}\n", extra="  seeds: [1, 1]\n")
+    with pytest.raises(ConfigError, match="nothing to score"):
+        load("    {}\n", extra="  score_training_world: false\n")
+
+
+def test_model_region_follows_the_elevation_crop(tmp_path):
+    """configs/paper.yaml keeps stored rows 8:28 of K-Radar's 37 (physical +10° … −9°): every method is
+    scored inside −9.5° … 10.5°."""
+    from denserradar.geometry.grid import RadarGrid
+    from denserradar.pipeline.runner import model_region
+
+    RadarGrid.kradar().save_mat(tmp_path)
+    cfg = load_experiment_config(REPO / "configs" / "paper.yaml")
+    region = model_region(cfg, tmp_path)
+    assert region.elevation_deg == pytest.approx((-9.5, 10.5)) and region.range_m is None
+    assert model_region(demo_config(), tmp_path) is None  # the demo's model sees every row

@@ -56,3 +56,27 @@ def test_rich_table_renders():
     console.print(rich_table(PAPER, budgets=BUDGETS, mean_points={"CA-CFAR": {5000: 4987.0}}))
     out = console.export_text()
     assert "0.11/0.42" in out and "4987 pts" in out and "∼50000" in out
+
+
+# ------------------------------------------------------------------ seeds
+def test_seed_statistics_hand_values_and_real_leads():
+    from denserradar.report.tables import markdown_lead_table, markdown_seed_table, real_lead, seed_statistics
+
+    runs = {"Ours": [{5000: (0.10, 0.40)}, {5000: (0.12, 0.44)}, {5000: (0.14, 0.48)}],
+            "CA-CFAR": [{5000: (0.05, 0.41)}]}
+    st = seed_statistics(runs, [5000])
+    ours, ca = st["Ours"][5000], st["CA-CFAR"][5000]
+    assert ours.n == 3 and ours.rpcd_mean == pytest.approx(0.12) and ours.rpcd_std == pytest.approx(0.02)
+    assert ours.rpca_std == pytest.approx(0.04) and ca.rpcd_std == 0.0 and ca.n == 1
+    assert real_lead(ours, ca, 0)  # 0.12 - 0.05 > 0.02
+    assert not real_lead(ours, ca, 1)  # 0.44 - 0.41 = 0.03 < 0.04: within the spread
+    assert not real_lead(ca, ours, 0)
+    md = markdown_seed_table(st, budgets=[5000])
+    assert "| Ours | 3 | 0.120±0.020/0.440±0.040 |" in md and "| CA-CFAR | 1 | 0.050±0.000/0.410±0.000 |" in md
+    lead = markdown_lead_table(st, "Ours", budgets=[5000])
+    assert "| CA-CFAR | ×2.40✓/×1.07✗ |" in lead
+    # a nan run is left out of the mean and std
+    st2 = seed_statistics({"M": [{5000: (0.1, float("nan"))}, {5000: (0.3, 0.5)}]}, [5000])["M"][5000]
+    assert st2.rpcd_mean == pytest.approx(0.2) and st2.rpca_mean == 0.5 and st2.rpca_std == 0.0
+    with pytest.raises(ValueError, match="reference"):
+        markdown_lead_table(st, "RPD-Net", budgets=[5000])

@@ -19,7 +19,7 @@ from denserradar.io.types import FrameKey
 from denserradar.train.cache import build_cache, log_power_db
 from denserradar.train.data import RadarGTDataset
 from denserradar.train.normalisation import compute_normalisation
-from denserradar.train.split import split_frames
+from denserradar.train.split import describe_split, split_frames, window_leaks
 
 torch.set_num_threads(1)
 
@@ -59,6 +59,41 @@ def test_blocks_split_has_no_neighbours_across():
     # blocks are pooled over sequences: 3 x 60 frames in 9 blocks of 20 -> 2 val blocks (22 %, not 33 %)
     s3 = split_frames(keys(("1", "2", "3"), 60), method="blocks", val_fraction=0.2, block_frames=20)
     assert len(s3["val"]) == 40
+
+
+def naive_leaks(train, val, window):
+    return sorted({v for v in val for t in train
+                   if v.split("/")[0] == t.split("/")[0] and abs(int(v.split("/")[1]) - int(t.split("/")[1])) <= window})
+
+
+@pytest.mark.parametrize("window", [0, 3, 10])
+def test_no_validation_frame_inside_a_training_frames_gt_window(window):
+    """The default (blocks) split derives its gap from the GT window: no val frame's own scan lies within
+    ±window frames of any training frame — checked against a naive all-pairs loop."""
+    ks = [FrameKey(s, i) for s in ("1", "2", "3") for i in range(5, 65)]  # indices need not start at 0
+    s = split_frames(ks, method="blocks", val_fraction=0.2, block_frames=20, gt_window=window, seed=1)
+    assert s["val"] and s["train"]
+    assert naive_leaks(s["train"], s["val"], window) == []  # no (val, train) pair within the window
+    assert s["leaks"] == 0 and not s["leaky"] and s["params"]["gap_frames"] == window
+    assert "no held-out frame" in describe_split(s)
+    # an explicit smaller gap cannot undercut the window; a larger one is honoured
+    assert split_frames(ks, method="blocks", block_frames=20, gt_window=window, gap_frames=window // 2, seed=1) == s
+    bigger = split_frames(ks, method="blocks", block_frames=20, gt_window=window, gap_frames=window + 4, seed=1)
+    assert len(bigger["dropped"]) > len(s["dropped"]) or not s["dropped"]
+    # the old fixed gap of 2 frames leaked through a 10-frame window
+    if window == 10:
+        old = split_frames(ks, method="blocks", block_frames=20, gap_frames=2, seed=1)
+        assert naive_leaks(old["train"], old["val"], 10) == window_leaks(old["train"], old["val"], 10)
+        assert len(window_leaks(old["train"], old["val"], 10)) > 0
+
+
+def test_paper_split_is_labelled_leaky():
+    ks = [FrameKey(s, i) for s in ("1", "2") for i in range(50)]
+    p = split_frames(ks, method="paper", val_fraction=0.2, gt_window=10)
+    assert p["leaky"] and p["leaks"] == len(naive_leaks(p["train"], p["val"], 10)) > 0
+    assert "LEAKY" in describe_split(p)
+    with pytest.raises(ValueError, match="window"):
+        window_leaks([], [], -1)
 
 
 def test_sequence_and_paper_splits():

@@ -2,11 +2,39 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, Optional
 
 from pydantic import Field, field_validator
 
 from denserradar.config import StrictModel
+
+
+class EvalRegion(StrictModel):
+    """The region every method and the GT are scored in (fair field of view): the part of the radar
+    grid the learned model was given. Points and GT outside it are left out for *every* method alike.
+    Physical elevation θ = atan2(z, √(x² + y²)) (deg, positive up), range = |p| (m); inclusive bounds."""
+
+    elevation_deg: Optional[tuple[float, float]] = None  # [low, high]; None = no elevation limit
+    range_m: Optional[tuple[float, float]] = None  # [low, high]; None = no range limit
+
+    @field_validator("elevation_deg", "range_m")
+    @classmethod
+    def _ordered(cls, v):
+        if v is not None and not v[0] < v[1]:
+            raise ValueError(f"bounds must be [low, high] with low < high, got {list(v)}")
+        return v
+
+    @property
+    def active(self) -> bool:
+        return self.elevation_deg is not None or self.range_m is not None
+
+    def describe(self) -> str:
+        parts = []
+        if self.elevation_deg is not None:
+            parts.append(f"elevation {self.elevation_deg[0]:g}° … {self.elevation_deg[1]:g}°")
+        if self.range_m is not None:
+            parts.append(f"range {self.range_m[0]:g} … {self.range_m[1]:g} m")
+        return ", ".join(parts) if parts else "the whole grid"
 
 
 class EvalConfig(StrictModel):
@@ -28,6 +56,9 @@ class EvalConfig(StrictModel):
     occupancy_extent_m: list[float] = [0.0, 51.2, -25.6, 25.6, -2.6, 3.0]  # x min,max, y min,max, z min,max
     engine: Literal["auto", "grid", "kdtree"] = "auto"  # RPCD/RPCA search: numba hash grid or cKDTree
     workers: int = -1  # cKDTree query workers (-1 = all cores)
+    # fair field of view: score every method and the GT only inside this region (the experiment runner
+    # sets it from train.data.elevation_rows, so no method is scored on cells the model was never given)
+    region: EvalRegion = Field(default_factory=EvalRegion)
 
     @field_validator("budgets")
     @classmethod

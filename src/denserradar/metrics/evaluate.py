@@ -55,6 +55,19 @@ from denserradar.metrics.results import EvalResult, aggregate, write_ablation_ta
 CACHE_VERSION = 1
 
 
+def in_region(xyz: np.ndarray, region) -> np.ndarray:
+    """``(N,)`` bool: the points inside an :class:`~denserradar.metrics.config.EvalRegion` (inclusive)."""
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    keep = np.ones(xyz.shape[0], dtype=bool)
+    rng = np.sqrt(np.einsum("ij,ij->i", xyz, xyz))
+    if region.elevation_deg is not None:
+        el = np.degrees(np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1])))
+        keep &= (el >= region.elevation_deg[0]) & (el <= region.elevation_deg[1])
+    if region.range_m is not None:
+        keep &= (rng >= region.range_m[0]) & (rng <= region.range_m[1])
+    return keep
+
+
 def _curve_targets(mean_candidates: float, budgets: Sequence[int], n: int) -> list[float]:
     """Log-spaced points/frame targets for the curve: from 1/20 of the smallest budget up to the
     mean number of candidates (every operating point the method's candidates allow)."""
@@ -128,6 +141,8 @@ def evaluate_methods(gt_dir: str | Path, preds: Mapping[str, str | Path], out_di
     if out is not None:
         claim_output(out, chash, overwrite=overwrite, meta={"complete": False}, what="results")
 
+    region = cfg.region
+
     # ---- pass 1: scores only (memory: float32 per candidate), to solve the thresholds
     skipped: dict[FrameKey, str] = {}
     missing: dict[str, list[str]] = {m: [] for m in methods}
@@ -136,7 +151,11 @@ def evaluate_methods(gt_dir: str | Path, preds: Mapping[str, str | Path], out_di
         try:
             gt.load_occupied(key) if cfg.gt_points == "voxels" else _check_file(gt.stitched_path(key))
             for name, ps in methods.items():
-                s = ps.load_scores(key)
+                if region.active:
+                    got = _load_in_region(ps, key, region)
+                    s = None if got is None else np.asarray(got[1], dtype=np.float32)
+                else:
+                    s = ps.load_scores(key)
                 if s is None:
                     missing[name].append(str(key))
                     s = np.zeros(0, dtype=np.float32)
@@ -212,9 +231,11 @@ def _count_frame(state: dict, key: FrameKey, tick) -> dict[str, dict]:
     if not todo:
         return counts
     gt_xyz = gt.load_points(key, source=cfg.gt_points)
+    if cfg.region.active:  # fair field of view: the GT and every method cut to the same region
+        gt_xyz = gt_xyz[in_region(gt_xyz, cfg.region)]
     gt_index = GTIndex(gt_xyz)
     for name, ck in todo.items():
-        loaded = methods[name].load(key)
+        loaded = _load_in_region(methods[name], key, cfg.region)
         pxyz, pscore = loaded if loaded is not None else (np.zeros((0, 3)), np.zeros(0))
         res = score_frame(gt_xyz, pxyz, pscore, sweep[name], budget_thresholds=list(state["budget_thr"][name].values()),
                           delta_density_m=cfg.delta_density_m, delta_accuracy_m=cfg.delta_accuracy_m,
@@ -225,6 +246,16 @@ def _count_frame(state: dict, key: FrameKey, tick) -> dict[str, dict]:
         if cache_paths[name] is not None:
             save_npz(cache_paths[name], compressed=False, cache_key=np.array(ck), **res)
     return counts
+
+
+def _load_in_region(ps, key: FrameKey, region):
+    """A method's ``(xyz, score)`` of a frame, cut to ``region`` when it is active (None if absent)."""
+    loaded = ps.load(key)
+    if loaded is None or not region.active:
+        return loaded
+    xyz, sc = loaded
+    keep = in_region(xyz, region)
+    return xyz[keep], sc[keep]
 
 
 def _split_key(s: str) -> tuple[str, int]:

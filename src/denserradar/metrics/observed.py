@@ -51,4 +51,49 @@ def unobserved_share(xyz: np.ndarray, visible_until: np.ndarray, fine_grid: Rada
     return float(np.count_nonzero(beyond)) / n, n
 
 
-__all__ = ["unobserved_share"]
+def unobserved_shares(gt_dir, preds, thresholds, frames, *, region=None, margin_bins: int = 0
+                      ) -> dict[str, dict[int, float]]:
+    """Pooled share of each method's points in unobserved space at each budget's operating point.
+
+    Args:
+        gt_dir: the GT folder (its ``visible_until`` and ``occupied`` per frame).
+        preds: ``{method: PRED_DIR}``.
+        thresholds: ``{method: {budget: score threshold}}`` (points with ``score > threshold`` are kept,
+            as ``evaluate`` picks them; ``EvalResult.budget_points[m][b]["threshold"]``).
+        frames: the evaluated frames.
+        region: optional :class:`~denserradar.metrics.config.EvalRegion` (points outside are left out).
+
+    Returns:
+        ``{method: {budget: share}}`` (NaN where a method kept no point inside the grid).
+    """
+    from denserradar.gt.store import GTStore
+    from denserradar.io.predictions import open_predictions
+    from denserradar.io.types import FrameKey
+    from denserradar.metrics.evaluate import in_region
+
+    gt = GTStore(gt_dir)
+    sets = {m: open_predictions(m, p) for m, p in preds.items()}
+    hits = {m: {b: 0 for b in thresholds[m]} for m in preds}
+    totals = {m: {b: 0 for b in thresholds[m]} for m in preds}
+    for key in frames:
+        key = FrameKey.parse(key) if isinstance(key, str) else key
+        occ, vis = gt.load(key)
+        for m, ps in sets.items():
+            loaded = ps.load(key)
+            if loaded is None:
+                continue
+            xyz, score = loaded
+            if region is not None and region.active:
+                keep = in_region(xyz, region)
+                xyz, score = xyz[keep], score[keep]
+            for b, thr in thresholds[m].items():
+                sel = score > thr
+                share, n = unobserved_share(xyz[sel], vis, gt.fine_grid, occupied=occ, margin_bins=margin_bins)
+                if n:
+                    hits[m][b] += share * n
+                    totals[m][b] += n
+    return {m: {b: (hits[m][b] / totals[m][b] if totals[m][b] else float("nan")) for b in thresholds[m]}
+            for m in preds}
+
+
+__all__ = ["unobserved_share", "unobserved_shares"]

@@ -200,7 +200,9 @@ def _table_notes(result: EvalResult) -> list[str]:
     notes = [f"RPCD/RPCA ({'mean of per-frame values' if result.config.table_aggregate == 'mean' else 'pooled'}) "
              f"over {len(result.frames)} frames; δd = {result.config.delta_density_m} m, "
              f"δa = {result.config.delta_accuracy_m} m; budgets in points/frame"
-             + (" (scaled to the radar grid)." if result.config.scale_budgets else ".")]
+             + (" (scaled to the radar grid)." if result.config.scale_budgets else "."),
+             "Every method and the GT scored inside the same region: "
+             + result.config.region.describe() + "."]
     for m, bs in result.off_tolerance().items():
         for b in bs:
             p = result.budget_points[m][b]

@@ -3,6 +3,15 @@
 An experiment config is the project config (sections ``synth``, ``gt``, ``cfar``, ``model``, ``train``,
 ``eval``) plus an ``experiment`` section naming the data, the runs and the methods. Each run of the
 ablation table is a partial override of the ``model`` / ``train`` sections and names the GT it trains on.
+
+Worlds: the runs train on one world (``experiment.data`` or the world simulated from ``synth``) and are
+scored on its held-out frames (``score_training_world``) and on every ``experiment.test_worlds`` entry — a
+separate dataset root (``data``) or a world simulated with its own ``synth`` overrides (seed, weather,
+scene, ...). Every table names the world it was scored on.
+
+Seeds: every learned run is trained once per ``experiment.seeds`` entry (``train.seed``; a run's own
+``seeds`` override it); tables show mean ± std over seeds and mark a lead real only when it exceeds
+the spread (:func:`denserradar.report.tables.real_lead`).
 """
 
 from __future__ import annotations
@@ -23,6 +32,18 @@ class RunSpec(StrictModel):
     train: dict = Field(default_factory=dict)  # partial override of the `train` section
     gt: Literal["dense", "single", "single_native"] = "dense"  # which GT it is supervised by
     table: Literal["comparison", "ablation", "both"] = "ablation"
+    seeds: Optional[list[int]] = None  # training seeds of this run (None = experiment.seeds)
+    # also score a coverage-aware extraction of its points as its own row ("<label> (coverage)": the best
+    # point of every native radar cell first, then the rest by score; train.extraction)
+    coverage_row: bool = False
+
+
+class TestWorld(StrictModel):
+    """A world the models never trained on: a separate dataset root or a simulated world of its own."""
+
+    label: str  # names the world in every table, e.g. "unseen streets (seed 101), clear"
+    data: Optional[Path] = None  # K-Radar-layout root of a separate test dataset
+    synth: dict = Field(default_factory=dict)  # overrides of the `synth` section (seed, weather, scene, ...)
 
 
 def default_runs() -> dict[str, RunSpec]:
@@ -46,6 +67,9 @@ class ExperimentSection(StrictModel):
     # "cube" = the K-Radar devkit's Cartesian-cube CA-/OS-CFAR, the paper's baselines (rows "CA-CFAR",
     # "OS-CFAR"); "polar" = CFAR on the polar tensor, extra rows ("CA-CFAR (polar)", ...)
     cfar_domains: list[Literal["cube", "polar"]] = ["cube", "polar"]
+    seeds: list[int] = [0]  # training seeds of every learned run (mean ± std over them)
+    score_training_world: bool = True  # also score the training world's held-out frames
+    test_worlds: dict[str, TestWorld] = Field(default_factory=dict)  # name -> world (cross-world scores)
     nproc_per_node: int = Field(1, ge=1)  # >1: training steps run under torchrun (DDP) with this many processes
     workers: int = Field(2, ge=1)  # processes for synth / GT / CFAR
     figure_frames: int = Field(2, ge=0)
@@ -56,7 +80,67 @@ class ExperimentSection(StrictModel):
             raise ValueError("experiment.runs must name at least one run")
         if len(set(self.cfar_domains)) != len(self.cfar_domains):
             raise ValueError(f"experiment.cfar_domains repeats a domain: {self.cfar_domains}")
+        for name, seeds in [("experiment", self.seeds)] + [(f"run {k}", r.seeds) for k, r in self.runs.items()
+                                                             if r.seeds is not None]:
+            if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+                raise ValueError(f"{name}: seeds must be a non-empty list of distinct integers >= 0, got {seeds}")
+        for name, w in self.test_worlds.items():
+            if name == TRAINING_WORLD or not name.replace("_", "").replace("-", "").isalnum():
+                raise ValueError(f"test world name {name!r}: use letters, digits, - and _ (not {TRAINING_WORLD!r})")
+            if w.data is not None and w.synth:
+                raise ValueError(f"test world {name!r}: give data or synth overrides, not both")
+            if w.data is None and not w.synth:
+                raise ValueError(f"test world {name!r}: without data or synth overrides it is the training world")
+        if not self.score_training_world and not self.test_worlds:
+            raise ValueError("score_training_world is false and there are no test_worlds: nothing to score")
         return self
+
+
+TRAINING_WORLD = "train"  # the world name of the training world's held-out frames
+
+
+def run_seeds(exp: ExperimentSection, run: RunSpec) -> list[int]:
+    return list(run.seeds if run.seeds is not None else exp.seeds)
+
+
+def check_worlds(cfg) -> None:
+    """Cross-world checks that need the whole config: a simulated test world must be a valid ``synth``
+    section and must differ from the training world (else it is no unseen world); a test dataset root
+    must not be the training data."""
+    from denserradar.config import ConfigError, deep_merge
+    from denserradar.synth.config import SynthConfig
+
+    exp = cfg.experiment
+    base = cfg.synth.model_dump(mode="json")
+    for name, w in exp.test_worlds.items():
+        if w.data is not None:
+            if exp.data is not None and Path(w.data).resolve() == Path(exp.data).resolve():
+                raise ConfigError(f"test world {name!r}: its data is the training data ({w.data})")
+            continue
+        if exp.data is not None:
+            continue  # simulated test worlds beside a real training set are fine (a synthetic check)
+        try:
+            merged = SynthConfig.model_validate(deep_merge(base, w.synth))
+        except ValueError as exc:
+            raise ConfigError(f"test world {name!r}: invalid synth overrides: {exc}") from exc
+        from denserradar.synth.config import WEATHER_CONDITIONS
+
+        if merged.weather not in (*WEATHER_CONDITIONS, "mixed"):
+            raise ConfigError(f"test world {name!r}: weather {merged.weather!r} is not one of "
+                              f"{', '.join(WEATHER_CONDITIONS)} or mixed")
+        if merged.model_dump(mode="json") == base:
+            raise ConfigError(f"test world {name!r}: its synth overrides leave the training world unchanged")
+        if merged.seed == cfg.synth.seed:
+            raise ConfigError(f"test world {name!r}: same synth.seed ({merged.seed}) as the training world, so the "
+                              "same streets; give it a seed of its own")
+
+
+def world_synth(cfg, world: TestWorld):
+    """The ``synth`` section of a simulated test world."""
+    from denserradar.config import deep_merge
+    from denserradar.synth.config import SynthConfig
+
+    return SynthConfig.model_validate(deep_merge(cfg.synth.model_dump(mode="json"), world.synth))
 
 
 def cfar_method_name(method: str, domain: str) -> str:
@@ -78,4 +162,6 @@ def build_experiment_model():
 
 
 def load_experiment_config(path: str | Path | None = None, overrides: dict | None = None):
-    return load_config(build_experiment_model(), path, overrides)
+    cfg = load_config(build_experiment_model(), path, overrides)
+    check_worlds(cfg)
+    return cfg

@@ -1,9 +1,11 @@
 """``denserradar demo``: the whole method on a small built-in simulated world, on a laptop CPU.
 
-Simulate a few ``mini`` sequences → dense (t = 10) and single-frame GT → train a small DenserRadar and
-RPD-Net → CA-/OS-CFAR → evaluate everything at point budgets scaled to the mini grid → a Table II-style
-comparison, RPCD–RPCA curves and a BEV figure in ``OUT/results/comparison``. Every step is cached in
-``OUT`` and reused on rerun.
+Simulate a few ``mini`` sequences → dense (t = 10) and single-frame GT → train a small DenserRadar (three
+training seeds) and RPD-Net → the devkit's cube CA-/OS-CFAR (the paper's baselines) and polar CFAR (extra
+rows) → evaluate everything at point budgets scaled to the mini grid, on the training world's held-out
+frames *and* on two worlds the models never saw (other streets in clear weather, other streets in heavy
+snow) → Table II-style comparisons (mean ± std over seeds), RPCD–RPCA curves and BEV figures in
+``OUT/results/<world>/comparison``. Every step is cached in ``OUT`` and reused on rerun.
 """
 
 from __future__ import annotations
@@ -13,7 +15,11 @@ from pathlib import Path
 from denserradar.config import deep_merge
 from denserradar.pipeline.config import RunSpec, load_experiment_config
 
-# Sized for a 2-core CPU: the full demo in well under 10 minutes, --quick in under 2.
+# Sized for a 2-core CPU (the full demo meant to stay within ~10 minutes, --quick under 2): three
+# DenserRadar seeds at 120 steps each instead of one at 240 (seeds are what tell a lead from noise, and
+# 4x longer training raised RPCA but lowered RPCD, issue 12), RPD-Net one seed at half the steps; the
+# unseen worlds are one sequence of 30 frames each. The unseen worlds' seeds (101, 202) are reporting
+# worlds: never used to choose a recipe (development worlds: the training world, seed 7).
 # λ_F = 20 instead of the paper's 700: on this small grid the focal term at 700 outweighs the Dice term
 # by 2-10x and DenserRadar loses RPCD at the smallest budgets; 20 was the best of 700/100/20/5
 # (benchmarks/model.md, "Loss balance"). configs/mini.yaml holds the same settings for the CLI.
@@ -21,15 +27,22 @@ DEMO = {
     "synth": {"preset": "mini", "sequences": 3, "frames": 60, "seed": 7},
     "gt": {"window": 10},
     "model": {"loss": {"focal_weight": 20.0}},
-    "train": {"steps": 240, "batch_size": 2, "lr": 2e-3, "val_every": 0, "checkpoint_every": 120,
+    "train": {"steps": 120, "batch_size": 2, "lr": 2e-3, "val_every": 0, "checkpoint_every": 60,
               "log_every": 20, "tensorboard": False},
-    "experiment": {"figure_frames": 2, "workers": 2},
+    "experiment": {"figure_frames": 2, "workers": 2, "seeds": [0, 1, 2], "cfar_domains": ["cube", "polar"],
+                   "test_worlds": {
+                       "unseen_clear": {"label": "unseen streets (seed 101), clear",
+                                        "synth": {"seed": 101, "sequences": 1, "frames": 30}},
+                       "unseen_snow": {"label": "unseen streets (seed 202), heavy snow",
+                                       "synth": {"seed": 202, "sequences": 1, "frames": 30,
+                                                 "weather": "heavysnow"}}}},
 }
 QUICK = {
     "synth": {"sequences": 2, "frames": 24},
     "gt": {"window": 3},
     "train": {"steps": 12, "batch_size": 2, "checkpoint_every": 12, "val_every": 0, "log_every": 4},
-    "experiment": {"figure_frames": 1},
+    "experiment": {"figure_frames": 1, "seeds": [0],
+                   "test_worlds": {"unseen_clear": {"synth": {"frames": 6}}, "unseen_snow": {"synth": {"frames": 6}}}},
 }
 
 
@@ -40,9 +53,9 @@ def demo_config(*, quick: bool = False, overrides: dict | None = None):
         data = deep_merge(data, overrides)
     cfg = load_experiment_config(overrides=data)
     cfg.experiment.runs = {
-        "denserradar": RunSpec(label="DenserRadar", table="both"),
+        "denserradar": RunSpec(label="DenserRadar", table="both", coverage_row=True),
         "rpdnet": RunSpec(label="RPD-Net", model={"name": "rpdnet"}, gt="single_native", table="comparison",
-                          train={"steps": max(1, cfg.train.steps // 2)}),
+                          train={"steps": max(1, cfg.train.steps // 2)}, seeds=cfg.experiment.seeds[:1]),
     }
     return cfg
 

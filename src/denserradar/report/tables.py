@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Collection, Mapping, Sequence
+from dataclasses import dataclass
 
 Results = Mapping[str, Mapping[int, "tuple[float, float] | None"]]
 
@@ -115,3 +116,107 @@ def rich_table(results: Results, *, budgets: Sequence[int], title: str = "RPCD /
                               for cell, b in zip(row[1:], budgets)]
         table.add_row(*row)
     return table
+
+
+# ---------------------------------------------------------------------------------------------- seeds
+@dataclass(frozen=True)
+class SeedCell:
+    """One method at one budget over ``n`` training seeds: mean and sample standard deviation (ddof 1;
+    0 for a single run) of RPCD and RPCA. Undefined runs (nan) are left out of both."""
+
+    rpcd_mean: float
+    rpcd_std: float
+    rpca_mean: float
+    rpca_std: float
+    n: int
+
+    def mean(self, which: int) -> float:
+        return self.rpcd_mean if which == 0 else self.rpca_mean
+
+    def std(self, which: int) -> float:
+        return self.rpcd_std if which == 0 else self.rpca_std
+
+
+def _mean_std(values: Sequence[float]) -> tuple[float, float]:
+    v = [x for x in values if x is not None and not math.isnan(x)]
+    if not v:
+        return float("nan"), float("nan")
+    m = sum(v) / len(v)
+    if len(v) == 1:
+        return m, 0.0
+    return m, math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1))
+
+
+def seed_statistics(runs: Mapping[str, Sequence[Mapping[int, "tuple[float, float] | None"]]],
+                    budgets: Sequence[int]) -> dict[str, dict[int, SeedCell]]:
+    """``{method: [per-seed {budget: (rpcd, rpca)}]}`` → ``{method: {budget: SeedCell}}``.
+
+    A deterministic method (CFAR) is one "seed": std 0.
+    """
+    out: dict[str, dict[int, SeedCell]] = {}
+    for method, per_seed in runs.items():
+        if not per_seed:
+            raise ValueError(f"method {method!r} has no runs")
+        out[method] = {}
+        for b in budgets:
+            cells = [r.get(b) for r in per_seed]
+            d = _mean_std([c[0] if c is not None else float("nan") for c in cells])
+            a = _mean_std([c[1] if c is not None else float("nan") for c in cells])
+            out[method][b] = SeedCell(d[0], d[1], a[0], a[1], len(per_seed))
+    return out
+
+
+def real_lead(a: SeedCell, b: SeedCell, which: int) -> bool:
+    """Does ``a`` lead ``b`` on RPCD (``which`` 0) or RPCA (1) by more than the spread, i.e.
+    ``mean_a − mean_b > std_a + std_b``? (With one seed each that is any lead: no spread is known —
+    tables say how many seeds they rest on.)"""
+    ma, mb = a.mean(which), b.mean(which)
+    if math.isnan(ma) or math.isnan(mb):
+        return False
+    return ma - mb > a.std(which) + b.std(which)
+
+
+def markdown_seed_table(stats: Mapping[str, Mapping[int, SeedCell]], *, budgets: Sequence[int],
+                        decimals: int = 3, method_header: str = "Algorithms", caption: str | None = None,
+                        notes: Sequence[str] = (), flagged: Collection[tuple[str, int]] = ()) -> str:
+    """Table II/III with ``mean±std`` cells (``RPCD/RPCA``) and a ``seeds`` column."""
+    lines = [] if caption is None else [caption, ""]
+    lines.append("| " + " | ".join([method_header, "seeds"] + [budget_header(b) for b in budgets]) + " |")
+    lines.append("|" + "---|" * (len(budgets) + 2))
+    for method, per_budget in stats.items():
+        row = [str(method), str(max(c.n for c in per_budget.values()))]
+        for b in budgets:
+            c = per_budget[b]
+            text = "/".join(f"{_fmt(c.mean(w), decimals)}±{_fmt(c.std(w), decimals)}" for w in (0, 1))
+            row.append(text + (FLAG if (method, b) in flagged else ""))
+        lines.append("| " + " | ".join(row) + " |")
+    if notes:
+        lines.append("")
+        lines += [f"{n}" if n.startswith("*") else f"*{n}*" for n in notes]
+    return "\n".join(lines)
+
+
+def markdown_lead_table(stats: Mapping[str, Mapping[int, SeedCell]], reference: str, *, budgets: Sequence[int],
+                        caption: str | None = None) -> str:
+    """How ``reference`` compares with every other method: ``RPCD ratio / RPCA ratio`` per budget
+    (reference mean ÷ other mean), each marked ✓ where the lead is real (:func:`real_lead`), ✗ where
+    ``reference`` trails or leads by less than the spread."""
+    if reference not in stats:
+        raise ValueError(f"reference method {reference!r} is not in the table")
+    ref = stats[reference]
+    lines = [] if caption is None else [caption, ""]
+    lines.append("| " + " | ".join([f"{reference} vs"] + [budget_header(b) for b in budgets]) + " |")
+    lines.append("|" + "---|" * (len(budgets) + 1))
+    for method, per_budget in stats.items():
+        if method == reference:
+            continue
+        row = [str(method)]
+        for b in budgets:
+            parts = []
+            for w in (0, 1):
+                mo, mr = per_budget[b].mean(w), ref[b].mean(w)
+                ratio = MISSING if math.isnan(mo) or math.isnan(mr) or mo <= 0 else f"×{mr / mo:.2f}"
+                parts.append(ratio + ("✓" if real_lead(ref[b], per_budget[b], w) else "✗"))
+            row.append("/".join(parts))
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)

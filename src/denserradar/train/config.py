@@ -16,7 +16,10 @@ class DataConfig(StrictModel):
     split: Literal["blocks", "sequence", "paper"] = "blocks"  # blocks/sequence = honest, paper = random 80/20
     val_fraction: float = 0.2
     block_frames: int = 20  # "blocks": contiguous blocks of this many frames go wholly to train or val
-    gap_frames: int = 2  # "blocks": frames dropped on each side of a train/val boundary
+    # "blocks": train frames within this many radar indices of a val frame are dropped; None = the GT's
+    # stitching window (from the GT store), a smaller number is raised to it: no validation LiDAR scan
+    # may lie inside a training frame's window
+    gap_frames: int | None = None
     paper_sequences: int = 5  # "paper": frames of the first N sequences only
     split_seed: int = 0
     sequences: list[str] | None = None  # restrict to these sequence names

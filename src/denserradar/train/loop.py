@@ -241,7 +241,8 @@ def _train(model_cfg, train_cfg, info: ddp.DistInfo, *, data: Path, gt_dir: Path
         split, norm = ckpt["split"], ckpt["normalisation"]
     else:
         split = split_frames(keys, method=dc.split, val_fraction=dc.val_fraction, block_frames=dc.block_frames,
-                             gap_frames=dc.gap_frames, paper_sequences=dc.paper_sequences, seed=dc.split_seed)
+                             gap_frames=dc.gap_frames, gt_window=int(gt.meta.get("window") or 0),
+                             paper_sequences=dc.paper_sequences, seed=dc.split_seed)
         norm = compute_normalisation(cache, [FrameKey.parse(k) for k in split["train"]], max_frames=dc.stats_frames)
 
     # ---- task

@@ -3,7 +3,13 @@
 * ``blocks`` (default, honest): contiguous blocks per sequence with a gap;
 * ``sequence``: whole sequences;
 * ``paper``: random 80/20 over frames of the first 5 sequences — neighbouring frames leak across the
-  split, as in the paper.
+  split, as in the paper (the record says ``"leaky": true``).
+
+Leakage through the GT window: a frame's dense GT stitches the LiDAR scans of the ``±t`` neighbouring
+frames (``t`` = the GT's recorded ``window``), so a validation frame whose own scan lies within ``t``
+frames of a training frame supervises training. The ``blocks`` gap is therefore at least ``t`` radar
+indices (derived from the GT store, never a number the user must keep in step), and every record counts
+the validation frames that still lie inside a training frame's window (:func:`window_leaks`).
 """
 
 from __future__ import annotations
@@ -17,21 +23,52 @@ from denserradar.io.kradar import natural_key
 from denserradar.io.types import FrameKey
 
 
+def window_leaks(train: Iterable[FrameKey | str], val: Iterable[FrameKey | str], window: int) -> list[str]:
+    """The validation frames whose radar index lies within ``window`` of a training frame of the same
+    sequence (their LiDAR scan is inside that frame's stitching window), sorted."""
+    if window < 0:
+        raise ValueError(f"window must be >= 0, got {window}")
+    by_seq: dict[str, np.ndarray] = {}
+    for k in train:
+        k = FrameKey.parse(k) if isinstance(k, str) else k
+        by_seq.setdefault(k.sequence, []).append(k.radar_index)
+    idx = {s: np.sort(np.asarray(v)) for s, v in by_seq.items()}
+    out = []
+    for k in val:
+        k = FrameKey.parse(k) if isinstance(k, str) else k
+        t = idx.get(k.sequence)
+        if t is None or not t.size:
+            continue
+        j = np.searchsorted(t, k.radar_index)
+        near = [abs(int(t[i]) - k.radar_index) for i in (j - 1, j) if 0 <= i < t.size]
+        if min(near) <= window:
+            out.append(str(k))
+    return sorted(out)
+
+
 def split_frames(keys: Iterable[FrameKey], *, method: str = "blocks", val_fraction: float = 0.2,
-                 block_frames: int = 20, gap_frames: int = 2, paper_sequences: int = 5, seed: int = 0
-                 ) -> dict:
+                 block_frames: int = 20, gap_frames: int | None = None, gt_window: int = 0,
+                 paper_sequences: int = 5, seed: int = 0) -> dict:
     """Split frame keys into train and val.
 
     * ``blocks``: per sequence, frames (sorted by index) form contiguous blocks of ``block_frames``;
-      ``round(val_fraction · blocks)`` (>= 1) seeded-random blocks of all sequences go to val and
-      ``gap_frames`` train frames on each side of every val block are dropped (no near-duplicate
-      neighbours across the split).
+      ``round(val_fraction · blocks)`` (>= 1) seeded-random blocks of all sequences go to val and every
+      train frame within ``gap = max(gap_frames or 0, gt_window)`` radar indices of a val frame is
+      dropped: no validation scan lies inside a training frame's stitching window.
     * ``sequence``: ``round(val_fraction · sequences)`` (>= 1) seeded-random sequences go to val.
     * ``paper``: frames of the first ``paper_sequences`` sequences, a seeded random 80/20 over frames.
 
-    Returns ``{"method", "train": [str], "val": [str], "dropped": [str], "params": {...}}`` (keys as
-    ``"seq/RRRRR"``), the record stored in checkpoints and results.
+    Args:
+        gap_frames: an extra minimum gap (``blocks``); None = the GT window alone.
+        gt_window: the GT's stitching window ``t`` (``GTStore.meta["window"]``).
+
+    Returns ``{"method", "train": [str], "val": [str], "dropped": [str], "leaky": bool, "leaks": int,
+    "params": {...}}`` (keys as ``"seq/RRRRR"``; ``leaks`` = validation frames inside a training frame's
+    window), the record stored in checkpoints and results.
     """
+    if gt_window < 0 or (gap_frames is not None and gap_frames < 0):
+        raise ValueError(f"gt_window and gap_frames must be >= 0, got {gt_window}, {gap_frames}")
+    gap = max(gap_frames or 0, int(gt_window))
     keys = sorted(set(keys), key=lambda k: (natural_key(k.sequence), k.radar_index))
     if not keys:
         raise ConfigError("no frames to split")
@@ -57,8 +94,8 @@ def split_frames(keys: Iterable[FrameKey], *, method: str = "blocks", val_fracti
         for s in seqs:
             (val if s in val_seqs else train).extend(by_seq[s])
     elif method == "blocks":
-        if block_frames < 1 or gap_frames < 0:
-            raise ValueError("block_frames must be >= 1 and gap_frames >= 0")
+        if block_frames < 1:
+            raise ValueError("block_frames must be >= 1")
         # blocks of all sequences are pooled, so the val share is close to val_fraction even when each
         # sequence holds only a few blocks
         blocks = [(s, by_seq[s][i:i + block_frames]) for s in seqs for i in range(0, len(by_seq[s]), block_frames)]
@@ -69,10 +106,15 @@ def split_frames(keys: Iterable[FrameKey], *, method: str = "blocks", val_fracti
         for s in seqs:
             frames = by_seq[s]
             flags = np.concatenate([np.full(len(b), j in val_blocks) for j, (bs, b) in enumerate(blocks) if bs == s])
-            # train frames within gap_frames positions of a val frame are dropped
+            # train frames within `gap` radar indices of a val frame are dropped
+            index = np.array([k.radar_index for k in frames])
+            val_index = index[flags]
             near = np.zeros(len(frames), dtype=bool)
-            for j in np.flatnonzero(flags):
-                near[max(0, j - gap_frames):j + gap_frames + 1] = True
+            if val_index.size:
+                j = np.searchsorted(val_index, index)
+                lo = np.abs(index - val_index[np.clip(j - 1, 0, val_index.size - 1)])
+                hi = np.abs(index - val_index[np.clip(j, 0, val_index.size - 1)])
+                near = np.minimum(lo, hi) <= gap
             for k, is_val, is_near in zip(frames, flags, near):
                 (val if is_val else dropped if is_near else train).append(k)
     else:
@@ -80,7 +122,22 @@ def split_frames(keys: Iterable[FrameKey], *, method: str = "blocks", val_fracti
     if not train or not val:
         raise ConfigError(f"split {method!r} left {len(train)} train and {len(val)} val frames; "
                           "need more frames or a smaller block_frames")
+    leaks = window_leaks(train, val, int(gt_window))
     return {"method": method, "train": [str(k) for k in train], "val": [str(k) for k in val],
-            "dropped": [str(k) for k in dropped],
-            "params": {"val_fraction": val_fraction, "block_frames": block_frames, "gap_frames": gap_frames,
-                       "paper_sequences": paper_sequences, "seed": seed}}
+            "dropped": [str(k) for k in dropped], "leaky": method == "paper" or bool(leaks), "leaks": len(leaks),
+            "params": {"val_fraction": val_fraction, "block_frames": block_frames, "gap_frames": gap,
+                       "gt_window": int(gt_window), "paper_sequences": paper_sequences, "seed": seed}}
+
+
+def describe_split(split: dict) -> str:
+    """One line for tables: the split method, and how many validation frames leak (paper protocol)."""
+    method = split.get("method", "?")
+    leaks, n_val = split.get("leaks"), len(split.get("val", []))
+    window = split.get("params", {}).get("gt_window")
+    if method == "paper":
+        text = "split paper (the paper's random 80/20 protocol: LEAKY"
+        return text + (f", {leaks} of {n_val} held-out frames inside a training frame's GT window)"
+                       if leaks is not None else ")")
+    if leaks:
+        return f"split {method} (LEAKY: {leaks} of {n_val} held-out frames inside a training frame's GT window)"
+    return f"split {method} (no held-out frame inside a training frame's GT window ±{window})"
