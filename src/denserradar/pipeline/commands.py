@@ -16,9 +16,10 @@ def demo(
     """Run the whole chain on a small simulated world and print a Table II-style comparison.
 
     Simulates 3 `mini` sequences, builds dense (t = 10) and single-frame GT, trains a small DenserRadar
-    and RPD-Net on the CPU, runs CA-/OS-CFAR, and evaluates all at point budgets scaled to the grid.
+    (3 seeds) and RPD-Net on the CPU, runs the devkit's cube CA-/OS-CFAR and polar CFAR, and evaluates all
+    at point budgets scaled to the grid on the held-out frames and on two unseen worlds (clear, snow).
 
-    Example: denserradar demo            (about 4-5 minutes on a 2-core CPU)
+    Example: denserradar demo            (3 DenserRadar seeds, scored on 3 worlds)
              denserradar demo --quick    (smoke test)
     """
     from denserradar.config import read_yaml
