@@ -58,8 +58,11 @@ def test_demo_quick_end_to_end(tmp_path):
     assert list((out / "results" / "train" / "comparison").rglob("*.png")), "figures written"
     summary = (out / "summary.md").read_text()
     assert "Table II" in summary and "Step timings" in summary
-    assert set(res.comparison.methods) == {"DenserRadar", "RPD-Net", "CA-CFAR", "OS-CFAR", "CA-CFAR (polar)",
-                                           "OS-CFAR (polar)"}
+    assert set(res.comparison.methods) == {"DenserRadar", "DenserRadar (coverage)", "RPD-Net", "CA-CFAR",
+                                           "OS-CFAR", "CA-CFAR (polar)", "OS-CFAR (polar)"}
+    # scored on the training world's held-out frames and on both unseen worlds
+    assert {w for w, _ in res.results} == {"train", "unseen_clear", "unseen_snow"}
+    assert "heavy snow" in summary and "held-out frames" in summary
     # A rerun reuses every cached step.
     again = run_demo(out, quick=True)
     assert again.timings["train denserradar"] < res.timings["train denserradar"]
