@@ -34,3 +34,10 @@ experiment:
   figure_frames: 4
   # runs: the defaults are A (DenserRadar), B (no attention), C (focal at the end only),
   #       D (single-frame GT) and RPD-Net; `denserradar experiment --check` prints the plan.
+  seeds: [0, 1, 2]              # every learned run three times: tables show mean ± std over seeds
+  native_gt_column: true        # Table II also against the native-resolution dense GT (grid geometry)
+  # Scores are inside the model's field of view (the elevation crop above) for every method alike.
+  # The `paper` split is the paper's leaky protocol (tables say so); for evidence on drives the models
+  # never saw, add a separate test dataset root:
+  # test_worlds:
+  #   other_drives: {label: "K-Radar sequences 6-10", data: /data/kradar_test}

@@ -81,6 +81,7 @@ def test_experiment_end_to_end_writes_both_tables(tmp_path):
         "train: {steps: 2, batch_size: 1, val_every: 0, checkpoint_every: 2, log_every: 1, tensorboard: false}\n"
         "experiment:\n"
         "  workers: 1\n  figure_frames: 0\n  cfar_methods: [ca]\n  cfar_domains: [cube]\n  seeds: [0, 1]\n"
+        "  native_gt_column: true\n"
         "  test_worlds:\n"
         "    unseen: {label: 'unseen streets (seed 6)', synth: {seed: 6, sequences: 1, frames: 6}}\n"
         "  runs:\n"
@@ -99,6 +100,10 @@ def test_experiment_end_to_end_writes_both_tables(tmp_path):
         seeds = (out / "results" / world / "comparison" / "table_seeds.md").read_text()
         assert "| A | 2 |" in seeds and "| CA-CFAR | 1 |" in seeds and "A vs" in seeds
     assert "unseen streets (seed 6)" in (out / "results" / "unseen" / "comparison" / "table_seeds.md").read_text()
+    # the extra column: the same rows scored against the native-resolution GT (factor 1)
+    native = res.results[("unseen", "comparison_native")]
+    assert set(native.methods) == set(res.results[("unseen", "comparison")].methods)
+    assert "native-resolution" in (out / "results" / "unseen" / "comparison_native" / "table_seeds.md").read_text()
     summary = (out / "summary.md").read_text()
     assert "Table III" in summary and "unseen streets (seed 6)" in summary and "held-out frames" in summary
     # the unseen world is scored on all its frames, the training world on its held-out frames only

@@ -59,8 +59,15 @@ def experiment(
         typer.echo(f"out: {out or exp.out}")
         typer.echo("ground truth: " + ", ".join(f"{k} (window {g.window}, factor {g.factor})"
                                               for k, g in gt_variants(cfg).items()))
+        from denserradar.pipeline.config import run_seeds
+
         for name, run in exp.runs.items():
-            typer.echo(f"run {name}: {run.label}; gt={run.gt}; model overrides={run.model}; table={run.table}")
+            typer.echo(f"run {name}: {run.label}; gt={run.gt}; model overrides={run.model}; table={run.table}; "
+                       f"seeds={run_seeds(exp, run)}" + ("; + coverage row" if run.coverage_row else ""))
+        worlds = (["train (held-out frames)"] if exp.score_training_world else []) + [
+            f"{k} ({w.label}: {w.data if w.data is not None else 'simulated ' + str(w.synth)})"
+            for k, w in exp.test_worlds.items()]
+        typer.echo("scored on: " + "; ".join(worlds))
         typer.echo(f"CFAR: {exp.cfar_methods} ({', '.join(exp.cfar_domains)}); budgets: {cfg.eval.budgets}")
         return
     _print_result(run_protocol(cfg, out=out))

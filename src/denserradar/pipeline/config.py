@@ -50,7 +50,7 @@ def default_runs() -> dict[str, RunSpec]:
     """The paper's rows: A (full), B (no cross-attention), C (focal at the end only), D (single-frame GT),
     and RPD-Net (native grid, single-frame GT)."""
     return {
-        "denserradar": RunSpec(label="DenserRadar (A)", table="both"),
+        "denserradar": RunSpec(label="DenserRadar (A)", table="both", coverage_row=True),
         "no_attention": RunSpec(label="B: no attention", model={"attention": "none"}),
         "focal_last": RunSpec(label="C: focal at the end only", model={"loss": {"kind": "focal_last"}}),
         "single_frame_gt": RunSpec(label="D: single-frame GT", gt="single"),
@@ -68,6 +68,9 @@ class ExperimentSection(StrictModel):
     # "OS-CFAR"); "polar" = CFAR on the polar tensor, extra rows ("CA-CFAR (polar)", ...)
     cfar_domains: list[Literal["cube", "polar"]] = ["cube", "polar"]
     seeds: list[int] = [0]  # training seeds of every learned run (mean ± std over them)
+    # also score Table II against the dense GT on the radar's native grid (factor 1): how much of each
+    # method's RPCD is grid geometry (a native-grid point lies within δd of up to 8 fine GT voxels)
+    native_gt_column: bool = False
     score_training_world: bool = True  # also score the training world's held-out frames
     test_worlds: dict[str, TestWorld] = Field(default_factory=dict)  # name -> world (cross-world scores)
     nproc_per_node: int = Field(1, ge=1)  # >1: training steps run under torchrun (DDP) with this many processes

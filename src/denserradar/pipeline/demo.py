@@ -30,6 +30,7 @@ DEMO = {
     "train": {"steps": 120, "batch_size": 2, "lr": 2e-3, "val_every": 0, "checkpoint_every": 60,
               "log_every": 20, "tensorboard": False},
     "experiment": {"figure_frames": 2, "workers": 2, "seeds": [0, 1, 2], "cfar_domains": ["cube", "polar"],
+                   "native_gt_column": True,
                    "test_worlds": {
                        "unseen_clear": {"label": "unseen streets (seed 101), clear",
                                         "synth": {"seed": 101, "sequences": 1, "frames": 30}},

@@ -66,9 +66,13 @@ def _step(name: str, timings: dict[str, float]):
 
 def gt_variants(cfg) -> dict[str, object]:
     """The GT configs the runs need: ``dense`` (window t, factor 2), ``single`` (t = 0, factor 2: ablation D),
-    ``single_native`` (t = 0, factor 1: RPD-Net's supervision on the radar's native grid)."""
+    ``single_native`` (t = 0, factor 1: RPD-Net's supervision on the radar's native grid), and with
+    ``experiment.native_gt_column`` ``dense_native`` (window t, factor 1: the native-resolution GT that
+    Table II's extra RPCD column is scored against)."""
     need = {"dense"} | {r.gt for r in cfg.experiment.runs.values()}
     variants = {"dense": cfg.gt}
+    if cfg.experiment.native_gt_column:
+        variants["dense_native"] = cfg.gt.model_copy(update={"factor": 1})
     if "single" in need:
         variants["single"] = cfg.gt.model_copy(update={"window": 0})
     if "single_native" in need:
@@ -135,6 +139,7 @@ class World:
     data: Path
     frames: str  # detect's frame selection: "auto" (held-out frames) or "all" (an unseen world)
     gt_dense: Path | None = None
+    gt_native: Path | None = None  # dense GT at the radar's native resolution (experiment.native_gt_column)
     preds: dict[str, Path] = field(default_factory=dict)
 
 
@@ -182,10 +187,16 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
     for w in worlds:
         if w.name == TRAINING_WORLD:
             w.gt_dense = gt_dirs["dense"]
+            w.gt_native = gt_dirs.get("dense_native")
             continue
         w.gt_dense = out / "worlds" / w.name / "gt" / "dense"
         with _step(f"ground truth of test world {w.name} (window {cfg.gt.window})", t):
             run_gt(cfg.gt, w.data, w.gt_dense, workers=exp.workers, save_stitched=False)
+        if exp.native_gt_column:
+            w.gt_native = out / "worlds" / w.name / "gt" / "dense_native"
+            with _step(f"native-resolution ground truth of test world {w.name}", t):
+                run_gt(cfg.gt.model_copy(update={"factor": 1}), w.data, w.gt_native, workers=exp.workers,
+                       save_stitched=False)
 
     # 3-4. learned methods: every run x seed, detected on every world -------------------------------
     from denserradar.train.detect import detect
@@ -264,6 +275,8 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
     comparison_rows += [labels[n] for n in cfar_names]
     ablation_rows = [labels[n] for n, r in exp.runs.items() if r.table in ("ablation", "both")]
     tables = [("comparison", "Table II — comparison", comparison_rows)]
+    if exp.native_gt_column:
+        tables.append(("comparison_native", "Table II against native-resolution GT (factor 1)", comparison_rows))
     if len(ablation_rows) > 1:
         tables.append(("ablation", "Table III — ablation", ablation_rows))
     for w in worlds:
@@ -276,8 +289,9 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
         for folder, title, rows in tables:
             methods = {_display(label, m, seeds_of[label]): w.preds[m] for label in rows for m in seeds_of[label]}
             sub = out / "results" / w.name / folder
+            gt_dir = w.gt_native if folder == "comparison_native" else w.gt_dense
             with _step(f"evaluate ({title.split(' —')[0]}, {w.name})", t):
-                result = evaluate_methods(w.gt_dense, methods, sub, config=eval_cfg, frames=test_frames,
+                result = evaluate_methods(gt_dir, methods, sub, config=eval_cfg, frames=test_frames,
                                           figure_frames=exp.figure_frames if folder == "comparison" else 0,
                                           overwrite=True, progress=not quiet)
             res.results[(w.name, folder)] = result
@@ -288,7 +302,7 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
             from denserradar.metrics.observed import unobserved_shares
 
             thresholds = {name: {b: p["threshold"] for b, p in result.budget_points[name].items()} for name in methods}
-            shares = unobserved_shares(w.gt_dense, methods, thresholds, result.frames, region=eval_cfg.region)
+            shares = unobserved_shares(gt_dir, methods, thresholds, result.frames, region=eval_cfg.region)
             _write_seed_tables(result, sub, rows, seeds_of, title=title, world=w, reference=rows[0], shares=shares)
     res.worlds = {w.name: w.label for w in worlds}
     _write_summary(res)
@@ -386,7 +400,9 @@ def _write_summary(res: ProtocolResult) -> None:
 
     lines = ["# denserradar protocol results", "", f"config hash: `{res.config_hash}`", ""]
     for world, wlabel in res.worlds.items():
-        for title, folder in (("Table II — comparison (RPCD/RPCA)", "comparison"), ("Table III — ablation", "ablation")):
+        for title, folder in (("Table II — comparison (RPCD/RPCA)", "comparison"),
+                              ("Table II against native-resolution GT", "comparison_native"),
+                              ("Table III — ablation", "ablation")):
             if (world, folder) not in res.results:
                 continue
             md = res.out / "results" / world / folder / "table_seeds.md"
