@@ -65,7 +65,7 @@ def test_resume_and_config_mixing(dataset, tmp_path):
 
 
 def test_default_is_the_largest_paper_budget(dataset, tmp_path):
-    from denserradar.metrics.budget import scale_budgets
+    from denserradar.geometry.budget import scale_budgets
 
     s = run_cfar(dataset, tmp_path / "default", progress=False)
     assert s.budget == scale_budgets([50000], GRID)[0]
@@ -73,6 +73,23 @@ def test_default_is_the_largest_paper_budget(dataset, tmp_path):
     assert s.stats()["mean"] == pytest.approx(2 * s.budget, rel=0.05)
     with pytest.raises(ConfigError, match="not both"):
         run_cfar(dataset, tmp_path / "x", points=10, pfa=0.01, progress=False)
+
+
+def test_default_follows_the_runs_eval_budgets(dataset, tmp_path, capsys):
+    from denserradar.cli import main
+    from denserradar.geometry.budget import scale_budgets
+
+    s = run_cfar(dataset, tmp_path / "b", budgets=[5000, 20000], progress=False, max_frames=2)
+    assert s.budget == scale_budgets([20000], GRID)[0]
+    s = run_cfar(dataset, tmp_path / "u", budgets=[30], scale_budgets=False, progress=False, max_frames=2)
+    assert s.budget == 30
+    # the command takes them from --config's eval section
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("eval:\n  budgets: [40]\n  scale_budgets: false\n")
+    main(["--quiet", "cfar", str(dataset), str(tmp_path / "cli"), "--config", str(cfg), "--max-frames", "2"])
+    import json
+
+    assert json.loads((tmp_path / "cli" / "meta.json").read_text())["budget"] == 40
 
 
 def test_bad_frame_is_skipped_or_fatal_with_strict(dataset, tmp_path):

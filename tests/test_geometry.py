@@ -7,6 +7,7 @@ import pytest
 
 from denserradar.geometry import RadarGrid, cartesian_to_polar, polar_to_cartesian
 from denserradar.geometry.se3 import Calibration, box_pose, invert, make_pose, rot_z, transform_points
+from denserradar.io.axes import find_grid, read_grid, write_grid
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "kradar"
 
@@ -25,14 +26,25 @@ def test_kradar_defaults_hand_values():
 
 @pytest.mark.skipif(not (SHARED / "info_arr.mat").is_file(), reason="shared axis files not present")
 def test_axis_files_match_builtin_grid():
-    g = RadarGrid.from_mat(SHARED / "info_arr.mat", SHARED / "arr_doppler.mat")
+    g = read_grid(SHARED / "info_arr.mat", SHARED / "arr_doppler.mat")
     assert g == RadarGrid.kradar()
 
 
 def test_axis_file_round_trip(tmp_path):
     g = RadarGrid.mini()
-    g.save_mat(tmp_path)
-    assert RadarGrid.find(tmp_path / "seq" / "radar_tesseract") == g
+    write_grid(g, tmp_path)
+    assert find_grid(tmp_path / "seq" / "radar_tesseract") == g
+
+
+def test_equal_grids_hash_equal():
+    g = RadarGrid.mini()
+    # the same axes with float32 noise (an axis file written in single precision): equal, so same hash
+    noisy = RadarGrid(g.range_m.astype(np.float32), g.arr_elevation_deg.astype(np.float32),
+                      g.arr_azimuth_deg.astype(np.float32), g.doppler_mps.astype(np.float32))
+    assert noisy.digest() != g.digest()  # the content digest is exact
+    assert noisy == g and hash(noisy) == hash(g)
+    assert len({g, noisy, RadarGrid.mini()}) == 1
+    assert RadarGrid.kradar() != g and {g: 1}.get(noisy) == 1
 
 
 def test_bright_cell_to_cartesian_hand_case():

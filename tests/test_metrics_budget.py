@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from denserradar.geometry.grid import RadarGrid
-from denserradar.metrics.budget import mean_points_above, scale_budgets, threshold_for_budget
+from denserradar.geometry.budget import mean_points_above, scale_budgets, threshold_for_budget
 
 
 def naive_threshold(scores, target):

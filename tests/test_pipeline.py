@@ -148,9 +148,10 @@ def test_model_region_follows_the_elevation_crop(tmp_path):
     """configs/paper.yaml keeps stored rows 8:28 of K-Radar's 37 (physical +10° … −9°): every method is
     scored inside −9.5° … 10.5°."""
     from denserradar.geometry.grid import RadarGrid
+    from denserradar.io.axes import write_grid
     from denserradar.pipeline.runner import model_region
 
-    RadarGrid.kradar().save_mat(tmp_path)
+    write_grid(RadarGrid.kradar(), tmp_path)
     cfg = load_experiment_config(REPO / "configs" / "paper.yaml")
     region = model_region(cfg, tmp_path)
     assert region.elevation_deg == pytest.approx((-9.5, 10.5)) and region.range_m is None

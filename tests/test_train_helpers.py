@@ -70,7 +70,8 @@ def write_dataset(root: Path, gt_dir: Path, *, grid: RadarGrid | None = None, se
 
 def tiny_config(tmp_overrides: dict | None = None):
     """Project config for tiny, fast runs (widths 8, bf16 off unless asked, no TensorBoard)."""
-    from denserradar.config import deep_merge, load_project_config
+    from denserradar.config import deep_merge
+    from denserradar.pipeline.config import load_project_config
 
     base = {"model": {"widths": [8, 8, 16, 16]},
             "train": {"steps": 6, "batch_size": 2, "lr": 3e-3, "warmup_steps": 2, "log_every": 2,

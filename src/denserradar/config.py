@@ -1,12 +1,22 @@
-"""Typed configuration: pydantic models with defaults, YAML partial overrides, unknown keys rejected.
+"""The configuration base: typed sections, YAML partial overrides, command-line overrides, hashing.
 
-Each part owns its section (``synth/config.py``, ``gt/config.py``, ...); :class:`Config` composes them.
-A YAML file only needs the keys it changes::
+This module imports nothing else of the project (only :mod:`denserradar.errors`): every part's section
+derives from :class:`StrictModel` and lives with its part (``synth/config.py``, ``gt/config.py``, ...);
+the assembled project config (all sections) is :class:`denserradar.pipeline.config.Config`, built
+above the parts, so a part never imports another part's config.
+
+A YAML file only needs the keys it changes, and the same file serves every command (each command
+reads its own sections; the other known sections are ignored, unknown ones are errors)::
 
     gt:
       window: 5
     train:
       steps: 200
+
+Command-line flags override config keys in one way: :func:`flag_overrides` turns ``{"gt.window":
+window, ...}`` (``None`` = flag not given) into a nested override, validated together with the file::
+
+    cfg = load_section(GTConfig, "gt", config_path, flag_overrides({"gt.window": window}))
 
 The resolved config is printed by ``denserradar config show`` and saved (``config.yaml`` + a content
 hash) into every output folder and checkpoint.
@@ -26,6 +36,11 @@ from denserradar.errors import ConfigError
 
 M = TypeVar("M", bound=BaseModel)
 
+# Top-level sections of the assembled config (denserradar.pipeline.config.Config; a test checks they
+# agree). A new part with a config section adds its name here and its field there.
+SECTIONS = ("synth", "gt", "cfar", "model", "train", "eval", "odometry")
+EXPERIMENT_SECTION = "experiment"  # only in experiment configs (denserradar.pipeline.config)
+
 
 class StrictModel(BaseModel):
     """Base of every config section: unknown keys are errors, values are validated on assignment."""
@@ -44,21 +59,61 @@ def deep_merge(base: dict, override: dict) -> dict:
     return out
 
 
+def flag_overrides(flags: dict[str, Any]) -> dict:
+    """Command-line flags as a nested config override: dotted keys nest, ``None`` values are dropped.
+
+    >>> flag_overrides({"gt.window": 5, "gt.ground.method": "ransac", "gt.gate": None})
+    {'gt': {'window': 5, 'ground': {'method': 'ransac'}}}
+    """
+    out: dict = {}
+    for dotted, value in flags.items():
+        if value is None:
+            continue
+        *parents, leaf = dotted.split(".")
+        node = out
+        for key in parents:
+            node = node.setdefault(key, {})
+        node[leaf] = value
+    return out
+
+
 def read_yaml(path: str | Path) -> dict:
+    """The mapping in a YAML file (empty file = ``{}``); a clear ConfigError otherwise."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found")
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: invalid YAML ({exc})") from exc
+        raise ConfigError(f"{path}: invalid YAML ({' '.join(str(exc).split())})") from exc
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: top level must be a mapping, got {type(data).__name__}")
     return data
 
 
+def _problems(exc: ValidationError, prefix: str = "") -> str:
+    parts = []
+    for e in exc.errors():
+        where = ".".join([prefix] * bool(prefix) + [str(p) for p in e["loc"]])
+        got = "" if e["type"] in ("missing", "extra_forbidden") else f" (got {e.get('input')!r})"
+        parts.append(f"{where}: {e['msg']}{got}")
+    return "; ".join(parts)
+
+
+def _where(path, overrides) -> str:
+    if path is not None and overrides:
+        return f"{path} + command-line options: "
+    if path is not None:
+        return f"{path}: "
+    return "command-line options: " if overrides else ""
+
+
 def load_config(model: type[M], path: str | Path | None = None, overrides: dict | None = None) -> M:
-    """Defaults of ``model``, then the YAML file at ``path``, then ``overrides`` (a nested dict)."""
+    """Defaults of ``model``, then the YAML file at ``path``, then ``overrides`` (a nested dict).
+
+    Raises:
+        ConfigError: one line naming the file (or the options) and every invalid key.
+    """
     data: dict[str, Any] = {}
     if path is not None:
         data = deep_merge(data, read_yaml(path))
@@ -67,9 +122,28 @@ def load_config(model: type[M], path: str | Path | None = None, overrides: dict 
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        where = f"{path}: " if path is not None else ""
-        problems = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors())
-        raise ConfigError(f"{where}invalid config: {problems}") from exc
+        raise ConfigError(f"{_where(path, overrides)}invalid config: {_problems(exc)}") from exc
+
+
+def load_section(model: type[M], name: str, path: str | Path | None = None, overrides: dict | None = None) -> M:
+    """One section ``name`` of a project config: defaults of ``model``, the file's ``name:`` mapping, then
+    ``overrides[name]`` (overrides are whole-config shaped, as :func:`flag_overrides` makes them).
+
+    Other known sections of the file are ignored (one YAML serves every command); unknown top-level
+    keys are errors, as they are for the assembled config.
+    """
+    data = read_yaml(path) if path is not None else {}
+    unknown = sorted(set(data) - set(SECTIONS) - {EXPERIMENT_SECTION})
+    if unknown:
+        raise ConfigError(f"{path}: unknown config section(s) {unknown} (known: {', '.join(SECTIONS)})")
+    section = data.get(name) or {}
+    if not isinstance(section, dict):
+        raise ConfigError(f"{path}: section {name!r} must be a mapping, got {type(section).__name__}")
+    own = (overrides or {}).get(name) or {}
+    try:
+        return model.model_validate(deep_merge(section, own))
+    except ValidationError as exc:
+        raise ConfigError(f"{_where(path, own)}invalid config: {_problems(exc, name)}") from exc
 
 
 def to_yaml(cfg: BaseModel) -> str:
@@ -80,36 +154,3 @@ def config_hash(cfg: BaseModel | dict) -> str:
     """16-hex content hash of a config (stable across key order)."""
     data = cfg.model_dump(mode="json") if isinstance(cfg, BaseModel) else cfg
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
-
-
-def save_config(cfg: BaseModel, folder: str | Path, name: str = "config.yaml") -> str:
-    """Write the resolved config into ``folder`` (atomically); returns its hash."""
-    from denserradar.io.atomic import write_text
-
-    h = config_hash(cfg)
-    write_text(Path(folder) / name, f"# config hash: {h}\n" + to_yaml(cfg))
-    return h
-
-
-def _sections() -> dict[str, type[BaseModel]]:
-    from denserradar.cfar.config import CFARConfig
-    from denserradar.gt.config import GTConfig
-    from denserradar.metrics.config import EvalConfig
-    from denserradar.models.config import ModelConfig
-    from denserradar.synth.config import SynthConfig
-    from denserradar.train.config import TrainConfig
-
-    return {"synth": SynthConfig, "gt": GTConfig, "cfar": CFARConfig, "model": ModelConfig,
-            "train": TrainConfig, "eval": EvalConfig}
-
-
-def build_config_model() -> type[BaseModel]:
-    """The composed project config (built lazily so importing this module stays light)."""
-    from pydantic import Field, create_model
-
-    fields = {name: (cls, Field(default_factory=cls)) for name, cls in _sections().items()}
-    return create_model("Config", __base__=StrictModel, **fields)
-
-
-def load_project_config(path: str | Path | None = None, overrides: dict | None = None) -> BaseModel:
-    return load_config(build_config_model(), path, overrides)

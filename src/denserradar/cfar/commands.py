@@ -31,32 +31,49 @@ def cfar(
     min_score: float | None = typer.Option(None, "--min-score",
                                               help="Explicit candidate threshold on score = power/threshold."),
     config: Path | None = typer.Option(None, "--config", "-c", help="YAML with a 'cfar:' section."),
-    workers: int = typer.Option(1, "--workers", "-j", help="Frames processed in parallel (processes)."),
+    workers: int = typer.Option(1, "--workers", "-j", min=1, help="Frames processed in parallel (processes)."),
     strict: bool = typer.Option(False, "--strict", help="Fail on the first bad frame instead of skipping it."),
-    max_frames: int | None = typer.Option(None, "--max-frames", help="Only the first N labelled frames."),
+    max_frames: int | None = typer.Option(None, "--max-frames", min=1, help="Only the first N labelled frames."),
 ):
     """Run CA- or OS-CFAR on every labelled frame and write candidate point clouds.
 
     Columns x, y, z, power, doppler, score (radar frame; score = power / threshold, so `evaluate` can
     pick the threshold for each point budget). Candidates: --points N writes ~2N per frame (threshold
     solved on a few frames); --pfa P writes the detections at that false-alarm rate; with neither, N is
-    the paper's largest budget (50k on K-Radar) scaled to the grid. Reruns resume; a changed config
-    is refused.
+    the largest evaluation budget (eval.budgets of --config; 50k on K-Radar) scaled to the grid. Reruns
+    resume; a changed config is refused.
 
-    Example:
+    Examples:
 
-        denserradar cfar data/sim runs/ca_cfar --method ca --domain polar --points 5000
+        denserradar cfar data/sim runs/ca_cfar --method ca --points 5000
 
-        denserradar cfar data/kradar runs/os_cube --method os --domain cube --pfa 0.001 -j 2
+        denserradar cfar data/kradar runs/os_cube -m os -d cube --pfa 0.001 -j 2
     """
-    from rich.console import Console
     from rich.table import Table
 
-    from denserradar.config import load_project_config
+    from denserradar.cfar.config import CFARConfig
+    from denserradar.cli_support import console as make_console
+    from denserradar.cli_support import existing, output_dir, show_progress
+    from denserradar.config import flag_overrides, load_section
+    from denserradar.metrics.config import EvalConfig
 
-    cfg = load_project_config(config).cfar if config is not None else None
-    summary = run_cfar(data, out, method=method, domain=domain, points=points, pfa=pfa, min_score=min_score,
-                       config=cfg, workers=workers, strict=strict, max_frames=max_frames)
+    existing(data, "dataset")
+    output_dir(out)
+    flags = flag_overrides({"cfar.method": method, "cfar.domain": domain, "cfar.points": points,
+                            "cfar.pfa": pfa, "cfar.min_score": min_score})
+    if min_score is not None:  # an explicit threshold replaces the config's point target, and vice versa
+        flags["cfar"]["points"] = None
+    if points is not None:
+        flags["cfar"]["min_score"] = None
+    if points is not None and pfa is not None:
+        from denserradar.errors import ConfigError
+
+        raise ConfigError("give --points or --pfa, not both")
+    cfg = load_section(CFARConfig, "cfar", config, flags)
+    eval_cfg = load_section(EvalConfig, "eval", config)
+    summary = run_cfar(data, out, config=cfg, workers=workers, strict=strict, max_frames=max_frames,
+                       budgets=eval_cfg.budgets, scale_budgets=eval_cfg.scale_budgets,
+                       progress=show_progress())
     st = summary.stats()
     table = Table(title=f"{summary.method} → {summary.out_dir}")
     table.add_column("quantity")
@@ -75,7 +92,7 @@ def cfar(
         if "mean_at_budget" in st:
             table.add_row("mean points per frame at that threshold", f"{st['mean_at_budget']:.0f}")
     table.add_row("seconds", f"{summary.seconds:.1f}")
-    console = Console()
+    console = make_console()
     console.print(table)
     for key, problem in list(summary.frames_failed.items())[:10]:
         console.print(f"[red]skipped {key}: {problem}")

@@ -19,6 +19,7 @@ or one frame in a notebook::
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -38,6 +39,7 @@ from denserradar.cfar.polar import PolarCFARParams, doppler_reduce, polar_cfar_p
 from denserradar.cfar.sweep import solve_score_threshold, top_scores
 from denserradar.config import config_hash
 from denserradar.errors import ConfigError, DataFormatError, DenserRadarError, MissingDataError
+from denserradar.geometry.budget import PAPER_BUDGETS, largest_budget
 from denserradar.geometry.cube import KRADAR_CUBE_ROI, CubeGrid
 from denserradar.geometry.grid import RadarGrid
 from denserradar.io import predictions
@@ -186,7 +188,8 @@ def run_cfar(dataset_path, out_dir, *, method: str | None = None, domain: str | 
              points: int | None = None, pfa: float | None = None, min_score: float | None = None,
              config: CFARConfig | None = None, workers: int = 1, strict: bool = False,
              sequences=None, max_frames: int | None = None, frame_keys=None,
-             progress: bool = True) -> CFARRunSummary:
+             progress: bool = True, budgets: Sequence[int] = PAPER_BUDGETS,
+             scale_budgets: bool = True) -> CFARRunSummary:
     """Run CFAR on every labelled frame of a dataset and write candidate point clouds.
 
     Args:
@@ -196,12 +199,15 @@ def run_cfar(dataset_path, out_dir, *, method: str | None = None, domain: str | 
             threshold for ``candidate_factor × points`` mean points on ``calib_frames`` frames;
             ``pfa``: CA design false-alarm rate, candidates = detections at that rate (score > 1);
             ``min_score``: explicit candidate threshold). With none of the three (here or in the
-            config), ``points`` = the paper's largest budget (50k) scaled to the dataset's grid.
+            config), ``points`` = the largest of ``budgets`` (scaled to the dataset's grid when
+            ``scale_budgets``).
         config: the CFAR config section (defaults otherwise).
         workers: processes (frames in parallel).
         strict: fail on the first bad frame instead of skipping and reporting it.
         sequences, max_frames: restrict the frames (demos, tests).
         frame_keys: only these frames (``"seq/RRRRR"``), e.g. an experiment's test frames.
+        budgets, scale_budgets: the run's evaluation budgets (``eval.budgets``, K-Radar points/frame)
+            and ``eval.scale_budgets``: the default candidates must reach the largest one.
 
     Returns:
         :class:`CFARRunSummary` (also written to ``summary.json``).
@@ -232,11 +238,9 @@ def run_cfar(dataset_path, out_dir, *, method: str | None = None, domain: str | 
     frames = list_frames(dataset_path, sequences=sequences, max_frames=max_frames, frame_keys=frame_keys)
     grid = frames[0][0].grid
     if cfg.points is None and cfg.min_score is None and cfg.pfa is None:
-        # Nothing asked: candidates for the paper's largest budget (50k on K-Radar), scaled to the grid,
+        # Nothing asked: candidates for the run's largest evaluation budget (50k on K-Radar by default),
         # so that `evaluate` can pick every fixed budget from them.
-        from denserradar.metrics.budget import PAPER_BUDGETS, scale_budgets
-
-        cfg = cfg.model_copy(update={"points": scale_budgets([max(PAPER_BUDGETS)], grid)[0]})
+        cfg = cfg.model_copy(update={"points": largest_budget(budgets, grid, scale=scale_budgets)})
     pipe = CFARPipeline(cfg)
     chash = config_hash(cfg)
 

@@ -3,7 +3,7 @@
 A CFAR score is ``power / threshold``; keeping ``score > s`` is the detector with its threshold
 scaled by ``s``. For CA-CFAR that is the multiplier ``α' = s·α``, i.e. a false-alarm rate
 ``Pfa' = (1 + s·α/N)^(−N)`` (:func:`equivalent_ca_pfa`); for OS-CFAR a scaled order statistic. The
-solver uses the project's :func:`denserradar.metrics.budget.threshold_for_budget` (exact over the
+solver uses the project's :func:`denserradar.geometry.budget.threshold_for_budget` (exact over the
 pooled scores), so one set of candidate scores serves every budget.
 """
 
@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from denserradar.cfar.detectors import ca_alpha, ca_pfa
-from denserradar.metrics.budget import mean_points_above, threshold_for_budget
+from denserradar.geometry.budget import mean_points_above, threshold_for_budget
 
 
 @dataclass

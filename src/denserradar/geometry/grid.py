@@ -23,18 +23,13 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
-
-from denserradar.errors import DataFormatError, MissingDataError
 
 # K-Radar's axes (the devkit's info_arr.mat / arr_doppler.mat).
 KRADAR_RANGE_STEP_M = 0.462890625
 KRADAR_DOPPLER_STEP_MPS = 0.0603934764862060546875  # arr_doppler[1] - arr_doppler[0]
 KRADAR_DOPPLER_FIRST_MPS = -1.9325912475585938
-INFO_ARR_FILE = "info_arr.mat"
-ARR_DOPPLER_FILE = "arr_doppler.mat"
 
 AXIS_NAMES = ("doppler", "range", "elevation", "azimuth")
 
@@ -116,62 +111,6 @@ class RadarGrid:
             raise ValueError(f"unknown grid preset {name!r}; choose one of {sorted(presets)}")
         return presets[name]()
 
-    @classmethod
-    def from_mat(cls, info_arr_path: str | Path, arr_doppler_path: str | Path | None = None) -> "RadarGrid":
-        """Load the axes from K-Radar's ``info_arr.mat`` (+ ``arr_doppler.mat``).
-
-        Without a Doppler file, K-Radar's Doppler axis is used.
-        """
-        import scipy.io
-
-        info_arr_path = Path(info_arr_path)
-        if not info_arr_path.is_file():
-            raise MissingDataError(info_arr_path)
-        try:
-            info = scipy.io.loadmat(info_arr_path)
-        except Exception as exc:  # scipy raises several types for garbled files
-            raise DataFormatError(info_arr_path, f"cannot read MAT file ({exc})") from exc
-        missing = [k for k in ("arrRange", "arrElevation", "arrAzimuth") if k not in info]
-        if missing:
-            raise DataFormatError(info_arr_path, f"missing keys {missing}")
-        if arr_doppler_path is not None and Path(arr_doppler_path).is_file():
-            try:
-                dop = scipy.io.loadmat(arr_doppler_path)["arr_doppler"]
-            except Exception as exc:
-                raise DataFormatError(arr_doppler_path, f"cannot read arr_doppler ({exc})") from exc
-        else:
-            dop = cls.kradar().doppler_mps
-        try:
-            return cls(info["arrRange"], info["arrElevation"], info["arrAzimuth"], dop)
-        except ValueError as exc:
-            raise DataFormatError(info_arr_path, str(exc)) from exc
-
-    @classmethod
-    def find(cls, path: str | Path, default: "RadarGrid | None" = None) -> "RadarGrid":
-        """The grid of a dataset: axis files in ``path`` or its parents (up to 2 levels), else ``default``
-        (K-Radar's grid when ``default`` is None)."""
-        path = Path(path)
-        for folder in [path, *list(path.parents)[:2]]:
-            if (folder / INFO_ARR_FILE).is_file():
-                return cls.from_mat(folder / INFO_ARR_FILE, folder / ARR_DOPPLER_FILE)
-        return default if default is not None else cls.kradar()
-
-    def save_mat(self, folder: str | Path) -> None:
-        """Write ``info_arr.mat`` and ``arr_doppler.mat`` (K-Radar's keys and dtypes) into ``folder``."""
-        from denserradar.io.atomic import atomic_path
-        from denserradar.io.tensor import savemat_deterministic
-
-        folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        integral = all(np.allclose(a, np.round(a)) for a in (self.arr_elevation_deg, self.arr_azimuth_deg))
-        adt = np.int16 if integral else np.float64
-        with atomic_path(folder / INFO_ARR_FILE) as tmp:
-            savemat_deterministic(tmp, {"arrRange": self.range_m[None, :],
-                                   "arrElevation": self.arr_elevation_deg.astype(adt)[None, :],
-                                   "arrAzimuth": self.arr_azimuth_deg.astype(adt)[None, :]})
-        with atomic_path(folder / ARR_DOPPLER_FILE) as tmp:
-            savemat_deterministic(tmp, {"arr_doppler": self.doppler_mps[None, :]})
-
     def to_dict(self) -> dict:
         return {"range_m": self.range_m.tolist(), "arr_elevation_deg": self.arr_elevation_deg.tolist(),
                 "arr_azimuth_deg": self.arr_azimuth_deg.tolist(), "doppler_mps": self.doppler_mps.tolist()}
@@ -185,12 +124,16 @@ class RadarGrid:
         return hashlib.sha256(json.dumps(self.to_dict()).encode()).hexdigest()[:16]
 
     def __eq__(self, other) -> bool:
+        """Same shape and axes equal within ``np.allclose`` (a grid read back from a float32 or int16
+        axis file equals the one that wrote it)."""
         return isinstance(other, RadarGrid) and all(
             a.shape == b.shape and np.allclose(a, b)
             for a, b in zip(self._arrays(), other._arrays()))
 
     def __hash__(self):
-        return hash(self.digest())
+        # Equal grids must hash equal, and equality is a tolerance: only the shape is hashed (an exact
+        # digest would put grids that compare equal in different buckets). Use digest() for content keys.
+        return hash(self.shape)
 
     def __repr__(self) -> str:
         d, r, e, a = self.shape

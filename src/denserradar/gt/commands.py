@@ -22,7 +22,7 @@ def gt(
     strict: bool = typer.Option(False, "--strict", help="Stop at the first bad frame instead of skipping it, and "
                                 "refuse (exit non-zero) when a sequence fails its quality gates."),
     save_stitched: bool = typer.Option(False, "--save-stitched", help="Also write <seq>/stitched/<RRRRR>.pcd (radar frame)."),
-    no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+    no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar (the global --quiet also hides it)."),
 ):
     """Build dense 3D occupancy GT (paper Sec. III-B): split by boxes, ground removal, LOAM odometry,
     static + dynamic stitching of ±t frames, voxelisation on the 2× radar grid, radar-intensity gate.
@@ -30,24 +30,25 @@ def gt(
     Writes GT_DIR/meta.json (config + hash, grids, window), GT_DIR/<seq>/<RRRRR>.npz (occupied, visible_until,
     meta) and GT_DIR/summary.json. A rerun skips finished frames; a different config is refused.
 
-    Example:
+    Examples:
 
-        denserradar gt data/sim gt/sim --window 10 --odometry loam-icp --gate top30 --workers 2
+        denserradar gt data/sim gt/sim --window 10 --odometry loam-icp -j 2
 
-        denserradar gt data/kradar gt/kradar_f1 --factor 1 --odometry file:poses/ --sequences 1 --sequences 2
+        denserradar gt data/kradar gt/f1 --factor 1 --odometry file:poses/ \\
+            --sequences 1 --sequences 2
     """
-    from denserradar.config import load_project_config
+    from denserradar.cli_support import existing, output_dir, show_progress
+    from denserradar.config import flag_overrides, load_section
+    from denserradar.gt.config import GTConfig
     from denserradar.gt.runner import run_gt
 
-    overrides: dict = {}
-    for key, value in (("window", window), ("odometry", odometry), ("gate", gate), ("factor", factor)):
-        if value is not None:
-            overrides[key] = value
-    if ground is not None:
-        overrides["ground"] = {"method": ground}
-    cfg = load_project_config(config, {"gt": overrides} if overrides else None).gt
+    existing(data, "dataset")
+    output_dir(out)
+    cfg = load_section(GTConfig, "gt", config, flag_overrides({
+        "gt.window": window, "gt.odometry": odometry, "gt.gate": gate, "gt.factor": factor,
+        "gt.ground.method": ground}))
     summary = run_gt(cfg, data, out, sequences=sequences, workers=workers, strict=strict,
-                     save_stitched=save_stitched, progress=not no_progress)
+                     save_stitched=save_stitched, progress=show_progress(no_progress))
     _print_summary(summary, out)
 
 
@@ -58,10 +59,11 @@ def _fmt(value, digits: int = 1) -> str:
 
 
 def _print_summary(summary, out: Path) -> None:
-    from rich.console import Console
     from rich.table import Table
 
-    console = Console()
+    from denserradar.cli_support import console as make_console
+
+    console = make_console()
     table = Table(title=f"dense GT → {out} (config {summary.config_hash}{', resumed' if summary.resumed else ''})")
     # means per frame; ATE / RPE (m per frame) of the odometry and voxel precision / recall (±1 cell)
     # against the simulator's truth, when the data has it

@@ -21,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -543,13 +542,6 @@ class GTPipeline:
     def sequence_report(self, sequence) -> dict:
         """Truth errors (when the simulator's poses exist) and the truth-free quality signals of a sequence."""
         return {**self.odometry_quality(sequence), **self.quality_signals(sequence)}
-
-    # ------------------------------------------------------------------ whole runs
-    def run(self, data: str | Path, out: str | Path, **kwargs):
-        """Build the GT of a dataset; see :func:`denserradar.gt.runner.run_gt` for the options."""
-        from denserradar.gt.runner import run_gt
-
-        return run_gt(self.config, data, out, **kwargs)
 
 
 __all__ = ["GTFrame", "GTPipeline", "ScanParts"]

@@ -88,3 +88,12 @@ def save_npy(path: str | Path, array: np.ndarray) -> None:
 def save_npz(path: str | Path, compressed: bool = True, **arrays) -> None:
     with atomic_path(path) as tmp:
         (np.savez_compressed if compressed else np.savez)(tmp, **arrays)
+
+
+def save_config(cfg, folder: str | Path, name: str = "config.yaml") -> str:
+    """Write the resolved config (a pydantic model) into ``folder`` as YAML with its hash; returns the hash."""
+    from denserradar.config import config_hash, to_yaml
+
+    h = config_hash(cfg)
+    write_text(Path(folder) / name, f"# config hash: {h}\n" + to_yaml(cfg))
+    return h

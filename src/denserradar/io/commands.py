@@ -174,11 +174,11 @@ def info(
 
     Problems are listed, never fatal (exit code 0).
 
-    Example:
+    Examples:
 
         denserradar info data/kradar            # tables
 
-        denserradar info data/kradar/1 --json   # {"sequences": [{"name": "1", "radar_frames": ...}]}
+        denserradar info data/kradar/1 --json   # one JSON object
     """
     from denserradar.errors import MissingDataError
 
@@ -196,10 +196,11 @@ def info(
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
         return
-    from rich.console import Console
     from rich.table import Table
 
-    console = Console(width=max(Console().width, 120))
+    from denserradar.cli_support import console as make_console
+
+    console = make_console()
     table = Table(title=f"K-Radar dataset {path}")
     for col in (
         "sequence",

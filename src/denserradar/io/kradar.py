@@ -11,7 +11,7 @@ Layout of one sequence folder (``<root>/<seq>/``)::
     time_info/<sensor>.txt                optional "<sensor>_<idx>.<ext>, <time s>" lines
 
 The axis files ``info_arr.mat`` / ``arr_doppler.mat`` live in the sequence folder or the root
-(:meth:`RadarGrid.find`); without them the K-Radar grid is assumed.
+(:func:`denserradar.io.axes.find_grid`); without them the K-Radar grid is assumed.
 
 Example::
 
@@ -32,10 +32,11 @@ from pathlib import Path
 import numpy as np
 
 from denserradar.errors import DataFormatError, DenserRadarError, MissingDataError
-from denserradar.geometry.grid import ARR_DOPPLER_FILE, INFO_ARR_FILE, RadarGrid
+from denserradar.geometry.grid import RadarGrid
 from denserradar.geometry.se3 import Calibration
 from denserradar.io import labels as label_io
 from denserradar.io.atomic import write_text
+from denserradar.io.axes import ARR_DOPPLER_FILE, INFO_ARR_FILE, find_grid, read_grid, write_grid
 from denserradar.io.calib import read_calibration, write_calibration
 from denserradar.io.pcd import read_pcd, write_pcd
 from denserradar.io.tensor import read_cube as _read_cube_file
@@ -170,7 +171,7 @@ class KRadarSequence:
         self.label_dir = Path(label_dir) if label_dir is not None else self.root / LABEL_DIR
         self.label_version = label_version
         self.z_offset = float(z_offset)
-        self.grid = grid if grid is not None else RadarGrid.find(self.root)
+        self.grid = grid if grid is not None else find_grid(self.root)
         self._calibration: Calibration | None = None
         self._description: dict | None = None
         self._label_files: dict[int, Path] | None = None
@@ -426,13 +427,13 @@ class KRadarWriter:
         self.lidar_binary = lidar_binary
         self.seq_root.mkdir(parents=True, exist_ok=True)
         if (self.root / INFO_ARR_FILE).is_file():
-            existing = RadarGrid.from_mat(self.root / INFO_ARR_FILE, self.root / ARR_DOPPLER_FILE)
+            existing = read_grid(self.root / INFO_ARR_FILE, self.root / ARR_DOPPLER_FILE)
             if existing != grid:
                 raise ValueError(
                     f"{self.root / INFO_ARR_FILE} holds a different grid ({existing!r}) than {grid!r}"
                 )
         else:
-            grid.save_mat(self.root)
+            write_grid(grid, self.root)
         write_calibration(self.seq_root / CALIB_DIR / CALIB_FILE, calibration)
         write_text(self.seq_root / DESCRIPTION_FILE, ",".join(parts) + "\n")
         self._sequence_view = KRadarSequence(self.seq_root, z_offset=calibration.z_offset, grid=grid)

@@ -5,7 +5,8 @@
 - :mod:`~denserradar.metrics.neighbours` — the fixed-radius search behind them (numba hash grid or
   cKDTree, identical answers).
 - :mod:`~denserradar.metrics.occupancy` — Cartesian occupancy IoU on a RadarOcc-style grid.
-- :mod:`~denserradar.metrics.budget` — ``threshold_for_budget``, ``scale_budgets``.
+- point budgets (``threshold_for_budget``, ``scale_budgets``) live in :mod:`~denserradar.geometry.budget`,
+  shared with cfar and train.
 - :mod:`~denserradar.metrics.evaluate` — ``evaluate_methods`` (GT_DIR + PRED_DIRs → results folder), with
   :mod:`~denserradar.metrics.frame` (the per-frame kernel ``score_frame``) and
   :mod:`~denserradar.metrics.results` (aggregates, CSV / JSON / Markdown / figures).

@@ -62,39 +62,35 @@ def evaluate(
 
     Example (K-Radar budgets, two BEV figures, Table III of the ablation runs A-D):
 
-    \b
-      denserradar evaluate --gt runs/gt \\
-        --pred DenserRadar=runs/detect \\
-        --pred CA-CFAR=runs/cacfar --pred OS-CFAR=runs/oscfar \\
-        --pred A=runs/detect --pred B=runs/no_attn --pred C=runs/focal --pred D=runs/single \\
-        --ablation A,B,C,D --budgets 5000,10000,20000,50000 --frames-figure 2 runs/eval
+        denserradar evaluate --gt runs/gt \\
+            --pred DenserRadar=runs/detect \\
+            --pred CA-CFAR=runs/cacfar --pred OS-CFAR=runs/oscfar \\
+            --pred A=runs/detect --pred B=runs/no_attn \\
+            --pred C=runs/focal --pred D=runs/single \\
+            --ablation A,B,C,D --budgets 5000,10000,20000,50000 \\
+            --frames-figure 2 runs/eval
     """
-    from rich.console import Console
-
-    from denserradar.config import load_project_config
+    from denserradar.cli_support import console as make_console
+    from denserradar.cli_support import existing, output_dir, show_progress
+    from denserradar.config import flag_overrides, load_section
+    from denserradar.metrics.config import EvalConfig
     from denserradar.metrics.evaluate import evaluate_methods, write_ablation_table
     from denserradar.report.tables import rich_table
 
     preds = _parse_preds(pred)
-    cfg = load_project_config(config).eval
-    if gt_points is not None:
-        if gt_points not in ("voxels", "stitched"):
-            raise typer.BadParameter(f"--gt-points must be voxels or stitched, got {gt_points!r}")
-        cfg.gt_points = gt_points
-    if aggregate is not None:
-        if aggregate not in ("mean", "pooled"):
-            raise typer.BadParameter(f"--aggregate must be mean or pooled, got {aggregate!r}")
-        cfg.table_aggregate = aggregate
-    if budgets is not None:
-        cfg.budgets = _parse_ints(budgets, "--budgets")
+    existing(gt, "GT folder (--gt)", folder=True)
+    output_dir(out)
+    cfg = load_section(EvalConfig, "eval", config, flag_overrides({
+        "eval.gt_points": gt_points, "eval.table_aggregate": aggregate,
+        "eval.budgets": None if budgets is None else _parse_ints(budgets, "--budgets")}))
     ablation_rows = [a for a in (ablation or "").split(",") if a]
     unknown = [a for a in ablation_rows if a not in preds]
     if unknown:
         raise typer.BadParameter(f"--ablation names {unknown} not given with --pred ({list(preds)})")
 
-    console = Console(record=True)  # the printed summary is also saved as OUT/console.txt
+    console = make_console(record=True)  # the printed summary is also saved as OUT/console.txt
     result = evaluate_methods(gt, preds, out, config=cfg, frames=_parse_frames(frames), strict=strict,
-                              overwrite=overwrite, figure_frames=frames_figure, progress=True)
+                              overwrite=overwrite, figure_frames=frames_figure, progress=show_progress())
     if ablation_rows:
         write_ablation_table(result, out, ablation_rows)
 

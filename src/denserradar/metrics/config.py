@@ -7,6 +7,7 @@ from typing import Literal, Optional
 from pydantic import Field, field_validator
 
 from denserradar.config import StrictModel
+from denserradar.geometry.budget import PAPER_BUDGETS
 
 
 class EvalRegion(StrictModel):
@@ -40,8 +41,8 @@ class EvalRegion(StrictModel):
 class EvalConfig(StrictModel):
     delta_density_m: float = Field(0.3, gt=0)  # δd of RPCD (m, inclusive)
     delta_accuracy_m: float = Field(0.5, gt=0)  # δa of RPCA (m, inclusive)
-    budgets: list[int] = [5000, 10000, 20000, 50000]  # points/frame on the K-Radar grid
-    # scale budgets by native_grid.num_cells / kradar.num_cells (metrics.budget.scale_budgets)
+    budgets: list[int] = list(PAPER_BUDGETS)  # points/frame on the K-Radar grid (5k, 10k, 20k, 50k)
+    # scale budgets by native_grid.num_cells / kradar.num_cells (geometry.budget.scale_budgets)
     scale_budgets: bool = True
     budget_tolerance: float = Field(0.05, ge=0)  # achieved mean points/frame within ±5 % of the target
     gt_points: Literal["voxels", "stitched"] = "voxels"  # GT voxel centres (official) or stitched LiDAR

@@ -17,8 +17,8 @@ Protocol:
    problem found only while scoring (NaN coordinates, a garbled stitched PCD) drops the frame from
    the scores but not from the threshold solve.
 2. Budgets (K-Radar points/frame, default 5k/10k/20k/50k) are scaled to the dataset's native grid
-   with :func:`~denserradar.metrics.budget.scale_budgets` (``budget · R·E·A / (256·37·107)``).
-3. Per method and budget, :func:`~denserradar.metrics.budget.threshold_for_budget` finds the score
+   with :func:`~denserradar.geometry.budget.scale_budgets` (``budget · R·E·A / (256·37·107)``).
+3. Per method and budget, :func:`~denserradar.geometry.budget.threshold_for_budget` finds the score
    threshold giving that mean points/frame over the frames; an operating point whose achieved mean
    is off by more than ``budget_tolerance`` (a method without enough candidates, or without a score)
    is flagged ``within_tolerance=False``.
@@ -45,7 +45,7 @@ from denserradar.io.atomic import save_npz
 from denserradar.io.batch import claim_output, map_frames
 from denserradar.io.predictions import open_predictions
 from denserradar.io.types import FrameKey
-from denserradar.metrics.budget import scale_budgets, threshold_for_budget
+from denserradar.geometry.budget import scale_budgets, threshold_for_budget
 from denserradar.metrics.config import EvalConfig
 from denserradar.metrics.frame import score_frame
 from denserradar.metrics.neighbours import GTIndex

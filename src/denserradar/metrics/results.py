@@ -159,7 +159,7 @@ def write_results(result: EvalResult, out: Path, *, gt_dir: Path, preds: Mapping
                   config_hash: str) -> None:
     """Write ``config.yaml``, ``per_frame.csv``, ``curves.csv``, ``range_bands.csv``, ``table.md``
     (Table II), ``table_ablation.md`` (Table III, when ``ablation`` rows exist) and ``summary.json``."""
-    from denserradar.config import save_config
+    from denserradar.io.atomic import save_config
     from denserradar.io.atomic import write_text
     from denserradar.report.tables import markdown_table
 

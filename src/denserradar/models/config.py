@@ -7,9 +7,9 @@ last output only; the deep-supervision heads are then not built).
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Literal
 
-from pydantic import field_validator
+from pydantic import Field, field_validator
 
 from denserradar.config import StrictModel
 
@@ -37,6 +37,63 @@ class LossConfig(StrictModel):
         return v
 
 
+class RPDNetConfig(StrictModel):
+    """RPD-Net's settings: the ``model.rpdnet`` section (read by :class:`denserradar.models.rpdnet.RPDNetTask`).
+
+    Defaults: the RPD-Net paper/code values where they exist, small widths for CPU training.
+    """
+
+    base_width: int = 8  # generator channels at full resolution (original 2D: 64)
+    levels: int = 3  # generator resolution levels (original 2D: 5)
+    critic_widths: tuple[int, ...] = (8, 16, 32)  # channels of the strided critic stages (original: 16..128, 6 stages)
+    use_gan: bool = True  # adversarial training (RPD-Net); False = focal loss only (``--no-gan``)
+    adversarial_loss: Literal["paired_abs", "wgan"] = "paired_abs"  # see adaptation 5
+    critic_steps: int = 5  # critic updates per generator update (RPD-Net's d_iter)
+    weight_clip: float = 0.01  # critic parameters clamped to ±weight_clip
+    adversarial_weight: float = 0.1  # weight of the adversarial term (RPD-Net: 1; adaptation 10)
+    binarise_threshold: float = 0.5  # probability threshold of the straight-through binariser
+    lr: float | None = 5e-4  # both networks; None = the train section's lr
+    focal_alpha: float = 1.0
+    focal_gamma: float = 2.0
+    prior_probability: float = 0.01  # initial output probability (adaptation 9)
+    ignore_unobserved: bool = True  # leave voxels the GT never observed out (as DenserRadar does)
+
+    @field_validator("base_width", "levels", "critic_steps")
+    @classmethod
+    def _positive(cls, v: int) -> int:
+        if v < 1:
+            raise ValueError("must be >= 1")
+        return v
+
+    @field_validator("critic_widths")
+    @classmethod
+    def _widths(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if not v or min(v) < 1:
+            raise ValueError("critic_widths must list channel counts >= 1")
+        return v
+
+    @field_validator("weight_clip", "adversarial_weight", "focal_alpha")
+    @classmethod
+    def _positive_float(cls, v: float) -> float:
+        if not v > 0:
+            raise ValueError("must be > 0")
+        return v
+
+    @field_validator("binarise_threshold", "prior_probability")
+    @classmethod
+    def _open_unit(cls, v: float) -> float:
+        if not 0.0 < v < 1.0:
+            raise ValueError("must be in (0, 1)")
+        return v
+
+    @field_validator("lr")
+    @classmethod
+    def _lr(cls, v: float | None) -> float | None:
+        if v is not None and not v > 0:
+            raise ValueError("lr must be > 0 (or null for the train section's lr)")
+        return v
+
+
 class ModelConfig(StrictModel):
     name: str = "denserradar"  # denserradar | rpdnet (the training task, see models/registry.py)
     widths: list[int] = [16, 32, 64, 128]  # channels of the stem and the three down stages
@@ -51,9 +108,7 @@ class ModelConfig(StrictModel):
     grad_checkpointing: bool = False  # recompute backbone blocks in backward (memory for time)
     output_factor: int = 2  # the output grid is the radar grid up-sampled by this factor
     loss: LossConfig = LossConfig()
-    # RPD-Net's options (validated by models.rpdnet.RPDNetConfig when the rpdnet task is built; kept a
-    # plain mapping here so loading a config never imports torch)
-    rpdnet: dict[str, Any] = {}
+    rpdnet: RPDNetConfig = Field(default_factory=RPDNetConfig)  # used when name is rpdnet
 
     @field_validator("widths")
     @classmethod

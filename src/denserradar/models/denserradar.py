@@ -24,7 +24,7 @@ from torch.utils.checkpoint import checkpoint
 
 from denserradar.models.blocks import ConvBlock, OutputHead, UpBlock, crop_to, pool2
 from denserradar.models.losses import focal_last_loss, hybrid_loss, voxel_weights
-from denserradar.train.task import Task
+from denserradar.models.task import Task
 
 
 def coord_channels(x: torch.Tensor) -> torch.Tensor:

@@ -1,4 +1,4 @@
-"""Model families by name -> their training :class:`~denserradar.train.task.Task`, imported lazily."""
+"""Model families by name -> their training :class:`~denserradar.models.task.Task`, imported lazily."""
 
 from __future__ import annotations
 

@@ -41,25 +41,24 @@ def odometry(
 
     Example:
 
-    \b
-      denserradar odometry data/sim runs/odometry \\
-        --pred DenserRadar=runs/detect --pred CA-CFAR=runs/cacfar --points 1940
+        denserradar odometry data/sim runs/odometry --points 1940 \\
+            --pred DenserRadar=runs/detect --pred CA-CFAR=runs/cacfar
     """
-    from denserradar.config import load_config, read_yaml
+    from denserradar.cli_support import echo, existing, output_dir, show_progress
+    from denserradar.config import flag_overrides, load_section
     from denserradar.odometry.config import OdometryConfig
     from denserradar.odometry.runner import run_odometry
 
+    existing(data, "dataset")
+    output_dir(out)
     preds = _pairs(pred, "--pred")
     given_specs = _pairs(given, "--given")
-    overrides = read_yaml(config).get("odometry", {}) if config else {}
-    if points is not None:
-        overrides["points"] = points
-    cfg = load_config(OdometryConfig, None, overrides)
+    cfg = load_section(OdometryConfig, "odometry", config, flag_overrides({"odometry.points": points}))
     seqs = [s for s in sequences.split(",") if s] if sequences else None
     res = run_odometry(data, out, preds, config=cfg, reference=reference, given=given_specs, sequences=seqs,
-                       strict=strict, progress=progress)
-    typer.echo(res.table)
+                       strict=strict, progress=show_progress(not progress))
+    echo(res.table)
     failed = {n: len(m.failed_frames) for n, m in res.methods.items() if m.failed_frames}
     if failed:
-        typer.echo("skipped frames: " + ", ".join(f"{n}: {k}" for n, k in failed.items()) + f" (see {out}/summary.json)")
-    typer.echo(f"results: {out}/table.md, {out}/summary.json, {out}/trajectories.png")
+        echo("skipped frames: " + ", ".join(f"{n}: {k}" for n, k in failed.items()) + f" (see {out}/summary.json)")
+    echo(f"results: {out}/table.md, {out}/summary.json, {out}/trajectories.png")

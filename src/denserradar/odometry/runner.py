@@ -363,8 +363,8 @@ def run_odometry(data, out, preds: Mapping[str, str | Path], *, config: Odometry
             two or more frames (a one-frame sequence cannot be scored).
     """
     from denserradar.config import config_hash
-    from denserradar.geometry.grid import RadarGrid
     from denserradar.io.atomic import write_json
+    from denserradar.io.axes import find_grid
     from denserradar.io.kradar import open_dataset
 
     cfg = config or OdometryConfig()
@@ -373,7 +373,7 @@ def run_odometry(data, out, preds: Mapping[str, str | Path], *, config: Odometry
         raise DenserRadarError(f"{out}: exists and is not a folder")
     methods = _open_methods(preds)
     seqs = {s.name: s for s in open_dataset(data, sequences=sequences)}
-    grid = RadarGrid.find(data)
+    grid = find_grid(data)
     span = float(len(grid.doppler_mps) * grid.doppler_step_mps) if cfg.unwrap_doppler else None
     h = config_hash(cfg)
     write_json(out / "meta.json", {"config": cfg.model_dump(mode="json"), "config_hash": h, "reference": reference,

@@ -19,11 +19,17 @@ def demo(
     (3 seeds) and RPD-Net on the CPU, runs the devkit's cube CA-/OS-CFAR and polar CFAR, and evaluates all
     at point budgets scaled to the grid on the held-out frames and on two unseen worlds (clear, snow).
 
-    Example: denserradar demo            (3 DenserRadar seeds, scored on 3 worlds)
-             denserradar demo --quick    (smoke test)
+    Examples:
+
+        denserradar demo            # 3 DenserRadar seeds, scored on 3 worlds
+
+        denserradar demo --quick    # smoke test
     """
+    from denserradar.cli_support import output_dir
     from denserradar.config import read_yaml
     from denserradar.pipeline.demo import run_demo
+
+    output_dir(out, "--out")
 
     res = run_demo(out, quick=quick, overrides=read_yaml(config) if config else None)
     _print_result(res)
@@ -41,18 +47,21 @@ def experiment(
 
     Every step is resumable: rerun the same command after an interruption.
 
-    Example: denserradar experiment --config configs/paper.yaml --data /data/kradar --out runs/paper
-             denserradar experiment --config configs/paper.yaml --nproc-per-node 8   (8 GPUs, DDP)
+    Examples:
+
+        denserradar experiment -c configs/paper.yaml --data /data/kradar \\
+            --out runs/paper
+
+        denserradar experiment -c configs/paper.yaml --nproc-per-node 8   # 8 GPUs
     """
+    from denserradar.cli_support import output_dir
+    from denserradar.config import flag_overrides
     from denserradar.pipeline.config import load_experiment_config
     from denserradar.pipeline.runner import gt_variants, run_protocol
 
-    overrides: dict = {"experiment": {}}
-    if data is not None:
-        overrides["experiment"]["data"] = str(data)
-    if nproc_per_node is not None:
-        overrides["experiment"]["nproc_per_node"] = nproc_per_node
-    cfg = load_experiment_config(config, overrides)
+    cfg = load_experiment_config(config, flag_overrides({
+        "experiment.data": None if data is None else str(data), "experiment.nproc_per_node": nproc_per_node}))
+    output_dir(Path(out or cfg.experiment.out), "--out")
     if check:
         exp = cfg.experiment
         typer.echo(f"data: {exp.data or '(simulated: ' + cfg.synth.preset + ')'}")
@@ -74,9 +83,9 @@ def experiment(
 
 
 def _print_result(res) -> None:
-    from rich.console import Console
+    from denserradar.cli_support import console as make_console
 
-    console = Console()
+    console = make_console()
     for title, table in res.tables.items():
         console.rule(title)
         console.print(table)

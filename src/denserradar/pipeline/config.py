@@ -1,8 +1,12 @@
-"""Configuration of the end-to-end pipelines (``denserradar demo`` and ``denserradar experiment``).
+"""The assembled project config, and the configuration of the end-to-end pipelines.
 
-An experiment config is the project config (sections ``synth``, ``gt``, ``cfar``, ``model``, ``train``,
-``eval``) plus an ``experiment`` section naming the data, the runs and the methods. Each run of the
-ablation table is a partial override of the ``model`` / ``train`` sections and names the GT it trains on.
+:class:`Config` composes every part's section (``synth``, ``gt``, ``cfar``, ``model``, ``train``,
+``eval``, ``odometry``); it lives here, above the parts, so that no part imports another part's config (a part's
+command loads only its sections with :func:`denserradar.config.load_section`).
+
+An experiment config (``denserradar demo`` and ``denserradar experiment``) is the project config plus
+an ``experiment`` section naming the data, the runs and the methods. Each run of the ablation table is
+a partial override of the ``model`` / ``train`` sections and names the GT it trains on.
 
 Worlds: the runs train on one world (``experiment.data`` or the world simulated from ``synth``) and are
 scored on its held-out frames (``score_training_world``) and on every ``experiment.test_worlds`` entry — a
@@ -21,7 +25,31 @@ from typing import Literal, Optional
 
 from pydantic import Field, model_validator
 
-from denserradar.config import StrictModel, build_config_model, load_config
+from denserradar.cfar.config import CFARConfig
+from denserradar.config import StrictModel, load_config
+from denserradar.gt.config import GTConfig
+from denserradar.metrics.config import EvalConfig
+from denserradar.models.config import ModelConfig
+from denserradar.odometry.config import OdometryConfig
+from denserradar.synth.config import SynthConfig
+from denserradar.train.config import TrainConfig
+
+
+class Config(StrictModel):
+    """The project config: one section per part (names listed in :data:`denserradar.config.SECTIONS`)."""
+
+    synth: SynthConfig = Field(default_factory=SynthConfig)
+    gt: GTConfig = Field(default_factory=GTConfig)
+    cfar: CFARConfig = Field(default_factory=CFARConfig)
+    model: ModelConfig = Field(default_factory=ModelConfig)
+    train: TrainConfig = Field(default_factory=TrainConfig)
+    eval: EvalConfig = Field(default_factory=EvalConfig)
+    odometry: OdometryConfig = Field(default_factory=OdometryConfig)
+
+
+def load_project_config(path: str | Path | None = None, overrides: dict | None = None) -> Config:
+    """Defaults, then the YAML file at ``path``, then ``overrides`` (nested, e.g. from ``flag_overrides``)."""
+    return load_config(Config, path, overrides)
 
 
 class RunSpec(StrictModel):
@@ -156,15 +184,13 @@ def cfar_label(method: str, domain: str) -> str:
     return f"{method.upper()}-CFAR" if domain == "cube" else f"{method.upper()}-CFAR ({domain})"
 
 
-def build_experiment_model():
-    from pydantic import create_model
+class ExperimentConfig(Config):
+    """The project config plus the ``experiment`` section."""
 
-    base = build_config_model()
-    return create_model("ExperimentConfig", __base__=base,
-                        experiment=(ExperimentSection, Field(default_factory=ExperimentSection)))
+    experiment: ExperimentSection = Field(default_factory=ExperimentSection)
 
 
-def load_experiment_config(path: str | Path | None = None, overrides: dict | None = None):
-    cfg = load_config(build_experiment_model(), path, overrides)
+def load_experiment_config(path: str | Path | None = None, overrides: dict | None = None) -> ExperimentConfig:
+    cfg = load_config(ExperimentConfig, path, overrides)
     check_worlds(cfg)
     return cfg

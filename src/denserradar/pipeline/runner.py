@@ -34,7 +34,8 @@ from pathlib import Path
 import numpy as np
 from rich.console import Console
 
-from denserradar.config import config_hash, deep_merge, save_config
+from denserradar.config import config_hash, deep_merge
+from denserradar.io.atomic import save_config
 from denserradar.errors import ConfigError
 
 console = Console(stderr=True)
@@ -90,7 +91,7 @@ def run_config(cfg, run) -> dict:
 
 
 def _train_run(cfg, name: str, run, data: Path, gt_dir: Path, run_dir: Path, *, seed: int | None = None) -> Path:
-    from denserradar.config import load_project_config
+    from denserradar.pipeline.config import load_project_config
 
     final = run_dir / "checkpoint.pt"
     overrides = run_config(cfg, run)
@@ -221,13 +222,14 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
                     w.preds[mname] = out / "pred" / w.name / mname
                     detect(ckpt, w.data, w.preds[mname], frames=w.frames,
                            sequences=exp.sequences if w.name == TRAINING_WORLD else None,
-                           cache_dir=out / "cache", progress=not quiet, budgets=cfg.eval.budgets)
+                           cache_dir=out / "cache", progress=not quiet, budgets=cfg.eval.budgets,
+                           scale_budgets=cfg.eval.scale_budgets)
                 if run.coverage_row:
-                    from denserradar.geometry.grid import RadarGrid
+                    from denserradar.io.axes import find_grid
 
                     cname = _method_name(f"{name}_coverage", seed, seeds)
                     w.preds[cname] = out / "pred" / w.name / cname
-                    write_coverage_predictions(w.preds[mname], w.preds[cname], RadarGrid.find(w.data))
+                    write_coverage_predictions(w.preds[mname], w.preds[cname], find_grid(w.data))
             seeds_of[run.label].append(mname)
             if split_text is None:
                 from denserradar.train.checkpoint import load_checkpoint
@@ -242,8 +244,8 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
 
     # 5. CFAR baselines (on each world's test frames only: they need no training) ------------------
     from denserradar.cfar.pipeline import run_cfar
-    from denserradar.geometry.grid import RadarGrid
-    from denserradar.metrics.budget import scale_budgets
+    from denserradar.geometry.budget import largest_budget
+    from denserradar.io.axes import find_grid
     from denserradar.pipeline.config import cfar_label, cfar_method_name
 
     cfar_names: list[str] = []
@@ -257,14 +259,14 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
     for w in worlds:
         test_frames = sorted(_frames_of(w.preds[first_method]))
         # Candidates down to the score that yields the largest budget, so every budget can be evaluated.
-        largest_budget = max(scale_budgets(cfg.eval.budgets, RadarGrid.find(w.data)))
+        largest = largest_budget(cfg.eval.budgets, find_grid(w.data), scale=cfg.eval.scale_budgets)
         for domain in exp.cfar_domains:
             for method in exp.cfar_methods:
                 name = cfar_method_name(method, domain)
                 with _step(f"{method.upper()}-CFAR ({domain}) on {w.name}", t):
                     w.preds[name] = out / "pred" / w.name / name
                     run_cfar(w.data, w.preds[name], method=method, domain=domain, config=cfg.cfar,
-                             points=largest_budget, workers=exp.workers, frame_keys=test_frames, progress=not quiet)
+                             points=largest, workers=exp.workers, frame_keys=test_frames, progress=not quiet)
 
     # 6. evaluation, per world --------------------------------------------------------------------
     from denserradar.metrics.evaluate import evaluate_methods
@@ -313,10 +315,10 @@ def model_region(cfg, data: Path):
     """The region the learned runs were given (fair field of view): the physical elevation span of
     their ``train.data.elevation_rows`` crop (the intersection over runs), half a cell beyond the outer
     row centres; None when no run crops. Every method and the GT are scored inside it."""
-    from denserradar.geometry.grid import RadarGrid
+    from denserradar.io.axes import find_grid
     from denserradar.metrics.config import EvalRegion
 
-    grid = RadarGrid.find(data)
+    grid = find_grid(data)
     lo, hi = -np.inf, np.inf
     for run in cfg.experiment.runs.values():
         rows = run_config(cfg, run)["train"]["data"].get("elevation_rows")

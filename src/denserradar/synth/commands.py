@@ -9,47 +9,47 @@ import typer
 
 def synth(
     out: Path = typer.Argument(..., help="Output dataset root (created; sequences go to OUT/1, OUT/2, ...)."),
-    sequences: int = typer.Option(2, "--sequences", "-s", min=1, help="Number of sequences."),
-    frames: int = typer.Option(40, "--frames", "-f", min=1, help="Labelled frames per sequence (10 Hz)."),
-    preset: str = typer.Option("mini", "--preset", "-p", help="Radar grid + LiDAR preset: mini or kradar."),
-    seed: int = typer.Option(0, "--seed", help="Random seed (same seed, same files)."),
-    weather: str | None = typer.Option(None, "--weather", "-w",
-                                          help="normal, overcast, fog, rain, sleet, lightsnow, heavysnow or mixed "
-                                               "(default: the config's, normal)."),
+    sequences: int | None = typer.Option(None, "--sequences", "-s", min=1, help="Number of sequences (synth.sequences, default 2)."),
+    frames: int | None = typer.Option(None, "--frames", "-f", min=1, help="Labelled frames per sequence at 10 Hz (synth.frames, default 40)."),
+    preset: str | None = typer.Option(None, "--preset", "-p", help="Radar grid + LiDAR preset: mini or kradar (synth.preset, default mini)."),
+    seed: int | None = typer.Option(None, "--seed", help="Random seed; same seed, same files (synth.seed, default 0)."),
+    weather: str | None = typer.Option(None, "--weather", "-w", help="normal, overcast, fog, rain, sleet, lightsnow, heavysnow or mixed (synth.weather, default normal)."),
     workers: int = typer.Option(1, "--workers", "-j", min=1, help="Worker processes."),
     config: Path | None = typer.Option(None, "--config", "-c", help="YAML with a `synth:` section of overrides."),
     strict: bool = typer.Option(False, "--strict", help="Stop at the first failing frame."),
 ):
     """Simulate street sequences (LiDAR, 4D radar tensors, labels, exact surface truth) in K-Radar's layout.
 
-    Resumable: complete frames are skipped, so rerunning an interrupted command finishes the job;
-    a different config for the same OUT is refused. Same seed → identical files.
+    Resumable: complete frames are skipped, so rerunning an interrupted command finishes the job; a different config for the same OUT is refused. Same seed → identical files.
 
     Example (3 small sequences of 60 frames on 2 processes, then inspect them):
 
-        denserradar synth data/sim --sequences 3 --frames 60 --preset mini --seed 7 --workers 2
+        denserradar synth data/sim --sequences 3 --frames 60 --seed 7 -j 2
+
         denserradar info data/sim
     """
     import time
 
-    from rich.console import Console
     from rich.table import Table
 
-    from denserradar.config import load_project_config
+    from denserradar.cli_support import console as make_console
+    from denserradar.cli_support import output_dir, show_progress
+    from denserradar.config import flag_overrides, load_section
     from denserradar.errors import ConfigError
-    from denserradar.synth.config import WEATHER_CONDITIONS
+    from denserradar.synth.config import WEATHER_CONDITIONS, SynthConfig
     from denserradar.synth.sequence import synthesize_dataset
 
-    if preset not in ("mini", "kradar"):
-        raise ConfigError(f"--preset must be mini or kradar, got {preset!r}")
-    cfg = load_project_config(config).synth
-    weather = weather or cfg.weather
-    if weather != "mixed" and weather not in cfg.weather_conditions:
-        raise ConfigError(f"--weather must be one of {list(WEATHER_CONDITIONS) + ['mixed']}, got {weather!r}")
-    console = Console(stderr=True)
+    output_dir(out)
+    cfg = load_section(SynthConfig, "synth", config, flag_overrides({
+        "synth.sequences": sequences, "synth.frames": frames, "synth.preset": preset, "synth.seed": seed,
+        "synth.weather": weather}))
+    if cfg.weather != "mixed" and cfg.weather not in cfg.weather_conditions:
+        raise ConfigError(f"--weather must be one of {list(WEATHER_CONDITIONS) + ['mixed']}, got {cfg.weather!r}")
+    console = make_console(stderr=True)
     t0 = time.perf_counter()
-    results = synthesize_dataset(out, sequences=sequences, frames=frames, preset=preset, seed=seed,
-                                 weather=weather, workers=workers, strict=strict, config=cfg, progress=True)
+    results = synthesize_dataset(out, sequences=cfg.sequences, frames=cfg.frames, preset=cfg.preset,
+                                 seed=cfg.seed, weather=cfg.weather, workers=workers, strict=strict, config=cfg,
+                                 progress=show_progress())
     for r in results:
         if r.status == "failed":
             console.print(f"[red]failed[/red] {r.key}: {r.error}")

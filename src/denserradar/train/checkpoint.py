@@ -44,15 +44,29 @@ def save_checkpoint(path: str | Path, payload: dict) -> Path:
     return path
 
 
-def load_checkpoint(path: str | Path, *, map_location="cpu") -> dict:
-    """Load a checkpoint with ``weights_only=True``; bad files raise DataFormatError."""
+ZIP_MAGIC = b"PK\x03\x04"  # torch.save writes a zip archive
+
+
+def check_checkpoint_file(path: str | Path) -> Path:
+    """Cheap checks before any work: the file exists and is a zip archive as ``torch.save`` writes."""
     path = Path(path)
     if not path.is_file():
-        raise MissingDataError(path, "checkpoint not found")
+        raise MissingDataError(path, "checkpoint not found" if not path.exists() else "checkpoint is not a file")
+    with open(path, "rb") as fh:
+        head = fh.read(4)
+    if head != ZIP_MAGIC:
+        raise DataFormatError(path, f"not a {FORMAT} checkpoint (not a torch.save zip archive)")
+    return path
+
+
+def load_checkpoint(path: str | Path, *, map_location="cpu") -> dict:
+    """Load a checkpoint with ``weights_only=True``; bad files raise a one-line DataFormatError."""
+    path = check_checkpoint_file(path)
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # pickle/zip errors of several types
-        raise DataFormatError(path, f"cannot load checkpoint ({exc})") from exc
+    except Exception as exc:  # pickle/zip errors of several types; torch's own text runs over many lines
+        raise DataFormatError(path, f"cannot load checkpoint: truncated, corrupt or not a {FORMAT} file "
+                                    f"({type(exc).__name__})") from exc
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise DataFormatError(path, f"not a {FORMAT} file")
     missing = [k for k in REQUIRED if k not in ckpt]

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+DEVICE_HELP = "auto (the GPU if there is one), cpu, cuda or cuda:N."
+
 
 def train(
     config: Path | None = typer.Option(None, "--config", "-c", help="YAML of partial config overrides."),
@@ -15,8 +17,8 @@ def train(
     model: str | None = typer.Option(None, "--model", help="denserradar | rpdnet (overrides model.name)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out exactly."),
     cache: Path | None = typer.Option(None, "--cache", help="Radar cache root (default OUT/cache)."),
-    steps: int | None = typer.Option(None, "--steps", help="Override train.steps."),
-    device: str = typer.Option("auto", "--device", help="auto | cpu | cuda."),
+    steps: int | None = typer.Option(None, "--steps", min=1, help="Override train.steps."),
+    device: str = typer.Option("auto", "--device", help=DEVICE_HELP),
     strict: bool = typer.Option(False, "--strict", help="Fail on the first bad frame instead of skipping it."),
     no_gan: bool = typer.Option(False, "--no-gan", help="rpdnet: focal loss only, no adversarial critic."),
 ):
@@ -24,28 +26,37 @@ def train(
 
     Example (CPU, the mini simulated grid):
 
-      denserradar train --config configs/mini.yaml --data data/sim --gt data/gt --out runs/mini
+        denserradar train -c configs/mini.yaml --data data/sim --gt data/gt \\
+            --out runs/mini
 
     RPD-Net (native-grid, single-frame GT: `denserradar gt DATA GT1 --window 0 --factor 1`):
 
-      denserradar train --model rpdnet [--no-gan] --data data/sim --gt GT1 --out runs/rpdnet
+        denserradar train --model rpdnet --no-gan --data data/sim --gt GT1 \\
+            --out runs/rpdnet
 
     Distributed (2 processes; gloo on CPU, NCCL on GPUs):
 
-      torchrun --standalone --nproc_per_node=2 -m denserradar train --data data/sim --gt data/gt --out runs/ddp
+        torchrun --standalone --nproc_per_node=2 -m denserradar train \\
+            --data data/sim --gt data/gt --out runs/ddp
     """
-    from denserradar.config import load_project_config
+    from denserradar.cli_support import echo, existing, output_dir, show_progress
+    from denserradar.config import flag_overrides
+    from denserradar.pipeline.config import load_project_config
+    from denserradar.train.ddp import check_device
     from denserradar.train.loop import train as run_train
 
-    overrides: dict = {}
-    if steps is not None:
-        overrides["train"] = {"steps": steps}
-    if no_gan:
-        overrides["model"] = {"rpdnet": {"use_gan": False}}
-    cfg = load_project_config(config, overrides or None)
-    ckpt = run_train(cfg, data=data, gt_dir=gt, out_dir=out, resume=resume, model=model, cache_dir=cache,
-                     device=device, strict=strict)
-    typer.echo(f"checkpoint: {ckpt}")
+    check_device(device)
+    existing(data, "dataset (--data)")
+    existing(gt, "GT folder (--gt)", folder=True)
+    existing(gt / "meta.json", "GT folder's meta.json (build it with `denserradar gt`)", folder=False)
+    output_dir(out, "--out")
+    if cache is not None:
+        output_dir(cache, "--cache")
+    cfg = load_project_config(config, flag_overrides({
+        "train.steps": steps, "model.name": model, "model.rpdnet.use_gan": False if no_gan else None}))
+    ckpt = run_train(cfg, data=data, gt_dir=gt, out_dir=out, resume=resume, cache_dir=cache, device=device,
+                     strict=strict, progress=show_progress())
+    echo(f"checkpoint: {ckpt}")
 
 
 def detect(
@@ -55,38 +66,58 @@ def detect(
     threshold: float | None = typer.Option(None, "--threshold", help="Keep voxels with probability > T."),
     points: int | None = typer.Option(None, "--points", help="Keep the top N voxels per frame."),
     max_points: int | None = typer.Option(None, "--max-points",
-                                             help="Candidate cap per frame (default 2x the largest scaled budget)."),
-    min_score: float | None = typer.Option(None, "--min-score", help="Candidate probability floor (0.01)."),
-    frames: str = typer.Option("auto", "--frames", help="auto (all but training frames) | all | val."),
+                                          help="Candidate cap per frame (default: train.detect.max_points, "
+                                               "else 2x the largest of eval.budgets, scaled)."),
+    min_score: float | None = typer.Option(None, "--min-score",
+                                           help="Candidate probability floor (default: train.detect.min_score)."),
+    frames: str = typer.Option("auto", "--frames", help="auto (all but training frames), all or val."),
     cache: Path | None = typer.Option(None, "--cache", help="Radar cache root (default beside the checkpoint)."),
     batch_size: int | None = typer.Option(None, "--batch-size", help="Frames per forward pass."),
-    device: str = typer.Option("auto", "--device", help="auto | cpu | cuda."),
+    config: Path | None = typer.Option(None, "--config", "-c",
+                                       help="YAML whose `eval:` section sets the budgets the candidates cover."),
+    device: str = typer.Option("auto", "--device", help=DEVICE_HELP),
     strict: bool = typer.Option(False, "--strict", help="Fail on the first bad frame."),
 ):
     """Write per-frame point clouds (x, y, z, power, doppler, score) of a trained model.
 
     Example:
 
-      denserradar detect --checkpoint runs/mini/checkpoint.pt data/sim preds/denserradar
+        denserradar detect --checkpoint runs/mini/checkpoint.pt data/sim preds/dr
 
-    Then: denserradar evaluate --gt data/gt --pred denserradar=preds/denserradar results/
+    Then:
+
+        denserradar evaluate --gt data/gt --pred DenserRadar=preds/dr results/
     """
-    from rich.console import Console
     from rich.table import Table
 
+    from denserradar.cli_support import console, existing, output_dir, show_progress
+    from denserradar.config import load_section
+    from denserradar.metrics.config import EvalConfig
+    from denserradar.train.checkpoint import check_checkpoint_file
+    from denserradar.train.ddp import check_device
+    from denserradar.train.detect import check_detect_options
     from denserradar.train.detect import detect as run_detect
 
-    if threshold is not None and points is not None:
-        raise typer.BadParameter("give --threshold or --points, not both")
+    check_detect_options(threshold=threshold, points=points, min_score=min_score, max_points=max_points,
+                         frames=frames, batch_size=batch_size)
+    check_device(device)
+    existing(data, "dataset")
+    check_checkpoint_file(checkpoint)
+    output_dir(out)
+    if cache is not None:
+        output_dir(cache, "--cache")
+    eval_cfg = load_section(EvalConfig, "eval", config)
     s = run_detect(checkpoint, data, out, threshold=threshold, points=points, min_score=min_score,
                    max_points=max_points, frames=frames, cache_dir=cache, batch_size=batch_size, device=device,
-                   strict=strict)
+                   strict=strict, progress=show_progress(), budgets=eval_cfg.budgets,
+                   scale_budgets=eval_cfg.scale_budgets)
     table = Table(title=f"detect -> {out}")
     table.add_column("item")
     table.add_column("value", justify="right")
     for k in ("frames", "written", "skipped", "mean_points", "max_points"):
         table.add_row(k, f"{s[k]:.1f}" if isinstance(s[k], float) else str(s[k]))
     table.add_row("failed", str(len(s["failed"])))
-    Console().print(table)
+    con = console()
+    con.print(table)
     for key, problem in s["failed"][:10]:
-        Console().print(f"[yellow]skipped {key}: {problem}[/yellow]")
+        con.print(f"[yellow]skipped {key}: {problem}[/yellow]")

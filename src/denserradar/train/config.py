@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import field_validator
+from pydantic import Field, field_validator
 
 from denserradar.config import StrictModel
 
@@ -35,9 +35,9 @@ class DataConfig(StrictModel):
 
 
 class DetectConfig(StrictModel):
-    min_score: float = 0.01  # candidates: probability above this (evaluate picks budgets later)
-    max_points: int | None = None  # per frame; None = 2 x the largest scaled K-Radar budget
-    batch_size: int = 2
+    min_score: float = Field(0.01, ge=0, lt=1)  # candidates: probability above this (evaluate picks budgets)
+    max_points: int | None = Field(None, ge=1)  # per frame; None = 2 x the largest of the run's eval.budgets
+    batch_size: int = Field(2, ge=1)
 
 
 class TrainConfig(StrictModel):

@@ -16,7 +16,7 @@ from denserradar.train.cache import RadarCache
 
 
 class RadarGTDataset:
-    """Map-style dataset of frames: items are the batch dict of :mod:`denserradar.train.task` (one frame,
+    """Map-style dataset of frames: items are the batch dict of :mod:`denserradar.models.task` (one frame,
     no batch axis). Without a GT store, ``target``/``mask`` are absent (inference).
 
     With ``defer_normalisation`` an item carries ``input_db`` (D, R, E, A) float16 instead of ``input`` and

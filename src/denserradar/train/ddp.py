@@ -38,8 +38,22 @@ class DistInfo:
         return self.backend is not None
 
 
+def check_device(preference: str) -> None:
+    """A one-line ConfigError unless ``preference`` is ``auto``, ``cpu``, ``cuda`` or ``cuda:N`` (and CUDA is
+    there when asked for)."""
+    import re
+
+    from denserradar.errors import ConfigError
+
+    if not re.fullmatch(r"auto|cpu|cuda(:\d+)?", preference):
+        raise ConfigError(f"--device must be auto, cpu, cuda or cuda:N, got {preference!r}")
+    if preference.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"--device {preference}: CUDA is not available here (use auto or cpu)")
+
+
 def pick_device(preference: str = "auto", local_rank: int = 0) -> torch.device:
     """``auto`` = the local rank's GPU when CUDA is available, else CPU."""
+    check_device(preference)
     if preference == "cpu" or (preference == "auto" and not torch.cuda.is_available()):
         return torch.device("cpu")
     if preference not in ("auto", "cuda"):

@@ -22,6 +22,7 @@ import numpy as np
 
 from denserradar.config import config_hash
 from denserradar.errors import ConfigError, DenserRadarError
+from denserradar.geometry.budget import PAPER_BUDGETS, largest_budget
 from denserradar.geometry.grid import RadarGrid
 from denserradar.io import predictions
 from denserradar.io.batch import FrameResult, claim_output, map_frames
@@ -29,13 +30,29 @@ from denserradar.io.predictions import COLUMNS
 from denserradar.io.types import FrameKey
 
 
-def default_max_points(grid: RadarGrid, budgets: Sequence[int] | None = None) -> int:
-    """2 × the largest K-Radar budget of the run's evaluation config (``budgets``; default
-    :class:`~denserradar.metrics.config.EvalConfig`'s), scaled to ``grid``."""
-    from denserradar.metrics.budget import scale_budgets
-    from denserradar.metrics.config import EvalConfig
+FRAME_CHOICES = ("auto", "all", "val")
 
-    return 2 * max(scale_budgets(list(budgets) if budgets else EvalConfig().budgets, grid))
+
+def default_max_points(grid: RadarGrid, budgets: Sequence[int] | None = None, *, scale: bool = True) -> int:
+    """2 × the largest of the run's evaluation budgets (``eval.budgets``; default the paper's) on ``grid``."""
+    return 2 * largest_budget(PAPER_BUDGETS if budgets is None else budgets, grid, scale=scale)
+
+
+def check_detect_options(*, threshold: float | None = None, points: int | None = None,
+                         min_score: float | None = None, max_points: int | None = None,
+                         frames: str = "auto", batch_size: int | None = None) -> None:
+    """Raise a one-line ConfigError on bad options (before anything is read or written)."""
+    if frames not in FRAME_CHOICES:
+        raise ConfigError(f"--frames must be one of {', '.join(FRAME_CHOICES)}, got {frames!r}")
+    if threshold is not None and points is not None:
+        raise ConfigError("give --threshold or --points, not both")
+    if threshold is not None and not 0.0 <= threshold < 1.0:
+        raise ConfigError(f"--threshold must be a probability in [0, 1), got {threshold}")
+    if min_score is not None and not 0.0 <= min_score < 1.0:
+        raise ConfigError(f"--min-score must be a probability in [0, 1), got {min_score}")
+    for name, value in (("--points", points), ("--max-points", max_points), ("--batch-size", batch_size)):
+        if value is not None and value < 1:
+            raise ConfigError(f"{name} must be >= 1, got {value}")
 
 
 def select_candidates(prob: np.ndarray, *, threshold: float | None = None, points: int | None = None,
@@ -83,31 +100,34 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
            points: int | None = None, min_score: float | None = None, max_points: int | None = None,
            frames: str = "auto", cache_dir: str | Path | None = None, batch_size: int | None = None,
            device: str = "auto", strict: bool = False, progress: bool = True, write_pcd: bool = True,
-           sequences: list[str] | None = None, budgets: Sequence[int] | None = None) -> dict:
+           sequences: list[str] | None = None, budgets: Sequence[int] | None = None,
+           scale_budgets: bool = True) -> dict:
     """Run a checkpoint over the labelled frames of ``data`` and write PRED_DIR ``out_dir``.
 
     Args:
         frames: ``auto`` = every frame not used for training (the checkpoint's train split and its gap
             frames), ``all``, or ``val`` (the checkpoint's validation split only).
         cache_dir: radar cache root (default: ``cache`` beside the checkpoint, reusing the training cache).
-        budgets: the run's K-Radar point budgets (``eval.budgets``); the default candidate cap is twice the
-            largest, scaled to the grid, so that every budget can be evaluated.
+        min_score, max_points, batch_size: override the checkpoint's ``train.detect`` section.
+        budgets, scale_budgets: the run's ``eval.budgets`` / ``eval.scale_budgets``; without
+            ``max_points`` (here or in ``train.detect``) candidates are capped at 2x the largest.
     Resumable (frames with an output are skipped); a different configuration in ``out_dir`` is refused.
     Returns a summary dict (frames written / skipped / failed, mean points).
     """
     from denserradar.train.cache import build_cache
     from denserradar.train.checkpoint import load_checkpoint, task_from_checkpoint
+    from denserradar.train.config import DetectConfig
     from denserradar.train.data import RadarGTDataset
     from denserradar.train.ddp import pick_device
     from denserradar.train.loop import amp_dtype_for
 
     checkpoint, out_dir = Path(checkpoint), Path(out_dir)
-    if frames not in ("auto", "all", "val"):
-        raise ValueError(f"frames must be auto, all or val, got {frames!r}")
+    check_detect_options(threshold=threshold, points=points, min_score=min_score, max_points=max_points,
+                         frames=frames, batch_size=batch_size)
     ckpt = load_checkpoint(checkpoint)
-    dcfg = ckpt["config"]["train"].get("detect", {})
-    min_score = dcfg.get("min_score", 0.01) if min_score is None else min_score
-    batch_size = dcfg.get("batch_size", 2) if batch_size is None else batch_size
+    dcfg = DetectConfig.model_validate(ckpt["config"]["train"].get("detect", {}))
+    min_score = dcfg.min_score if min_score is None else min_score
+    batch_size = dcfg.batch_size if batch_size is None else batch_size
     grid = RadarGrid.from_dict(ckpt["grid"])
     factor = int(ckpt["output_factor"])
     rows = tuple(ckpt["elevation_rows"]) if ckpt.get("elevation_rows") is not None else None
@@ -125,7 +145,7 @@ def detect(checkpoint: str | Path, data: str | Path, out_dir: str | Path, *, thr
         raise ConfigError(f"{data}: radar grid {cache.grid!r} differs from the model's {grid!r}")
     if max_points is None:  # budgets scale with the full (uncropped) radar grid, as evaluate's do
         full_grid = RadarGrid.from_dict(cache.meta.get("full_grid", cache.meta["grid"]))
-        max_points = dcfg.get("max_points") or default_max_points(full_grid, budgets)
+        max_points = dcfg.max_points or default_max_points(full_grid, budgets, scale=scale_budgets)
     split = ckpt.get("split", {})
     used = {FrameKey.parse(k) for k in split.get("train", []) + split.get("dropped", [])}
     if frames == "auto":

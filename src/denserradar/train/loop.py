@@ -40,10 +40,12 @@ FINAL = "checkpoint.pt"
 
 def resolve_sections(config):
     """(model_config, train_config) from a composed project config, a YAML path, or None (defaults)."""
-    from denserradar.config import load_project_config
-
     if config is None or isinstance(config, (str, Path)):
-        config = load_project_config(config)
+        from denserradar.config import load_section
+        from denserradar.models.config import ModelConfig
+        from denserradar.train.config import TrainConfig
+
+        return load_section(ModelConfig, "model", config), load_section(TrainConfig, "train", config)
     try:
         return config.model, config.train
     except AttributeError as exc:
@@ -129,7 +131,7 @@ def validate(task, dataset: RadarGTDataset, *, max_frames: int | None, budget_po
 
     The budget's threshold is solved over the validation frames' probabilities; points are fine-voxel
     centres; GT points are the centres of occupied GT voxels (same grid)."""
-    from denserradar.metrics.budget import threshold_for_budget
+    from denserradar.geometry.budget import threshold_for_budget
 
     n = len(dataset) if max_frames is None else min(len(dataset), max_frames)
     if n == 0:
@@ -202,7 +204,7 @@ def train(config=None, *, data: str | Path, gt_dir: str | Path, out_dir: str | P
 
 def _train(model_cfg, train_cfg, info: ddp.DistInfo, *, data: Path, gt_dir: Path, out_dir: Path, resume: bool,
            cache_dir, strict: bool, progress: bool) -> Path:
-    from denserradar.metrics.budget import scale_budgets
+    from denserradar.geometry.budget import scale_budgets
     from denserradar.models.registry import build_task
 
     cfg_dict = training_config(model_cfg, train_cfg)

@@ -3,6 +3,11 @@
 Budgets are given for the K-Radar grid (5k / 10k / 20k / 50k points per frame) and scale with the
 number of spatial cells of the radar grid, so a small simulated radar gets proportionally smaller
 budgets: ``budget_grid = round(budget_kradar · grid.num_cells / kradar.num_cells)``.
+
+A point budget is a count of grid cells, shared by CFAR (candidate calibration), training (validation)
+and the metrics (the evaluation protocol), so it lives here, below all of them. The budgets of a run
+are its config's ``eval.budgets`` / ``eval.scale_budgets``; :func:`budget_points` turns them into
+points per frame on a grid, and every part that needs "the largest budget" asks :func:`largest_budget`.
 """
 
 from __future__ import annotations
@@ -20,6 +25,16 @@ def scale_budgets(budgets: Sequence[int], grid: RadarGrid) -> list[int]:
     """K-Radar point budgets scaled to ``grid`` (the native radar grid) by its number of cells."""
     factor = grid.num_cells / RadarGrid.kradar().num_cells
     return [max(1, int(round(b * factor))) for b in budgets]
+
+
+def budget_points(budgets: Sequence[int], grid: RadarGrid, *, scale: bool = True) -> list[int]:
+    """Points per frame on ``grid`` of the budgets of a run (``scale``: ``eval.scale_budgets``)."""
+    return scale_budgets(budgets, grid) if scale else [int(b) for b in budgets]
+
+
+def largest_budget(budgets: Sequence[int], grid: RadarGrid, *, scale: bool = True) -> int:
+    """The largest of :func:`budget_points` (what candidates must reach so that every budget can be met)."""
+    return max(budget_points(budgets, grid, scale=scale))
 
 
 def threshold_for_budget(scores: Sequence[np.ndarray], target_mean_points: float) -> float:

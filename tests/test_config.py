@@ -1,0 +1,105 @@
+"""The config base, the assembled Config, flag overrides, typed RPD-Net options and the run's budgets."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from denserradar.config import SECTIONS, flag_overrides, load_section
+from denserradar.errors import ConfigError
+
+
+def test_flag_overrides_nest_dotted_keys_and_drop_unset_flags():
+    assert flag_overrides({"gt.window": 5, "gt.ground.method": "ransac", "gt.gate": None}) == \
+        {"gt": {"window": 5, "ground": {"method": "ransac"}}}
+    assert flag_overrides({"a": None}) == {}
+    assert flag_overrides({"train.steps": 0, "model.rpdnet.use_gan": False}) == \
+        {"train": {"steps": 0}, "model": {"rpdnet": {"use_gan": False}}}  # falsy values are kept
+
+
+def test_assembled_config_has_exactly_the_known_sections():
+    from denserradar.pipeline.config import Config, ExperimentConfig
+
+    assert tuple(Config.model_fields) == SECTIONS
+    assert tuple(ExperimentConfig.model_fields) == (*SECTIONS, "experiment")
+
+
+def test_load_section_reads_its_section_ignores_known_ones_and_rejects_unknown(tmp_path):
+    from denserradar.gt.config import GTConfig
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("gt:\n  window: 3\ntrain:\n  steps: 7\nexperiment:\n  workers: 1\n")
+    gt = load_section(GTConfig, "gt", cfg)
+    assert gt.window == 3
+    # a flag overrides the file; the file's other keys stay
+    assert load_section(GTConfig, "gt", cfg, flag_overrides({"gt.factor": 1})).model_dump() == \
+        GTConfig(window=3, factor=1).model_dump()
+    assert load_section(GTConfig, "gt", None) == GTConfig()
+    cfg.write_text("gt:\n  windw: 3\n")
+    with pytest.raises(ConfigError, match=r"c\.yaml: invalid config: gt\.windw: Extra inputs"):
+        load_section(GTConfig, "gt", cfg)
+    cfg.write_text("gtt:\n  window: 3\n")
+    with pytest.raises(ConfigError, match="unknown config section"):
+        load_section(GTConfig, "gt", cfg)
+    with pytest.raises(ConfigError, match=r"^command-line options: invalid config: gt\.window"):
+        load_section(GTConfig, "gt", None, {"gt": {"window": "many"}})
+
+
+def test_section_and_assembled_loading_agree(tmp_path):
+    from denserradar.cfar.config import CFARConfig
+    from denserradar.pipeline.config import load_project_config
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("cfar:\n  method: os\n  points: 300\nmodel:\n  widths: [8, 8, 16, 16]\n")
+    assert load_section(CFARConfig, "cfar", cfg) == load_project_config(cfg).cfar
+
+
+def test_rpdnet_options_are_typed():
+    from denserradar.models.config import ModelConfig, RPDNetConfig
+    from denserradar.pipeline.config import load_project_config
+
+    assert isinstance(ModelConfig().rpdnet, RPDNetConfig)
+    cfg = load_project_config(None, {"model": {"rpdnet": {"critic_steps": 2}}})
+    assert cfg.model.rpdnet.critic_steps == 2
+    with pytest.raises(ConfigError, match=r"model\.rpdnet\.critc_steps: Extra inputs"):
+        load_project_config(None, {"model": {"rpdnet": {"critc_steps": 2}}})  # a typo is an error
+    with pytest.raises(ConfigError, match=r"model\.rpdnet\.levels"):
+        load_project_config(None, {"model": {"rpdnet": {"levels": 0}}})
+
+
+def test_cfar_command_never_imports_the_model_config(tmp_path):
+    (tmp_path / "data").mkdir()
+    code = ("import sys; from denserradar.cli import main\n"
+            "try:\n"
+            f"    main(['cfar', {str(tmp_path / 'data')!r}, {str(tmp_path / 'out')!r}, '--method', 'xx'])\n"
+            "except SystemExit:\n"
+            "    pass\n"
+            "print(sorted(m for m in sys.modules if m.startswith(('denserradar.models', 'denserradar.train.config', 'torch'))))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.stdout.strip() == "[]", res.stdout + res.stderr
+    assert "cfar.method" in res.stderr
+
+
+# ------------------------------------------------------------------ budgets come from the run's config
+def test_largest_budget_follows_the_eval_config():
+    from denserradar.geometry.budget import budget_points, largest_budget, scale_budgets
+    from denserradar.geometry.grid import RadarGrid
+
+    mini, kradar = RadarGrid.mini(), RadarGrid.kradar()
+    assert largest_budget([5000, 200000], kradar) == 200000
+    assert largest_budget([5000, 200000], mini) == scale_budgets([200000], mini)[0]
+    assert budget_points([300, 100], mini, scale=False) == [300, 100]
+    assert largest_budget([300, 100], mini, scale=False) == 300
+
+
+def test_detect_cap_reaches_the_largest_configured_budget():
+    from denserradar.geometry.grid import RadarGrid
+    from denserradar.metrics.config import EvalConfig
+    from denserradar.train.detect import default_max_points
+
+    grid = RadarGrid.kradar()
+    assert default_max_points(grid) == 2 * 50000  # the paper's budgets by default
+    big = EvalConfig(budgets=[200000])
+    assert default_max_points(grid, big.budgets, scale=big.scale_budgets) == 400000  # can be met
