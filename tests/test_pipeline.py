@@ -53,13 +53,12 @@ def test_demo_quick_end_to_end(tmp_path):
     res = run_demo(tmp_path / "demo", quick=True)
     out = tmp_path / "demo"
     table = (out / "results" / "train" / "comparison" / "table.md").read_text()
-    for method in ("DenserRadar", "RPD-Net", "CA-CFAR", "OS-CFAR", "CA-CFAR (polar)"):
+    for method in ("DenserRadar", "RPD-Net", "CA-CFAR", "OS-CFAR", "DenserRadar (coverage)"):
         assert method in table
     assert list((out / "results" / "train" / "comparison").rglob("*.png")), "figures written"
     summary = (out / "summary.md").read_text()
     assert "Table II" in summary and "Step timings" in summary
-    assert set(res.comparison.methods) == {"DenserRadar", "DenserRadar (coverage)", "RPD-Net", "CA-CFAR",
-                                           "OS-CFAR", "CA-CFAR (polar)", "OS-CFAR (polar)"}
+    assert set(res.comparison.methods) == {"DenserRadar", "DenserRadar (coverage)", "RPD-Net", "CA-CFAR", "OS-CFAR"}
     # scored on the training world's held-out frames and on both unseen worlds
     assert {w for w, _ in res.results} == {"train", "unseen_clear", "unseen_snow"}
     assert "heavy snow" in summary and "held-out frames" in summary

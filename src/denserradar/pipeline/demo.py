@@ -42,8 +42,10 @@ QUICK = {
     "synth": {"sequences": 2, "frames": 24},
     "gt": {"window": 3},
     "train": {"steps": 12, "batch_size": 2, "checkpoint_every": 12, "val_every": 0, "log_every": 4},
-    "experiment": {"figure_frames": 1, "seeds": [0],
-                   "test_worlds": {"unseen_clear": {"synth": {"frames": 6}}, "unseen_snow": {"synth": {"frames": 6}}}},
+    # the smoke version keeps both unseen worlds but only the paper's (cube) CFAR rows and no native-GT
+    # table: the cube OS-CFAR (~2 s per frame) and the extra GT dominated its time
+    "experiment": {"figure_frames": 1, "seeds": [0], "cfar_domains": ["cube"], "native_gt_column": False,
+                   "test_worlds": {"unseen_clear": {"synth": {"frames": 4}}, "unseen_snow": {"synth": {"frames": 4}}}},
 }
 
 
