@@ -78,6 +78,7 @@ def gt_quality(data: Path, backend: str, window: int, weather_filter: bool, work
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[101, 102])
+    ap.add_argument("--worlds", nargs="+", help="SEED:WEATHER pairs instead of every seed × weather")
     ap.add_argument("--weathers", nargs="+", default=["normal"])
     ap.add_argument("--backends", nargs="+", default=["map-gicp", "loam-icp"])
     ap.add_argument("--frames", type=int, default=40)
@@ -88,31 +89,34 @@ def main(argv=None) -> None:
     ap.add_argument("--json", type=Path, help="write every number here")
     args = ap.parse_args(argv)
     args.root.mkdir(parents=True, exist_ok=True)
+    pairs = ([(int(w.split(":")[0]), w.split(":")[1]) for w in args.worlds] if args.worlds else
+             [(seed, weather) for seed in args.seeds for weather in args.weathers])
     results = []
     print("| seed | weather | seq | backend | ATE m | RPE m/frame | RPE deg | end drift m | s/scan |")
     print("|---|---|---|---|---|---|---|---|---|")
-    for seed in args.seeds:
-        for weather in args.weathers:
-            data = world(args.root, seed, weather, args.frames, args.sequences)
-            for backend in args.backends:
-                for name, e in odometry_errors(data, backend).items():
-                    results.append({"seed": seed, "weather": weather, "sequence": name, "backend": backend, **e})
-                    print(f"| {seed} | {weather} | {name} | {backend} | {e['ate_m']:.3f} | {e['rpe_m']:.4f} | "
-                          f"{e['rpe_deg']:.3f} | {e['end_drift_m']:.3f} | {e['seconds_per_scan']:.3f} |", flush=True)
+    for seed, weather in pairs:
+        data = world(args.root, seed, weather, args.frames, args.sequences)
+        for backend in args.backends:
+            for name, e in odometry_errors(data, backend).items():
+                results.append({"seed": seed, "weather": weather, "sequence": name, "backend": backend, **e})
+                print(f"| {seed} | {weather} | {name} | {backend} | {e['ate_m']:.3f} | {e['rpe_m']:.4f} | "
+                      f"{e['rpe_deg']:.3f} | {e['end_drift_m']:.3f} | {e['seconds_per_scan']:.3f} |", flush=True)
     if args.gt:
-        print("\n| seed | weather | seq | backend | weather filter | ATE m | P±1 | R±1 | occupied |")
-        print("|---|---|---|---|---|---|---|---|---|")
-        for seed in args.seeds:
-            for weather in args.weathers:
-                data = world(args.root, seed, weather, args.frames, args.sequences)
-                for wf in (False, True):
-                    rows = gt_quality(data, args.backends[0], args.window, wf, args.root)
-                    for name, r in rows.items():
-                        results.append({"seed": seed, "weather": weather, "sequence": name, "gt": True,
-                                        "backend": args.backends[0], "weather_filter": wf, **r})
-                        print(f"| {seed} | {weather} | {name} | {args.backends[0]} | {'on' if wf else 'off'} | "
-                              f"{r['odometry_ate_m']:.3f} | {r['precision_tol1']:.3f} | {r['recall_tol1']:.3f} | "
-                              f"{r['mean_occupied_ungated']:.0f} |", flush=True)
+        print("\n| seed | weather | seq | backend | weather filter | ATE m | GT P±1 | GT R±1 | removed P | removed R "
+              "| inliers | fb RPE m | thickness m | flagged |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+        for seed, weather in pairs:
+            data = world(args.root, seed, weather, args.frames, args.sequences)
+            for wf in (False, True):
+                rows = gt_quality(data, args.backends[0], args.window, wf, args.root)
+                for name, r in rows.items():
+                    results.append({"seed": seed, "weather": weather, "sequence": name, "gt": True,
+                                    "backend": args.backends[0], "weather_filter": wf, **r})
+                    print(f"| {seed} | {weather} | {name} | {args.backends[0]} | {'on' if wf else 'off'} | "
+                          f"{r['odometry_ate_m']:.3f} | {r['precision_tol1']:.3f} | {r['recall_tol1']:.3f} | "
+                          f"{r['weather_removed_precision']:.3f} | {r['weather_removed_recall']:.3f} | "
+                          f"{r['inlier_ratio']:.3f} | {r['fb_rpe_m']:.4f} | {r['thickness_m']:.3f} | "
+                          f"{r['flagged'] or '-'} |", flush=True)
     if args.json:
         args.json.write_text(json.dumps(results, indent=1, default=float))
 

@@ -105,7 +105,7 @@ def test_map_icp_follows_a_known_trajectory():
     # ~0.8 m and 1.1° per frame; constant velocity is reached from frame 2 on
     assert err["rpe_m"] < 0.01 and err["rpe_deg"] < 0.05 and err["ate_m"] < 0.02
     d = odo.diagnostics[5]
-    assert d["inlier_ratio"] > 0.9 and d["degenerate_directions"] == 0 and d["rms_residual_m"] < 0.05
+    assert d["inlier_ratio"] > 0.85 and d["degenerate_directions"] == 0 and d["rms_residual_m"] < 0.05
 
 
 def test_map_icp_rejects_bad_parameters():

@@ -67,7 +67,7 @@ class RegistrationConfig(StrictModel):
     map_scans: int = Field(10, ge=1)  # scans in the local map
     max_range_m: float = Field(80.0, gt=0)  # registration uses points within this horizontal range (m)
     initial_gate_m: float = Field(2.0, gt=0)  # correspondence gate before any motion was seen (m)
-    min_gate_m: float = Field(0.5, gt=0)  # lower bound of the adaptive (3σ) gate (m)
+    min_gate_m: float = Field(0.3, gt=0)  # lower bound of the adaptive (3σ) gate (m); 0.3 vs 0.5 on dev seed 101
     degeneracy_ratio: float = Field(1e-2, ge=0, lt=1)  # Hessian eigenvalue / largest below → prior direction
     lever_arm_m: float = Field(10.0, gt=0)  # metres per radian when comparing eigenvalues
     kiss_max_range_m: float = Field(100.0, gt=0)  # kiss-icp backend

@@ -169,7 +169,7 @@ class MapIcpOdometry:
 
     def __init__(self, *, voxel_m: float = 0.6, map_voxel_m: float = 0.3, map_scans: int = 10,
                  max_range_m: float = 80.0, covariance_neighbours: int = 10, initial_gate_m: float = 2.0,
-                 min_gate_m: float = 0.5, min_motion_m: float = 0.1,
+                 min_gate_m: float = 0.3, min_motion_m: float = 0.1,
                  degeneracy_ratio: float = 1e-2, lever_arm_m: float = 10.0, max_iterations: int = 30,
                  threads: int = 1):
         if voxel_m <= 0 or map_voxel_m <= 0 or map_scans < 1 or max_range_m <= 0 or covariance_neighbours < 5:
