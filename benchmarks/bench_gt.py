@@ -2,8 +2,8 @@
 
 Measures the whole pipeline except reading the 4D radar tensor (an in-memory K-Radar-size tensor is
 gated instead), frames processed in order with the per-scan cache, and prints each stage's time, for
-today's pipeline (loam-icp, no weather filter, no quality signals) and the new default (map-icp, DROR
-on, quality signals) side by side in the same process. ``--baseline-frames N`` also times the uncached
+today's pipeline (loam-icp, no weather filter, no quality signals) and the new default (DROR on,
+quality signals, ``--odometry``) side by side in the same process. ``--baseline-frames N`` also times the uncached
 pipeline (every frame recomputes its 21 scans).
 
     python benchmarks/bench_gt.py                       # 30 frames, t = 10: today's pipeline vs the new default
@@ -58,7 +58,7 @@ def run_frames(sequence, cfg, radar_indices, power, *, cached: bool) -> tuple[fl
 
 def configs(args):
     """Today's pipeline (before issue 16: loam-icp, no weather filter, no quality signals) and the new default
-    (map-icp, weather filter on as for a snowy sequence, quality signals)."""
+    (weather filter on as for a snowy sequence, quality signals; ``--odometry``)."""
     from denserradar.gt.config import GTConfig
 
     today = GTConfig(window=args.window, odometry="loam-icp", gate=args.gate, weather_filter={"enabled": "off"},
@@ -72,7 +72,7 @@ def main(argv=None) -> None:
     ap.add_argument("--frames", type=int, default=30, help="frames to time (after t warm-up scans)")
     ap.add_argument("--window", type=int, default=10)
     ap.add_argument("--columns", type=int, default=2048)
-    ap.add_argument("--odometry", default="map-icp", help="the new default's odometry")
+    ap.add_argument("--odometry", default="loam-icp", help="the new default's odometry")
     ap.add_argument("--gate", default="top30")
     ap.add_argument("--baseline-frames", type=int, default=0, help="also time the uncached pipeline on this many")
     ap.add_argument("--data", type=Path, default=Path("/tmp/denserradar_gt_bench"))

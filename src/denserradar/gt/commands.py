@@ -12,7 +12,7 @@ def gt(
     data: Path = typer.Argument(..., help="Dataset root (K-Radar layout or `denserradar synth` output) or one sequence."),
     out: Path = typer.Argument(..., help="GT folder (created; a rerun resumes it)."),
     window: int | None = typer.Option(None, "--window", "-t", help="Frames stitched before and after (0 = single frame). Default 10."),
-    odometry: str | None = typer.Option(None, "--odometry", help="map-icp (default) | loam-icp (the paper's) | kiss-icp | truth | file:PATH (.npz lidar_index+poses, or .npy N×4×4; a folder of <seq>.npz/.npy)."),
+    odometry: str | None = typer.Option(None, "--odometry", help="loam-icp (default, the paper's) | map-icp (scan-to-map, degeneracy-aware) | kiss-icp | truth | file:PATH (.npz lidar_index+poses, or .npy N×4×4; a folder of <seq>.npz/.npy)."),
     gate: str | None = typer.Option(None, "--gate", help="Radar gate: top30 | topP | percentile:Q | abs:LOG10 | none."),
     factor: int | None = typer.Option(None, "--factor", help="GT grid = native grid up-sampled by this (2 = the paper; 1 = native, for RPD-Net)."),
     ground: str | None = typer.Option(None, "--ground", help="Ground removal: ransac | patchwork | none."),

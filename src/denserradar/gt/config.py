@@ -109,7 +109,9 @@ class QualityConfig(StrictModel):
 
 class GTConfig(StrictModel):
     window: int = Field(10, ge=0)  # t: frames stitched before and after frame k (0 = single frame)
-    odometry: str = "map-icp"  # map-icp | loam-icp (the paper's) | kiss-icp | truth | file:PATH
+    # loam-icp (the paper's; most accurate on the development worlds once the street was fixed, benchmarks/gt.md)
+    # | map-icp (scan-to-map, degeneracy-aware: holds in corridors) | kiss-icp | truth | file:PATH
+    odometry: str = "loam-icp"
     gate: str = "top30"  # radar-intensity gate: top30 | topP | percentile:P | abs:LOG10 | none
     factor: int = Field(2, ge=1, le=4)  # GT grid = grid.upsampled(factor); 1 = the native grid
     z_offset_m: float | None = None  # radar↔LiDAR vertical offset; None → the sequence's calibration
