@@ -6,6 +6,7 @@ import pytest
 from denserradar.gt.weather import (
     azimuth_resolution_from_rings,
     dror_outliers,
+    elevation_resolution_from_rings,
     removal_scores,
     weather_wants_filter,
 )
@@ -50,6 +51,10 @@ def test_weather_words_and_resolution():
     ring = np.tile([0, 1], len(az))
     assert azimuth_resolution_from_rings(xyz, ring, 0.35) == pytest.approx(3 * 360 / 2048)
     assert azimuth_resolution_from_rings(xyz, None, 0.35) == 0.35
+    # two rings 0.5° apart
+    el = np.deg2rad(np.where(ring == 0, 0.0, 0.5))
+    xyz2 = np.stack([np.cos(el) * xyz[:, 0] / 10, np.cos(el) * xyz[:, 1] / 10, np.sin(el)], 1) * 10
+    assert elevation_resolution_from_rings(xyz2, ring, 0.0) == pytest.approx(0.5)
 
 
 def test_removal_scores_hand_case():

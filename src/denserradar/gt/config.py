@@ -82,7 +82,7 @@ class WeatherFilterConfig(StrictModel):
     min_neighbours: int = Field(3, ge=1)  # fewer neighbours within the radius → noise (Charron et al.: 3)
     min_radius_m: float = Field(0.04, ge=0)  # smallest search radius (m) (Charron et al.: 0.04)
     max_range_m: float = Field(30.0, gt=0)  # points beyond are kept untested (particles are short-range) (m)
-    azimuth_resolution_deg: float | None = None  # None → measured along the scan's rings (else 0.35)
+    azimuth_resolution_deg: float | None = None  # None → max(column step, ring spacing) measured on the scan
 
 
 class QualityConfig(StrictModel):

@@ -41,6 +41,7 @@ from denserradar.gt.voxelize import fov_prefilter, point_cells, unique_cells
 from denserradar.gt.weather import (
     azimuth_resolution_from_rings,
     dror_outliers,
+    elevation_resolution_from_rings,
     removal_scores,
     weather_wants_filter,
 )
@@ -308,7 +309,8 @@ class GTPipeline:
         xyz = scan.xyz
         has_return = np.einsum("ij,ij->i", xyz, xyz) > self.config.split.min_range_m ** 2
         ring = scan.field("ring")[has_return] if "ring" in scan.fields else None
-        res = wf.azimuth_resolution_deg or azimuth_resolution_from_rings(xyz[has_return], ring, 0.35)
+        res = wf.azimuth_resolution_deg or max(azimuth_resolution_from_rings(xyz[has_return], ring, 0.35),
+                                               elevation_resolution_from_rings(xyz[has_return], ring, 0.0))
         noise = np.zeros(len(scan), dtype=bool)
         noise[has_return] = dror_outliers(xyz[has_return], azimuth_resolution_deg=res, beta=wf.beta,
                                           min_neighbours=wf.min_neighbours, min_radius_m=wf.min_radius_m,

@@ -6,8 +6,11 @@ that spacing. DROR keeps a point when at least ``min_neighbours`` other points l
 
     SR(p) = max(SR_min, β · r_xy(p) · α)
 
-(``r_xy`` horizontal range, ``α`` the horizontal angular resolution in radians, ``β`` a multiplier;
-Charron et al. use β = 3, k_min = 3, SR_min = 0.04 m). Points farther than ``max_range_m`` are kept
+(``r_xy`` horizontal range, ``α`` the angular resolution in radians, ``β`` a multiplier; Charron et al. use
+β = 3, k_min = 3, SR_min = 0.04 m with the horizontal resolution of a VLP-16, whose rings are 2° apart).
+Here ``α`` is the larger of the horizontal step and the ring spacing: with a 2048-column OS2 the rings
+(0.35°) are twice as far apart as the columns (0.18°), and a radius from the columns alone leaves points of
+surfaces seen at grazing angles without neighbours (benchmarks/gt.md). Points farther than ``max_range_m`` are kept
 untested (particle returns are short-range; this bounds the cost).
 
 The filter is on for the weather words of ``description.txt`` in :data:`WEATHER_WORDS` (``enabled: auto``),
@@ -67,6 +70,21 @@ def azimuth_resolution_from_rings(xyz: np.ndarray, ring: np.ndarray | None, defa
     same = ring[order][1:] == ring[order][:-1]
     step = step[same & (step > 1e-4)]
     return float(np.median(step)) if step.size >= 32 else default_deg
+
+
+def elevation_resolution_from_rings(xyz: np.ndarray, ring: np.ndarray | None, default_deg: float) -> float:
+    """Vertical angular step (deg) between neighbouring rings: the median difference of the rings' median
+    elevations; ``default_deg`` without rings."""
+    if ring is None or len(xyz) < 64:
+        return default_deg
+    xyz = np.asarray(xyz)
+    el = np.degrees(np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1])))
+    ring = np.asarray(ring).astype(np.int64)
+    ids = np.unique(ring)
+    if ids.size < 2:
+        return default_deg
+    med = np.sort([np.median(el[ring == i]) for i in ids])
+    return float(np.median(np.diff(med)))
 
 
 def removal_scores(removed: np.ndarray, is_particle: np.ndarray) -> dict[str, float]:
