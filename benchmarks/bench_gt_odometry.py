@@ -87,6 +87,7 @@ def main(argv=None) -> None:
     ap.add_argument("--gt", action="store_true", help="also build the GT and score it against the surfaces")
     ap.add_argument("--window", type=int, default=10)
     ap.add_argument("--json", type=Path, help="write every number here")
+    ap.add_argument("--skip-odometry", action="store_true", help="only the GT part (with --gt)")
     args = ap.parse_args(argv)
     args.root.mkdir(parents=True, exist_ok=True)
     pairs = ([(int(w.split(":")[0]), w.split(":")[1]) for w in args.worlds] if args.worlds else
@@ -94,7 +95,7 @@ def main(argv=None) -> None:
     results = []
     print("| seed | weather | seq | backend | ATE m | RPE m/frame | RPE deg | end drift m | s/scan |")
     print("|---|---|---|---|---|---|---|---|---|")
-    for seed, weather in pairs:
+    for seed, weather in pairs if not args.skip_odometry else []:
         data = world(args.root, seed, weather, args.frames, args.sequences)
         for backend in args.backends:
             for name, e in odometry_errors(data, backend).items():
