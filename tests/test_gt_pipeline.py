@@ -188,6 +188,31 @@ def test_bad_frame_is_reported_and_skipped_or_stops_a_strict_run(world, tmp_path
         run_gt(_cfg(window=1), root, tmp_path / "gt_strict", strict=True, progress=False)
 
 
+@pytest.mark.parametrize("damage", ["zero-point scan", "empty labels", "headerless labels"])
+def test_empty_scans_and_labels_are_skipped_and_reported_or_stop_a_strict_run(world, tmp_path, damage):
+    from denserradar.io.pcd import write_pcd
+
+    root = tmp_path / "data"
+    write_world(world, root, "1", write_radar=False)
+    seq = root / "1"
+    if damage == "zero-point scan":
+        (bad,) = seq.glob("os2-64/os2-64_*03.pcd")
+        write_pcd(bad, np.zeros((0, 3), np.float32), ("x", "y", "z"))
+        problem = "0 points"
+    else:
+        (bad,) = seq.glob("info_label/00003_*.txt")
+        lines = bad.read_text().splitlines(keepends=True)
+        bad.write_text("" if damage == "empty labels" else "".join(lines[1:]))
+        headerless_objects = damage == "headerless labels" and len(lines) > 1
+        problem = "no header line" if headerless_objects else "empty label file"
+    summary = run_gt(_cfg(window=1), root, tmp_path / "gt", progress=False)
+    failed = summary.failures()
+    assert [f.radar_index for f in failed] == [3]
+    assert bad.name in failed[0].error and problem in failed[0].error
+    with pytest.raises(DataFormatError, match=problem):
+        run_gt(_cfg(window=1), root, tmp_path / "gt_strict", strict=True, progress=False)
+
+
 def test_cli_runs_and_prints_the_summary(data_root, tmp_path):
     from typer.testing import CliRunner
 

@@ -266,7 +266,8 @@ def test_malformed_files(tmp_path):
     with pytest.raises(DataFormatError, match="contradict the file name"):
         read_labels(write(tmp_path, NEW_HEADER + "\n", name="00858_00834.txt"))
     with pytest.raises(DataFormatError, match="no radar/LiDAR indices"):
-        read_labels(write(tmp_path, "*, 4, Sedan, 3.8, 5.5, -1.0, -93.1, 2.1, 1.0, 0.9\n", name="x.txt"))
+        read_labels(write(tmp_path, "* idx(x)=5, timestamp=1\n*, 4, Sedan, 3.8, 5.5, -1.0, -93.1, 2.1, 1.0, 0.9\n",
+                          name="x.txt"))
     mixed = (
         NEW_HEADER + "\n*, 4, Sedan, 3.8, 5.5, -1.0, -93.1, 2.1, 1.0, 0.9\n"
         "*, R, 4, Sedan, 3.8, 5.5, -1.0, -93.1, 2.1, 1.0, 0.9\n"
@@ -277,3 +278,19 @@ def test_malformed_files(tmp_path):
         read_labels(write(tmp_path, "* idx(tesseract)=, foo\n"))
     with pytest.raises(ValueError, match="version"):
         read_labels(write(tmp_path, NEW_HEADER), version="v3")
+
+
+@pytest.mark.parametrize("text, problem", [
+    ("", "empty label file"),
+    ("\r\n  \n", "empty label file"),
+    ("*, 4, Sedan, 3.8, 5.5, -1.0, -93.1, 2.1, 1.0, 0.9\n", "no header line"),
+    ("# a 2D box only\n", "empty label file"),
+])
+def test_empty_or_headerless_files_are_errors_naming_the_file(tmp_path, text, problem):
+    # read as "no objects", such a file would make GT stitch every mover as static
+    path = write(tmp_path, text, name="00857_00834.txt")
+    with pytest.raises(DataFormatError, match=problem) as exc:
+        read_labels(path)
+    assert str(path) in str(exc.value) and "\n" not in str(exc.value)
+    # a header and no objects is a frame with nobody in view
+    assert len(read_labels(write(tmp_path, NEW_HEADER + "\n", name="00857_00834.txt"))) == 0

@@ -168,17 +168,28 @@ def info(
     label_version: str | None = typer.Option(
         None, "--label-version", help="Force the label version: v1.0, v1.1, v2.0 or v2.1."
     ),
+    deep: bool = typer.Option(False, "--deep", help="Read every tensor, cube, scan and label file in full "
+                                                   "and list every bad or stray file."),
+    workers: int | None = typer.Option(None, "--workers", "-j", min=1,
+                                       help="Processes reading files with --deep (default: the CPU count)."),
+    strict: bool = typer.Option(False, "--strict", help="Exit with code 1 when any problem is found."),
 ):
     """Summarise a K-Radar-layout dataset: frames per sensor, index offset, tensor shape / dtype / MAT
     version, LiDAR points of the first scan, boxes per class, tracks, and the problems found.
 
-    Problems are listed, never fatal (exit code 0).
+    Without --deep only the first tensor and scan of each sequence are opened. With --deep every file is
+    read in full (in parallel, with a progress bar): truncated or garbled .mat files, NaN/Inf, negative
+    or complex power, 0-point scans, empty or headerless label files, and stray files in the data
+    folders are all listed with their paths. Nothing is written. Problems are listed, not fatal (exit
+    code 0) unless --strict.
 
     Examples:
 
         denserradar info data/kradar            # tables
 
         denserradar info data/kradar/1 --json   # one JSON object
+
+        denserradar info data/kradar --deep -j 2 --strict   # before a long job
     """
     from denserradar.errors import MissingDataError
 
@@ -192,10 +203,27 @@ def info(
         )
     if not path.exists():
         raise MissingDataError(path, "dataset path not found")
+    from denserradar.cli_support import show_progress
+
     summary = summarize_dataset(path, z_offset=z_offset, label_root=label_root, label_version=label_version)
+    report = None
+    if deep:
+        from denserradar.io.check import check_dataset
+
+        report = check_dataset(path, z_offset=z_offset, label_root=label_root, label_version=label_version,
+                               workers=workers, progress=show_progress() and not as_json)
+        summary["deep"] = report.to_dict()
+    found = bool(summary["problems"] or any(s.get("problems") for s in summary["sequences"])
+                 or (report is not None and report.problems))
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
-        return
+    else:
+        _print_info(path, summary, report)
+    if strict and found:
+        raise typer.Exit(1)
+
+
+def _print_info(path: Path, summary: dict, report) -> None:
     from rich.table import Table
 
     from denserradar.cli_support import console as make_console
@@ -242,5 +270,45 @@ def info(
         console.print(f"[bold yellow]{len(all_problems)} problem(s):[/]")
         for p in all_problems:
             console.print(f"  - {p}", markup=False, highlight=False)
-    else:
+    elif report is None:
         console.print("[green]no problems found[/]")
+    if report is not None:
+        _print_deep(console, report)
+
+
+MAX_PROBLEM_ROWS = 200  # the rest are counted (and all are in --json)
+
+
+def _relative(path: str, root: str) -> str:
+    try:
+        return str(Path(path).relative_to(root))
+    except ValueError:
+        return path
+
+
+def _print_deep(console, report) -> None:
+    from collections import Counter
+
+    from rich.table import Table
+
+    by_kind = Counter(p.kind for p in report.problems)
+    files = Table(title=f"every file read ({report.seconds:.1f} s, {report.bytes_read / 1e6:,.0f} MB, "
+                        f"{report.mb_per_s:,.0f} MB/s)")
+    for col in ("kind", "files", "problems"):
+        files.add_column(col, justify="left" if col == "kind" else "right")
+    for kind, n in report.files.items():
+        files.add_row(kind, f"{n:,}", str(by_kind.get(kind, 0)))
+    files.add_row("stray", "–", str(by_kind.get("stray", 0)))
+    console.print(files)
+    if not report.problems:
+        console.print("[green]no problems found in any file[/]")
+        return
+    table = Table(title=f"{len(report.problems)} problem(s) found reading every file (paths under {report.path})")
+    table.add_column("file", overflow="fold")
+    table.add_column("kind")
+    table.add_column("problem", overflow="fold")
+    for p in report.problems[:MAX_PROBLEM_ROWS]:
+        table.add_row(_relative(p.path, report.path), p.kind, p.problem)
+    console.print(table)
+    if len(report.problems) > MAX_PROBLEM_ROWS:
+        console.print(f"... and {len(report.problems) - MAX_PROBLEM_ROWS} more (all of them with --json)")

@@ -57,6 +57,17 @@ DESCRIPTION_KEYS = ("road", "time", "weather")
 _TIME_EXT = {"os2-64": "pcd", "os1-128": "pcd", "radar": "mat", "tesseract": "mat"}
 
 
+# What each data folder of a sequence may hold (anything else is listed by `info --deep` as stray).
+DATA_FILE_PATTERNS = {
+    RADAR_DIR: re.compile(r"^tesseract_\d+\.mat$"),
+    CUBE_DIR: re.compile(r"^cube_\d+\.mat$"),
+    LIDAR_DIR: re.compile(rf"^{re.escape(LIDAR_DIR)}_\d+\.pcd$"),
+    LABEL_DIR: re.compile(r"^\d+_\d+\.txt$"),
+}
+DATA_FILE_EXAMPLES = {RADAR_DIR: "tesseract_RRRRR.mat", CUBE_DIR: "cube_RRRRR.mat",
+                      LIDAR_DIR: f"{LIDAR_DIR}_LLLLL.pcd", LABEL_DIR: "RRRRR_LLLLL.txt"}
+
+
 def natural_key(text: str):
     """Sort key ordering ``"2"`` before ``"10"`` (digit runs compare as numbers)."""
     return [
@@ -230,6 +241,32 @@ class KRadarSequence:
     def cube_indices(self) -> list[int]:
         return _indices(self.root / CUBE_DIR, "cube_", ".mat")
 
+    def is_data_file(self, folder: str, name: str) -> bool:
+        """Whether ``name`` in the data folder ``folder`` (``radar_tesseract``, ``radar_zyx_cube``,
+        ``os2-64``, ``info_label``) is a file its reader lists."""
+        return bool(DATA_FILE_PATTERNS[folder].match(name))
+
+    def stray_files(self) -> list[tuple[Path, str]]:
+        """Entries of the data folders that no reader lists, each with why: leftovers of interrupted
+        writes (``.name.tmp.ext``), sub-folders, and names outside the layout (e.g. ``abc_def.txt``)."""
+        out = []
+        folders = {RADAR_DIR: self.root / RADAR_DIR, CUBE_DIR: self.root / CUBE_DIR,
+                   LIDAR_DIR: self.root / LIDAR_DIR, LABEL_DIR: self.label_dir}
+        for kind, folder in folders.items():
+            if not folder.is_dir():
+                continue
+            for p in sorted(folder.iterdir()):
+                if p.is_file() and self.is_data_file(kind, p.name):
+                    continue
+                if p.is_dir():
+                    why = "unexpected folder in a data folder"
+                elif p.name.startswith(".") and ".tmp" in p.name:
+                    why = "leftover temporary file of an interrupted write (safe to delete)"
+                else:
+                    why = f"unexpected file name (expected {DATA_FILE_EXAMPLES[kind]}); the readers ignore it"
+                out.append((p, why))
+        return out
+
     def labelled_radar_indices(self) -> list[int]:
         """Radar indices with a label file: the frames pipelines process."""
         return sorted(self._label_index())
@@ -267,7 +304,16 @@ class KRadarSequence:
         )
 
     def read_lidar(self, lidar_index: int) -> LidarScan:
-        scan = read_pcd(self.lidar_path(lidar_index))
+        """The scan ``os2-64/os2-64_LLLLL.pcd`` (LiDAR frame, origin returns dropped).
+
+        Raises:
+            MissingDataError: no such file. DataFormatError: a garbled file, or a scan with no point
+            (header only, or only no-return points): a LiDAR that saw nothing is a broken frame.
+        """
+        path = self.lidar_path(lidar_index)
+        scan = read_pcd(path)
+        if len(scan) == 0:
+            raise DataFormatError(path, "LiDAR scan has 0 points (header only or only no-return points)")
         scan.sequence = self.name
         scan.lidar_index = int(lidar_index)
         return scan

@@ -101,8 +101,9 @@ def read_labels(path: str | Path, *, sequence: str = "", version: str | None = N
 
     Raises:
         MissingDataError: no such file.
-        DataFormatError: unknown field count, non-numeric values, bad visibility flag, a header that
-            contradicts the file name, or no indices at all.
+        DataFormatError: an empty file, no header line, unknown field count, non-numeric values, bad
+            visibility flag, a header that contradicts the file name, or no indices at all. (A header
+            with no object lines is a valid frame with nobody in view.)
     """
     path = Path(path)
     if version is not None and version not in LABEL_VERSIONS:
@@ -128,6 +129,14 @@ def read_labels(path: str | Path, *, sequence: str = "", version: str | None = N
                 object_lines.append((number, glued))
             continue
         object_lines.append((number, line))
+
+    # An empty or headerless file is not "no objects": it is a broken download or a truncated write,
+    # and reading it as an empty frame would stitch every mover as static.
+    if not header and not object_lines:
+        raise DataFormatError(path, "empty label file (no header line, no objects)")
+    if not header:
+        raise DataFormatError(path, "no header line: line 1 must be '* idx(...)=RRRRR_LLLLL...' or "
+                                    "'* radar idx: ..., lidar idx: ...'")
 
     from_name = parse_label_name(path.name)
     radar_index = header.get("radar_index")
