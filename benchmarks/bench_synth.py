@@ -1,10 +1,12 @@
 """Simulator speed: one frame (LiDAR + radar + labels, and with writing) on the mini and kradar presets,
-and the chunked separable radar renderer against a direct rank-1 sum baseline (same process).
+side by side with an older simulator (``--baseline-src``: the ``src`` folder of another checkout, e.g.
+``git worktree add /tmp/base <commit>`` or ``git archive <commit> | tar -x -C /tmp/base``, timed in a
+subprocess on the same machine right after), and the chunked renderer against a direct rank-1 sum.
 
-Targets (issue #3): mini frame ≤ 0.2 s, kradar frame with a full 64 × 2048 scan ≤ 10 s (2 cores).
+Targets (issue #13): mini frame ≤ 0.2 s, kradar frame ≤ 5 s of simulation (2 cores).
 
     python benchmarks/bench_synth.py                 # both presets, 3 frames each
-    python benchmarks/bench_synth.py --preset mini --frames 5 --threads 1
+    python benchmarks/bench_synth.py --preset mini --frames 5 --threads 1 --baseline-src /tmp/base/src
 """
 
 from __future__ import annotations
@@ -50,11 +52,12 @@ def direct_render(sc, grid, resp, phases):
     Y = torch.zeros((D, R, E, A), dtype=torch.complex64)
     rho = grid.range_index(sc.range_m)
     delta = grid.doppler_index(grid.wrap_doppler(sc.radial_velocity_mps))
+    he_all, ha_all = resp.beam_response(sc.elevation_deg, sc.azimuth_deg)
     for k in range(len(sc)):
         hd = torch.from_numpy(dirichlet((np.arange(D) - delta[k]).astype(np.float32), D))
         hr = torch.from_numpy(dirichlet((np.arange(R) - rho[k]).astype(np.float32), 2 * R))
-        he = torch.from_numpy(resp.elevation[:, sc.sub_elevation[k]]).to(torch.complex64)
-        ha = torch.from_numpy(resp.azimuth[:, sc.sub_azimuth[k]]).to(torch.complex64)
+        he = torch.from_numpy(he_all[:, k].astype(np.float32)).to(torch.complex64)
+        ha = torch.from_numpy(ha_all[:, k].astype(np.float32)).to(torch.complex64)
         c = complex(np.sqrt(sc.power[k]) * np.exp(1j * phases[k]))
         Y += c * hd[:, None, None, None] * hr[None, :, None, None] * he[None, None, :, None] * ha[None, None, None, :]
     return (Y.abs() ** 2).numpy()
@@ -86,7 +89,10 @@ def main():
     ap.add_argument("--preset", choices=["mini", "kradar", "both"], default="both")
     ap.add_argument("--frames", type=int, default=3)
     ap.add_argument("--threads", type=int, default=2, help="torch threads (the machine has 2 cores)")
-    ap.add_argument("--no-baseline", action="store_true")
+    ap.add_argument("--no-baseline", action="store_true", help="skip the direct rank-1 sum baseline")
+    ap.add_argument("--baseline-src", default=None, help="src folder of an older simulator to time side by side")
+    ap.add_argument("--only-frames", action="store_true", help=argparse.SUPPRESS)  # used for the baseline run
+    ap.add_argument("--only-write", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     import os
 
@@ -95,15 +101,30 @@ def main():
     torch.set_num_threads(args.threads)
     print(f"torch threads {args.threads}, cpu count {os.cpu_count()}, load average {os.getloadavg()}")
     presets = ["mini", "kradar"] if args.preset == "both" else [args.preset]
-    target = {"mini": 0.2, "kradar": 10.0}
-    print(f"{'preset':8s} {'write':5s} {'wall s':>8s} {'cpu s':>8s} {'target':>7s} {'ratio':>6s}  stages (s)")
+    target = {"mini": 0.2, "kradar": 5.0}
+    label = "baseline" if args.only_frames else "this"
+    if not args.only_frames:
+        print(f"{'sim':8s} {'preset':8s} {'write':5s} {'wall s':>8s} {'cpu s':>8s} {'target':>7s} {'ratio':>6s}  stages (s)")
     for p in presets:
         for write in (False, True):
+            if args.only_write is not None and str(write) != args.only_write:
+                continue
             r = time_frames(p, args.frames, write)
             st = " ".join(f"{k}={v:.3f}" for k, v in r["stages"].items())
-            print(f"{p:8s} {write!s:5s} {r['wall_s']:8.3f} {r['cpu_s']:8.3f} {target[p]:7.1f} "
+            print(f"{label:8s} {p:8s} {write!s:5s} {r['wall_s']:8.3f} {r['cpu_s']:8.3f} {target[p]:7.1f} "
                   f"{r['wall_s'] / target[p]:6.2f}  {st}  (K={r['scatterers']}, lidar={r['lidar_points']}, "
-                  f"surface={r['surface_points']})")
+                  f"surface={r['surface_points']})", flush=True)
+            if args.baseline_src:
+                import subprocess
+                import sys
+
+                env = dict(os.environ, PYTHONPATH=args.baseline_src)
+                out = subprocess.run([sys.executable, __file__, "--preset", p, "--frames", str(args.frames),
+                                      "--threads", str(args.threads), "--only-frames", "--only-write", str(write)],
+                                     env=env, capture_output=True, text=True, check=True).stdout
+                print(out.strip().splitlines()[-1], flush=True)
+    if args.only_frames:
+        return
     if not args.no_baseline:
         b = render_vs_direct()
         print(f"mini render, {b['scatterers']} scatterers, full range sidelobes: chunked separable "

@@ -175,7 +175,7 @@ def test_radar_sees_through_a_hedge_with_its_loss_per_metre():
                        np.zeros(0, np.int64), np.zeros(0, np.int64))
     clear = SequenceSimulator(cfg, scene=open_scene([car(0.0)]), calibration=CALIB)
     hedged = SequenceSimulator(cfg, scene=open_scene([car(0.0)], static=hedge), calibration=CALIB)
-    sc0, surf0 = scatterers_of(clear)
+    sc0, _ = scatterers_of(clear)
     sc1, surf1 = scatterers_of(hedged)
     for sel in (lambda sc: sc.kind == KIND_CENTRE, body):
         behind0 = sel(sc0) & (sc0.range_m > 17.0)
@@ -234,29 +234,28 @@ def test_reflectivity_hand_value():
 
 
 def test_volume_clutter_falls_as_range_squared():
-    """Empty world, heavy snow without attenuation or radome: the excess power over the dry cube ∝ r⁻²."""
+    """Empty world, a cloudburst (50 mm/h) without radome loss: the excess power over the dry cube ∝ r⁻²."""
     cfg = config()
     cfg.radar.if_highpass_corner_m = 0.0
     cfg.radar.phase_noise_skirt_db = -200.0
     cfg.radar.leakage_power_db = -100.0
-    w = cfg.weather_conditions["heavysnow"]
-    w.radome_loss_db = 0.0
-    w.ground_radar_factor = 1.0
-    cfg.radar.precipitation.snow_attenuation_coefficient = 0.0
-    cfg.weather_conditions["heavysnow"] = w
+    w = cfg.weather_conditions["rain"]
+    w.rain_rate_mm_per_h, w.radome_loss_db, w.ground_radar_factor = 50.0, 0.0, 1.0
     scene = open_scene([], ground_z=-500.0)
     dry = SequenceSimulator(cfg, scene=scene, calibration=CALIB).simulate_frame(0)
-    snow = SequenceSimulator(cfg, scene=scene, calibration=CALIB, weather="heavysnow").simulate_frame(0)
+    wet = SequenceSimulator(cfg, scene=scene, calibration=CALIB, weather="rain").simulate_frame(0)
     g = dry.radar.grid
-    excess = snow.radar.power.astype(np.float64).mean(axis=(0, 2, 3)) - dry.radar.power.astype(np.float64).mean(
+    excess = wet.radar.power.astype(np.float64).mean(axis=(0, 2, 3)) - dry.radar.power.astype(np.float64).mean(
         axis=(0, 2, 3))
     sel = (g.range_m > 2.0) & (g.range_m < 12.0)
-    slope = np.polyfit(np.log(g.range_m[sel]), np.log(np.maximum(excess[sel], 1e-30)), 1)[0]
+    # undo the two-way path attenuation (0.5 dB over these 10 m), then fit the power law
+    att = 10 ** (path_loss_db(g.range_m[sel], w, cfg.radar.precipitation) / 10)
+    slope = np.polyfit(np.log(g.range_m[sel]), np.log(np.maximum(excess[sel] * att, 1e-30)), 1)[0]
     assert slope == pytest.approx(-2.0, abs=0.25)
-    # the volume return is a few dB over the noise at a few metres, under it beyond ~20 m
+    # the volume return is over the noise at a few metres, far under it beyond 30 m
     n0 = cfg.radar.noise_power
-    assert excess[g.range_index(3.0).round().astype(int)] > n0
-    assert excess[g.range_m > 30].mean() < 0.2 * n0
+    assert excess[int(round(g.range_index(3.0)))] > n0
+    assert excess[g.range_m > 30].mean() < 0.3 * n0
 
 
 def test_render_of_scattering_centres_matches_the_naive_sum():

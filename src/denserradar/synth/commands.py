@@ -17,6 +17,9 @@ def synth(
     workers: int = typer.Option(1, "--workers", "-j", min=1, help="Worker processes."),
     config: Path | None = typer.Option(None, "--config", "-c", help="YAML with a `synth:` section of overrides."),
     strict: bool = typer.Option(False, "--strict", help="Stop at the first failing frame."),
+    realism: bool = typer.Option(False, "--realism", help="Write no dataset: print the realism report of this "
+                                                           "world (min(frames, 3) frames, clear + rain, heavy snow, "
+                                                           "fog) and save it to OUT/realism.json."),
 ):
     """Simulate street sequences (LiDAR, 4D radar tensors, labels, exact surface truth) in K-Radar's layout.
 
@@ -27,6 +30,7 @@ def synth(
         denserradar synth data/sim --sequences 3 --frames 60 --seed 7 -j 2
 
         denserradar info data/sim
+        denserradar synth /tmp/realism --realism --seed 101     # noise, centres, angles, floor, weather
     """
     import time
 
@@ -45,6 +49,15 @@ def synth(
         "synth.weather": weather}))
     if cfg.weather != "mixed" and cfg.weather not in cfg.weather_conditions:
         raise ConfigError(f"--weather must be one of {list(WEATHER_CONDITIONS) + ['mixed']}, got {cfg.weather!r}")
+    if realism:
+        from denserradar.io.atomic import write_json
+        from denserradar.synth.realism import format_report, realism_report
+
+        rep = realism_report(cfg.preset, frames=min(cfg.frames, 3), seed=cfg.seed, cfg=cfg)
+        print(format_report(rep))
+        Path(out).mkdir(parents=True, exist_ok=True)
+        write_json(out / "realism.json", rep)
+        return
     console = make_console(stderr=True)
     t0 = time.perf_counter()
     results = synthesize_dataset(out, sequences=cfg.sequences, frames=cfg.frames, preset=cfg.preset,

@@ -181,13 +181,15 @@ class LidarConfig(StrictModel):
 class PrecipitationConfig(StrictModel):
     """77 GHz precipitation physics (used by :mod:`denserradar.synth.weather`).
 
-    Reflectivity: rain ``Z = a R^b`` (Marshall & Palmer 1948: a = 200, b = 1.6), snow ``Z = a S^b``
-    with liquid-equivalent ``S`` (Gunn & Marshall 1958: a = 2000, b = 2), mm⁶/m³; volume
-    reflectivity ``η = π⁵ |K|² Z / λ⁴`` (Rayleigh, |K_w|² = 0.93) times a Mie correction, since
-    77 GHz raindrops and snowflakes are not small against λ = 3.9 mm: W-band radars see the
+    Reflectivity: rain ``Z = a R^b`` (Marshall & Palmer 1948: a = 200, b = 1.6) times a Mie
+    correction, since 77 GHz raindrops are not small against λ = 3.9 mm: W-band radars see the
     effective reflectivity saturate 10-15 dB under the Rayleigh value in moderate-heavy rain
     (Lhermitte, "Attenuation and scattering of millimeter wavelength radiation by clouds and
-    precipitation", J. Atmos. Oceanic Technol. 1990). Attenuation: rain from ITU-R P.838-3 at the
+    precipitation", J. Atmos. Oceanic Technol. 1990). Snow: the S-band relation (Gunn & Marshall
+    1958, ``Z = 2000 S²``) overstates millimetre-wave returns of large aggregates by ~20 dB, so the
+    default is a W-band effective relation ``Ze = 10 S^0.8`` (order of the dry-snow relations of
+    W-band cloud radars, e.g. Matrosov, J. Appl. Meteor. Climatol. 2007), with no further correction;
+    ``S`` liquid equivalent (mm/h), Z in mm⁶/m³. Volume reflectivity ``η = π⁵ |K_w|² Z / λ⁴``. Attenuation: rain from ITU-R P.838-3 at the
     carrier (k = 1.13, α = 0.718 at 77 GHz, horizontal); dry snow ``γ = c S^d`` (order 1 dB/km per
     mm/h at W band: Nemarich et al., IEEE TGRS 1988, 96 GHz); fog ``γ = K_l · M`` (ITU-R P.840:
     K_l ≈ 3.5 (dB/km)/(g/m³) near 77 GHz, 10 °C).
@@ -196,11 +198,11 @@ class PrecipitationConfig(StrictModel):
     carrier_ghz: float = Field(77.0, gt=1, le=1000)
     rain_z_coefficient: float = Field(200.0, gt=0)
     rain_z_exponent: float = Field(1.6, gt=0)
-    snow_z_coefficient: float = Field(2000.0, gt=0)
-    snow_z_exponent: float = Field(2.0, gt=0)
+    snow_z_coefficient: float = Field(10.0, gt=0)
+    snow_z_exponent: float = Field(0.8, gt=0)
     dielectric_factor: float = Field(0.93, gt=0, le=1)  # |K|² of water
     rain_mie_correction_db: float = -12.0  # effective / Rayleigh reflectivity at 77 GHz (rain)
-    snow_mie_correction_db: float = -10.0  # same for snow
+    snow_mie_correction_db: float = 0.0  # same for snow (the W-band relation is already effective)
     snow_attenuation_coefficient: float = Field(1.0, ge=0)  # c of γ = c S^d (dB/km)
     snow_attenuation_exponent: float = Field(1.0, gt=0)
     fog_attenuation_per_g_m3: float = Field(3.5, ge=0)  # K_l (dB/km per g/m³)
@@ -269,7 +271,7 @@ class WeatherConditionConfig(StrictModel):
     lidar_particle_mean_range_m: float = Field(4.0, gt=0)  # mean range of particle returns (m)
     # radar: precipitation as a beam-filling volume (see denserradar.synth.weather)
     rain_rate_mm_per_h: float = Field(0.0, ge=0)  # rain rate R (Z = 200 R^1.6; ITU-R P.838 attenuation)
-    snow_rate_mm_per_h: float = Field(0.0, ge=0)  # liquid-equivalent snowfall S (Z = 2000 S^2)
+    snow_rate_mm_per_h: float = Field(0.0, ge=0)  # liquid-equivalent snowfall S (W-band Ze = 10 S^0.8)
     fog_liquid_water_g_per_m3: float = Field(0.0, ge=0)  # cloud/fog liquid water (ITU-R P.840 attenuation)
     radome_loss_db: float = Field(0.0, ge=0)  # two-way loss of a wet / iced radome (dB)
     ground_radar_factor: float = Field(1.0, ge=0)  # wet roads scatter less diffusely

@@ -34,7 +34,7 @@ the elevation channels; noise is added there and the whole chunk is beamformed w
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -111,6 +111,7 @@ class AxisArray:
     gain: np.ndarray
     element_exponent: float
     weights: np.ndarray
+    _latent: tuple | None = field(default=None, repr=False, compare=False)
 
     @classmethod
     def build(cls, bins_deg: np.ndarray, *, n_elements: int, sidelobe_db: float, element_exponent: float,
@@ -144,7 +145,31 @@ class AxisArray:
 
     def response(self, angle_deg: np.ndarray) -> np.ndarray:
         """``(B, K)`` amplitude response of the output bins to plane waves from ``angle_deg`` (``beam @ steerᵀ``)."""
-        return self.beam.astype(np.float64) @ self.steer(angle_deg).astype(np.float64).T
+        return self.beam @ self.steer(angle_deg).T
+
+    def latent(self) -> tuple[str, np.ndarray | None, np.ndarray]:
+        """The cheaper space to render this axis in: ``(kind, out, noise_mix)``.
+
+        ``"channels"`` (more bins than channels): render in the ``Q`` real channels, ``out`` = ``beam``
+        ``(B, Q)`` maps to the bins, the channel noise is white with ``noise_mix`` = ``noise_std`` ``(Q,)``.
+        ``"bins"`` (no more bins than channels): render directly in the ``B`` bins with the beam
+        responses (``out`` None) and noise correlated by ``noise_mix`` ``(B, B)``, the Cholesky factor of
+        the beamformed channel-noise covariance ``beam · diag(noise_std²) · beamᵀ``: the same statistics.
+        """
+        if self._latent is None:
+            B, Q = self.beam.shape
+            if B > Q:
+                self._latent = ("channels", self.beam, self.noise_std)
+            else:
+                b = self.beam.astype(np.float64)
+                cov = (b * self.noise_std.astype(np.float64) ** 2) @ b.T
+                mix = np.linalg.cholesky(cov + 1e-9 * np.trace(cov) / B * np.eye(B))
+                self._latent = ("bins", None, mix.astype(np.float32))
+        return self._latent
+
+    def excitation(self, angle_deg: np.ndarray, kind: str) -> np.ndarray:
+        """``(K, L)`` float32 excitation of the latent space ``kind`` (:meth:`latent`) by plane waves."""
+        return self.steer(angle_deg) if kind == "channels" else self.response(angle_deg).T.astype(np.float32)
 
     def noise_correlation(self) -> np.ndarray:
         """``(B, B)`` correlation coefficient of the output noise between bins (``corr`` above)."""
@@ -155,8 +180,35 @@ class AxisArray:
 
 
 def _channel_wave(u: np.ndarray, p: np.ndarray, is_sin: np.ndarray) -> np.ndarray:
-    arg = np.pi * np.asarray(u)[:, None] * p[None, :]
-    return np.where(is_sin[None, :], np.sin(arg), np.cos(arg))
+    """``(K, Q)`` cos(π p u) / sin(π p u) per channel (each trigonometric function evaluated only where used)."""
+    u = np.asarray(u, dtype=np.float64)
+    out = np.empty((len(u), len(p)))
+    out[:, ~is_sin] = np.cos(np.pi * u[:, None] * p[None, ~is_sin])
+    out[:, is_sin] = np.sin(np.pi * u[:, None] * p[None, is_sin])
+    return out
+
+
+def _grouped_outer_sums(steer, resp, starts: np.ndarray, bounds: np.ndarray):
+    """``V[j] = steer[s_j:e_j]ᵀ @ resp[s_j:e_j]`` for the contiguous row groups ``j`` (``(G, Q, F)``).
+
+    Groups are bucketed by size (next power of two) and each bucket is one batched product over rows
+    padded with zeros, instead of one small product per group.
+    """
+    import torch
+
+    sizes = np.diff(bounds)
+    G, Q, F = len(starts), steer.shape[1], resp.shape[1]
+    V = torch.empty((G, Q, F), dtype=torch.float32)
+    zero_row = len(resp)
+    resp_pad = torch.cat([resp, torch.zeros((1, F), dtype=resp.dtype)])
+    steer_pad = torch.cat([steer, torch.zeros((1, Q), dtype=steer.dtype)])
+    bucket = 2 ** np.ceil(np.log2(np.maximum(sizes, 1))).astype(np.int64)
+    for nb in np.unique(bucket):
+        gs = np.flatnonzero(bucket == nb)
+        cols = np.arange(nb)[None, :]
+        rows = torch.from_numpy(np.where(cols < sizes[gs][:, None], starts[gs][:, None] + cols, zero_row))
+        V[torch.from_numpy(gs)] = torch.bmm(steer_pad[rows].transpose(1, 2), resp_pad[rows])
+    return V
 
 
 @dataclass
@@ -333,7 +385,7 @@ def render_power(scatterers: Scatterers, grid: RadarGrid, response: ArrayRespons
     # Doppler response of every scatterer: (K, D), periodic → wrap-around is built in.
     hd = (dirichlet((np.arange(D)[None, :] - delta[:, None]).astype(np.float32), D) *
           amp[:, None].astype(np.complex64))
-    steer_a = response.azimuth.steer(sc.azimuth_deg)  # (K, Qa) at the exact azimuth
+    steer_a = response.azimuth.excitation(sc.azimuth_deg, response.azimuth.latent()[0])  # (K, La), exact azimuth
     # Range sinc truncation per scatterer: at least ``range_half_width_bins``, and wide enough that
     # the cut-off sidelobe is 10 dB under the local noise floor (|Dir(W)|² ≈ 1/(πW)²).
     W_k = np.full(len(rho), float(range_half_width_bins))
@@ -361,10 +413,14 @@ def _render_chunks(hd, rho, W_k, e_cell, steer_a, grid, response, floor, volume,
 
     D, R, E, A = grid.shape
     ax_e, ax_a = response.elevation, response.azimuth
-    Qe, Qa = ax_e.channels, ax_a.channels
+    kind_e, out_e, mix_e = ax_e.latent()
+    _, out_a, mix_a = ax_a.latent()
+    Qe = E if out_e is None else out_e.shape[1]  # latent sizes
+    Qa = A if out_a is None else out_a.shape[1]
     noise_gen = torch.Generator().manual_seed(int(rng.integers(0, 2 ** 62)))
-    beam_e = torch.from_numpy(ax_e.beam)  # (E, Qe)
-    beam_a = torch.from_numpy(ax_a.beam)  # (A, Qa)
+    out_e = None if out_e is None else torch.from_numpy(out_e)  # (E, Qe)
+    out_a = None if out_a is None else torch.from_numpy(out_a)  # (A, Qa)
+    mix_e, mix_a = torch.from_numpy(mix_e), torch.from_numpy(mix_a)
     # channel noise std: outer(std_e, std_a) · sqrt(mean power / 2) per component (circular complex)
     var_r = floor.copy()
     dop_share = np.ones(D)
@@ -373,9 +429,15 @@ def _render_chunks(hd, rho, W_k, e_cell, steer_a, grid, response, floor, volume,
         vol = np.asarray(volume.power_per_bin, dtype=np.float64)
         dop_share = np.asarray(volume.doppler_share, dtype=np.float64)
     noisy = bool(floor.max() > 0 or vol is not None)
-    std_ea = torch.from_numpy(np.outer(ax_e.noise_std, ax_a.noise_std).astype(np.float32))[:, :, None, None, None]
+    diag = torch.ones((Qe, Qa), dtype=torch.float32)
+    if mix_e.ndim == 1:
+        diag = diag * mix_e[:, None]
+    if mix_a.ndim == 1:
+        diag = diag * mix_a[None, :]
+    diag = diag[:, :, None, None, None]
     steer_e_all = {}
-    az_first = Qe * Qa * A + E * Qe * A <= E * Qe * Qa + E * Qa * A
+    if out_e is not None and out_a is not None:  # beamform both axes: cheaper order first
+        az_first = Qe * Qa * A + E * Qe * A <= E * Qe * Qa + E * Qa * A
     out = np.empty((D, R, E, A), dtype=np.float32)
     for r0 in range(0, R, range_chunk_bins):
         r1 = min(R, r0 + range_chunk_bins)
@@ -391,33 +453,42 @@ def _render_chunks(hd, rho, W_k, e_cell, steer_a, grid, response, floor, volume,
             cells = e_cell[idx]
             starts = np.flatnonzero(np.r_[True, cells[1:] != cells[:-1]])
             bounds = np.r_[starts, len(cells)]
-            sa = torch.from_numpy(steer_a[idx])  # (Kc, Qa)
-            V = torch.empty((len(starts), Qa, F), dtype=torch.float32)
-            for j in range(len(starts)):
-                s0, s1 = bounds[j], bounds[j + 1]
-                torch.matmul(sa[s0:s1].T, resp[s0:s1], out=V[j])
+            V = _grouped_outer_sums(torch.from_numpy(steer_a[idx]), resp, starts, bounds)  # (n_e, Qa, F)
             occ = cells[starts]
             missing = [c for c in occ.tolist() if c not in steer_e_all]
             if missing:
-                st = ax_e.steer(np.array(missing) * response.elevation_subgrid_deg)
+                st = ax_e.excitation(np.array(missing) * response.elevation_subgrid_deg, kind_e)
                 steer_e_all.update({c: st[i] for i, c in enumerate(missing)})
             se = torch.from_numpy(np.stack([steer_e_all[c] for c in occ.tolist()], 1))  # (Qe, n_e)
             X = (se @ V.reshape(len(starts), Qa * F)).reshape(Qe, Qa, F)
         else:
             X = torch.zeros((Qe, Qa, F), dtype=torch.float32)
-        if noisy:  # circular complex Gaussian in the real channels: each component has variance P / 2
+        if noisy:  # circular complex Gaussian in the latent space: each component has variance P / 2
             p_dc = var_r[None, r0:r1] * np.ones((D, 1))
             if vol is not None:
                 p_dc = p_dc + vol[None, r0:r1] * dop_share[:, None]
             scale = torch.from_numpy(np.sqrt(p_dc / 2.0).astype(np.float32))[None, None, :, :, None]
             noise = torch.randn((Qe, Qa, D, C, 2), generator=noise_gen, dtype=torch.float32)
-            X = X + (noise * std_ea * scale).reshape(Qe, Qa, F)
-        if az_first:
-            Z = torch.matmul(beam_a, X)  # (Qe, A, F)
-            Y = (beam_e @ Z.reshape(Qe, A * F)).reshape(E, A, D * C, 2)
+            noise.mul_(diag * scale)
+            noise = noise.reshape(Qe, Qa, F)
+            if mix_a.ndim == 2:  # correlate across azimuth bins
+                noise = torch.matmul(mix_a, noise.reshape(Qe, Qa, F))
+            if mix_e.ndim == 2:  # across elevation bins
+                noise = (mix_e @ noise.reshape(Qe, Qa * F)).reshape(Qe, Qa, F)
+            X.add_(noise)
+        if out_e is not None and out_a is not None:
+            if az_first:
+                Z = torch.matmul(out_a, X)  # (Qe, A, F)
+                Y = (out_e @ Z.reshape(Qe, A * F)).reshape(E, A, D * C, 2)
+            else:
+                Z = (out_e @ X.reshape(Qe, Qa * F)).reshape(E, Qa, F)
+                Y = torch.matmul(out_a, Z).reshape(E, A, D * C, 2)
         else:
-            Z = (beam_e @ X.reshape(Qe, Qa * F)).reshape(E, Qa, F)
-            Y = torch.matmul(beam_a, Z).reshape(E, A, D * C, 2)
+            if out_a is not None:
+                X = torch.matmul(out_a, X)  # (E, A, F)
+            if out_e is not None:
+                X = (out_e @ X.reshape(Qe, A * F)).reshape(E, A, F)
+            Y = X.reshape(E, A, D * C, 2)
         P = torch.addcmul(Y[..., 0] * Y[..., 0], Y[..., 1], Y[..., 1]).reshape(E, A, D, C)
         out[:, r0:r1] = P.permute(2, 3, 0, 1).numpy()
     return out

@@ -28,14 +28,18 @@ THRESHOLD_DB = 13.0
 
 
 def _noise_region(power: np.ndarray, grid) -> np.ndarray:
-    """``(R, E, A)`` bool: cells unlikely to hold signal (sky over the road: upper third of the elevation
-    rows, |azimuth| ≤ 15°, ≥ 20 m)."""
+    """``(R, E, A)`` bool: cells unlikely to hold signal: sky over the road (upper third of the elevation
+    rows, |azimuth| ≤ 15°, ≥ 20 m) with no Doppler column over 8× the floor within ±2 bins of any axis
+    (noise alone exceeds that in 0.5 % of 16-bin columns)."""
+    from scipy.ndimage import binary_dilation
+
     _, R, E, A = power.shape
     el = grid.elevation_deg
     mask = np.zeros((R, E, A), bool)
     mask[np.ix_(grid.range_m >= 20.0, el >= el.max() - (el.max() - el.min()) / 3,
                 np.abs(grid.azimuth_deg) <= 15.0)] = True
-    return mask
+    strong = power.max(axis=0) > 8.0 * floor_estimate(power)[:, None, None]
+    return mask & ~binary_dilation(strong, structure=np.ones((5, 5, 5), bool))
 
 
 def noise_correlation(frames, grid) -> dict[str, float]:
@@ -99,14 +103,14 @@ def vehicle_cells(frames, grid, calibration_of) -> dict:
 
 def peak_asymmetry(frames, grid, *, min_snr_db: float = 20.0, isolation_bins: int = 3) -> dict:
     """``|P(a−1) − P(a+1)|`` (dB) at isolated azimuth peaks ``min_snr_db`` over the floor."""
-    vals = []
+    vals, snrs = [], []
     for f in frames:
         P = f["power"]
         floor = floor_estimate(P)
         Pm = P.max(axis=0)  # (R, E, A)
         A = Pm.shape[2]
         snr = 10 * np.log10(Pm / floor[:, None, None])
-        for r, e in zip(*np.nonzero((snr.max(axis=2) > min_snr_db))):
+        for r, e in zip(*np.nonzero(snr.max(axis=2) > min_snr_db)):
             row = snr[r, e]
             a = int(row.argmax())
             if not isolation_bins <= a < A - isolation_bins:
@@ -123,21 +127,32 @@ def peak_asymmetry(frames, grid, *, min_snr_db: float = 20.0, isolation_bins: in
             if (e > 0 and snr[r, e - 1, a] > row[a]) or (e + 1 < snr.shape[1] and snr[r, e + 1, a] > row[a]):
                 continue
             vals.append(abs(row[a - 1] - row[a + 1]))
+            snrs.append(float(row[a]))
     v = np.array(vals)
     return {"peaks": len(v), "mean_db": float(v.mean()) if len(v) else float("nan"),
-            "median_db": float(np.median(v)) if len(v) else float("nan")}
+            "median_db": float(np.median(v)) if len(v) else float("nan"), "peak_snr_db": snrs}
 
 
-def expected_asymmetry_db(n_elements: int, sidelobe_db: float, step_deg: float, samples: int = 2001) -> float:
-    """Mean ``|P(−1) − P(+1)|`` (dB) of a point target at a uniformly random sub-bin offset (continuous angle)."""
+def expected_asymmetry_db(n_elements: int, sidelobe_db: float, step_deg: float, peak_snr_db=(),
+                          samples: int = 401) -> float:
+    """Mean ``|P(−1) − P(+1)|`` (dB) of point targets at uniformly random sub-bin offsets (continuous angles),
+    each neighbour seen over a unit noise floor at the measured peak SNRs (noise-free if none given)."""
     from denserradar.synth.radar import array_factor, taylor_weights
 
     w = taylor_weights(n_elements, sidelobe_db)
     off = np.linspace(-0.5, 0.5, samples)
-    u = lambda k: np.sin(np.deg2rad((k - off) * step_deg))  # noqa: E731
-    lo = array_factor(u(-1), w) ** 2
-    hi = array_factor(u(1), w) ** 2
-    return float(np.mean(np.abs(10 * np.log10(np.maximum(lo, 1e-12) / np.maximum(hi, 1e-12)))))
+
+    def gain(k):
+        return array_factor(np.sin(np.deg2rad((k - off) * step_deg)), w) ** 2
+
+    g0, lo, hi = gain(0), gain(-1), gain(1)
+    snr = 10 ** (np.asarray(peak_snr_db, dtype=np.float64) / 10) if len(peak_snr_db) else np.array([np.inf])
+    vals = []
+    for s in snr:
+        scale = s / np.maximum(g0, 1e-12) if np.isfinite(s) else 1.0 / np.maximum(g0, 1e-12)
+        add = 1.0 if np.isfinite(s) else 1e-12
+        vals.append(np.abs(10 * np.log10((scale * lo + add) / (scale * hi + add))).mean())
+    return float(np.mean(vals))
 
 
 def expected_noise_correlation(n_elements: int, sidelobe_db: float, step_deg: float) -> float:
@@ -170,12 +185,12 @@ def share_above(frames, floor_ref: np.ndarray) -> float:
 
 
 # ------------------------------------------------------------------------------------------ driver
-def simulate(preset: str, weather: str, frames: int, seed: int, sequence: int = 0):
+def simulate(preset: str, weather: str, frames: int, seed: int, sequence: int = 0, cfg=None):
     """Frames of one world as plain dicts (power, LiDAR xyz, boxes) and its simulator."""
     from denserradar.synth.config import SynthConfig
     from denserradar.synth.sequence import SequenceSimulator
 
-    cfg = SynthConfig(preset=preset, frames=frames, seed=seed)
+    cfg = (cfg or SynthConfig()).model_copy(update={"preset": preset, "frames": frames, "seed": seed})
     sim = SequenceSimulator(cfg, sequence_index=sequence, weather=weather)
     out = []
     for i in range(frames):
@@ -185,9 +200,10 @@ def simulate(preset: str, weather: str, frames: int, seed: int, sequence: int = 
 
 
 def realism_report(preset: str = "mini", *, frames: int = 3, seed: int = 101,
-                   weathers=("rain", "heavysnow", "fog")) -> dict:
-    """Every statistic of the module docstring for one world (``seed``) and its weather variants."""
-    clear, sim = simulate(preset, "normal", frames, seed)
+                   weathers=("rain", "heavysnow", "fog"), cfg=None) -> dict:
+    """Every statistic of the module docstring for one world (``seed``; ``cfg``: a ``SynthConfig`` to
+    start from) and its weather variants."""
+    clear, sim = simulate(preset, "normal", frames, seed, cfg=cfg)
     g, rc = sim.grid, sim.cfg.radar
     step_a, step_e = abs(g.azimuth_step_deg), abs(g.elevation_step_deg)
     rep = {"preset": preset, "seed": seed, "frames": frames,
@@ -198,17 +214,26 @@ def realism_report(preset: str = "mini", *, frames: int = 3, seed: int = 101,
                "azimuth": expected_noise_correlation(rc.azimuth_elements, rc.azimuth_sidelobe_db, step_a)},
            "vehicle_cells_above_13db": vehicle_cells(clear, g, lambda f: sim.calibration),
            "peak_asymmetry": peak_asymmetry(clear, g),
-           "peak_asymmetry_expected_db": expected_asymmetry_db(rc.azimuth_elements, rc.azimuth_sidelobe_db, step_a),
            "floor_vs_range_db": floor_vs_range(clear, g, rc.noise_power)}
+    pa = rep["peak_asymmetry"]
+    rep["peak_asymmetry_expected_db"] = expected_asymmetry_db(rc.azimuth_elements, rc.azimuth_sidelobe_db, step_a,
+                                                              pa.pop("peak_snr_db"))
     ref_floor = np.mean([floor_estimate(f["power"]) for f in clear], axis=0)
     base = share_above(clear, ref_floor)
     rep["weather"] = {"normal": {"share_above_13db": base}}
     for w in weathers:
-        wf, _ = simulate(preset, w, frames, seed)
+        wf, _ = simulate(preset, w, frames, seed, cfg=cfg)
         s = share_above(wf, ref_floor)
         near = (g.range_m > 1.0) & (g.range_m < 5.0)
         near_db = 10 * np.log10(np.mean([floor_estimate(f["power"])[near].mean() for f in wf]) / ref_floor[near].mean())
-        rep["weather"][w] = {"share_above_13db": s, "relative_change": s / base - 1, "near_floor_change_db": near_db}
+        # strong cells of the clear world (≥ 20 dB): median level change in the same cells (same scene)
+        strong_db = []
+        for fc, fw in zip(clear, wf):
+            pc, pw = fc["power"].max(axis=0), fw["power"].max(axis=0)
+            sel = pc > ref_floor[:, None, None] * 100.0
+            strong_db.append(np.median(10 * np.log10(pw[sel] / pc[sel])))
+        rep["weather"][w] = {"share_above_13db": s, "relative_change": s / base - 1, "near_floor_change_db": near_db,
+                             "strong_cells_change_db": float(np.mean(strong_db))}
     return rep
 
 
@@ -217,7 +242,7 @@ LITERATURE = {
                          "one bin apart (noise born per channel, Richards, Fundamentals of Radar Signal Processing, ch. 5)",
     "vehicle_cells": "a handful of aspect-dependent centres per vehicle (Bühren & Yang 2006; Kamel et al. 2017): "
                      "well under half of the LiDAR-visible cells, more at short range where centres fill the cells",
-    "peak_asymmetry": "continuous target angles: the value of the array response for a uniform sub-bin offset",
+    "peak_asymmetry": "continuous target angles: the array response at uniform sub-bin offsets, over the noise at the measured peak SNRs",
     "floor": "flat beyond a few metres; a phase-noise skirt and the IF high-pass shape the first metres "
              "(TI AWR1843 datasheet; Richards ch. 2)",
     "weather": "77 GHz: rain attenuation ≈ 6 dB/km at 10 mm/h (ITU-R P.838-3), weak volume clutter within a few "
@@ -249,7 +274,8 @@ def format_report(rep: dict) -> str:
     lines.append(f"weather: share of cells > {THRESHOLD_DB:g} dB over the clear floor")
     for k, v in rep["weather"].items():
         extra = "" if k == "normal" else (f"  change {100 * v['relative_change']:+.1f} %, floor 1-5 m "
-                                          f"{v['near_floor_change_db']:+.1f} dB")
+                                          f"{v['near_floor_change_db']:+.1f} dB, strong cells "
+                                          f"{v.get('strong_cells_change_db', float('nan')):+.1f} dB")
         lines.append(f"  {k:10s} {100 * v['share_above_13db']:6.2f} %{extra}")
     lines.append(f"  [{LITERATURE['weather']}]")
     return "\n".join(lines)
@@ -269,7 +295,7 @@ def main(argv=None):
     print(format_report(rep))
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump(rep, fh, indent=1)
+            json.dump(rep, fh, indent=1, default=float)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Radar weather: precipitation as beam-filling volume backscatter, specific attenuation, radome loss.
 
 * Reflectivity ``Z`` (mm⁶/m³) from the rain rate (``Z = a R^b``) and the liquid-equivalent snowfall
-  (``Z = a S^b``); volume reflectivity ``η = π⁵ |K|² Z 10⁻¹⁸ / λ⁴`` (m²/m³) times a Mie correction
+  (``Z = a S^b``, a W-band effective relation); volume reflectivity ``η = π⁵ |K|² Z 10⁻¹⁸ / λ⁴`` (m²/m³) times a Mie correction
   (:class:`~denserradar.synth.config.PrecipitationConfig` has the sources).
 * A resolution cell at range ``r`` holds the volume ``r² Ω ΔR`` (``Ω``: beam solid angle), so its RCS is
   ``η r² Ω ΔR`` and the received power ``K η Ω ΔR / r²`` — volume returns fall as ``r⁻²``, not ``r⁻⁴``.
