@@ -3,8 +3,9 @@
 A synthetic static street (facades, poles, tree crowns, ground) is seen from a car driving a constant
 turn at 10 m/s (every static Doppler aliased on K-Radar's ±1.93 m/s); each frame keeps the K-Radar cells
 (0.46 m × 1° × 1°) that the surfaces occupy, topped up with random clutter cells to exactly 50k points,
-10 % of them with a mover's random Doppler. Timed per frame (after the first), side by side in one
-process:
+10 % of them with a mover's random Doppler. Timed per frame (after the first) in *process CPU time*
+(single-threaded: small_gicp with 1 thread, run with OMP_NUM_THREADS=1), so that a loaded shared machine
+does not inflate the figures, side by side in one process:
 
 * ego-velocity alone (tracked with the previous frame's prior; and the global aliasing search),
 * the odometry's default (Doppler translation, yaw registered onto a 5-frame local map),
@@ -72,9 +73,9 @@ def time_odometry(data, span, truth, **reg):
     odo = RadarOdometry(span_mps=span, registration=RegistrationParams(**reg))
     times, poses, ok = [], [], 0
     for k, (xyz, d) in enumerate(data):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fr = odo.process(xyz, d, 0.1 * k)
-        times.append(time.perf_counter() - t0)
+        times.append(time.process_time() - t0)
         poses.append(fr.pose)
         ok += fr.registered
     return float(np.median(times[1:])), ate(np.stack(poses), truth)[0], ok / (len(data) - 1)
@@ -99,13 +100,13 @@ def main(argv=None) -> None:
     # ego-velocity alone
     tracked, searched, prior = [], [], None
     for xyz, d in data:
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         e = estimate_ego_velocity(xyz, d, span_mps=span, prior_mps=prior, expected_inliers=None)
-        (searched if prior is None else tracked).append(time.perf_counter() - t0)
+        (searched if prior is None else tracked).append(time.process_time() - t0)
         prior = e.velocity_mps
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     estimate_ego_velocity(*data[1], span_mps=span)
-    search_s = time.perf_counter() - t0
+    search_s = time.process_time() - t0
     print(f"ego-velocity, tracked (prior):     {1e3 * np.median(tracked):7.1f} ms/frame   "
           f"(last: {np.round(e.velocity_mps, 3)} m/s, truth [10, 0, 0])")
     print(f"ego-velocity, global search:       {1e3 * search_s:7.1f} ms/frame   (first frame / lost track only)")
@@ -113,10 +114,10 @@ def main(argv=None) -> None:
     # baseline: small_gicp alone, consecutive raw clouds
     base = []
     for k in range(1, len(data)):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         small_gicp.align(data[k - 1][0], data[k][0], registration_type="GICP", downsampling_resolution=0.5,
                          max_correspondence_distance=1.0, num_threads=1)
-        base.append(time.perf_counter() - t0)
+        base.append(time.process_time() - t0)
     b = float(np.median(base))
     print(f"baseline small_gicp.align GICP:    {1e3 * b:7.1f} ms/frame")
     rows = [("doppler + yaw, local map (default)", {}),

@@ -21,6 +21,7 @@ BENCHES = {
     "metrics": ["bench_metrics.py", "--rounds", "3"],
     "model": ["bench_model.py"],
     "rpdnet": ["bench_rpdnet.py", "--bf16"],
+    "odometry": ["bench_odometry.py", "--frames", "6"],
 }
 
 
