@@ -21,8 +21,12 @@ import numpy as np
 
 def make_data(root: Path, n_frames: int, columns: int) -> Path:
     """Write (once) a street world of ``n_frames`` scans on K-Radar's grid; returns the dataset root."""
+    import sys
+
     from denserradar.geometry.grid import RadarGrid
-    from denserradar.gt.synthetic import street_world, write_world
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' street world
+    from gt_world import street_world, write_world
 
     marker = root / f".bench_{n_frames}_{columns}"
     if marker.is_file():

@@ -61,7 +61,7 @@ def quality(steps: int) -> None:
     import numpy as np
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from test_train_helpers import gt_arrays, make_frame, tiny_grid
+    from conftest import gt_arrays, make_frame, tiny_grid
 
     from denserradar.models.registry import build_task
     from denserradar.train.config import TrainConfig

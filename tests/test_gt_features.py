@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from denserradar.gt.features import extract_features, ring_curvature, rings_from_elevation, voxel_thin
-from denserradar.gt.synthetic import raycast, street_world
+from gt_world import raycast, street_world
 
 
 def naive_curvature(xyz, ring, k, jump):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from denserradar.gt.ground import GroundRemover, fit_plane_lsq, ransac_ground, ransac_plane
-from denserradar.gt.synthetic import raycast, street_world
+from gt_world import raycast, street_world
 
 
 def naive_ransac_scores(xyz, iterations, distance_m, max_tilt_deg, sample_points, seed):

@@ -9,7 +9,7 @@ from denserradar.gt.features import extract_features
 from denserradar.gt.odometry import LoamIcpOdometry, PoseTable, relative_pose
 from denserradar.gt.quality import trajectory_errors
 from denserradar.gt.split import split_scan
-from denserradar.gt.synthetic import labels_of, raycast, street_world
+from gt_world import labels_of, raycast, street_world
 
 
 def _scans(world):

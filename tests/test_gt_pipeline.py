@@ -12,7 +12,7 @@ from denserradar.gt.config import GTConfig
 from denserradar.gt.pipeline import GTPipeline
 from denserradar.gt.runner import run_gt
 from denserradar.gt.store import frame_path, load_gt, read_meta
-from denserradar.gt.synthetic import raycast, street_world, toy_grid, write_world
+from gt_world import raycast, street_world, toy_grid, write_world
 from denserradar.io.kradar import open_dataset
 from denserradar.io.sim_truth import ego_poses_path, write_surface
 

@@ -4,9 +4,6 @@ references, gradient checkpointing, bf16/channels_last agreement, tiny-batch ove
 from __future__ import annotations
 
 import math
-import sys
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +13,6 @@ from denserradar.models.blocks import AttentionGate, RingCrossAttention, crop_to
 from denserradar.models.config import ModelConfig
 from denserradar.models.denserradar import DenserRadarNet, build_model, coord_channels
 
-sys.path.insert(0, str(Path(__file__).parent))
 torch.set_num_threads(1)
 
 
@@ -183,8 +179,8 @@ def test_bf16_channels_last_agrees_with_fp32():
 
 
 # ---------------------------------------------------------------------------------------------- learning
-def test_overfits_one_tiny_batch_within_seconds():
-    from test_train_helpers import gt_arrays, make_frame, tiny_grid
+def test_overfits_one_tiny_batch_within_60_steps():
+    from conftest import gt_arrays, make_frame, tiny_grid
 
     from denserradar.models.registry import build_task
     from denserradar.train.cache import log_power_db
@@ -207,11 +203,9 @@ def test_overfits_one_tiny_batch_within_seconds():
     task = build_task("denserradar", ModelConfig(widths=[8, 16, 16, 16]), TrainConfig(lr=1e-2), doppler_bins=4)
     task.configure()
     task.setup()
-    t0 = time.perf_counter()
     first = task.training_step(batch, 0)["loss"]
-    for s in range(1, 60):
+    for s in range(1, 60):  # the budget is a step count, not seconds (timings belong in benchmarks/)
         last = task.training_step(batch, s)["loss"]
-    assert time.perf_counter() - t0 < 20
     assert last < 0.5 * first
     task.eval_mode()
     p = task.predict(batch).flatten()

@@ -62,9 +62,14 @@ def test_demo_quick_end_to_end(tmp_path):
     # scored on the training world's held-out frames and on both unseen worlds
     assert {w for w, _ in res.results} == {"train", "unseen_clear", "unseen_snow"}
     assert "heavy snow" in summary and "held-out frames" in summary
-    # A rerun reuses every cached step.
-    again = run_demo(out, quick=True)
-    assert again.timings["train denserradar"] < res.timings["train denserradar"]
+    # A rerun reuses every cached step: no frame, checkpoint, cache, GT or prediction file is written again
+    # (per-sequence files such as sim_truth/ego_poses.npz are rewritten identically; frames never are).
+    outputs = [p for p in out.rglob("*") if p.is_file() and p.suffix in (".mat", ".pt", ".npy", ".npz", ".pcd")
+               and not {"sim_truth", "results"} & set(p.parts) and p.name not in ("info_arr.mat", "arr_doppler.mat")]
+    mtimes = {p: p.stat().st_mtime_ns for p in outputs}
+    assert any(p.name == "checkpoint.pt" for p in outputs)
+    run_demo(out, quick=True)
+    assert {p: p.stat().st_mtime_ns for p in outputs} == mtimes
 
 
 @pytest.mark.slow

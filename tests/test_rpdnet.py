@@ -467,7 +467,7 @@ def _has_rpdnet_section() -> bool:
 def test_train_and_detect_end_to_end(tmp_path, use_gan):
     if not use_gan and not _has_rpdnet_section():
         pytest.skip("model.rpdnet is not wired into ModelConfig yet (needed to switch the GAN off)")
-    from test_train_helpers import tiny_config, write_dataset
+    from conftest import tiny_config, write_dataset
 
     from denserradar.train.checkpoint import load_checkpoint
     from denserradar.train.detect import detect

@@ -11,8 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).parent))
-from test_train_helpers import write_dataset
+from conftest import write_dataset
 
 pytestmark = pytest.mark.slow
 

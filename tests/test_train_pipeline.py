@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).parent))
-from test_train_helpers import tiny_config, tiny_grid, write_dataset
+from conftest import tiny_config, tiny_grid, write_dataset
 
 from denserradar.errors import ConfigError
 from denserradar.gt.store import GTStore

@@ -1,4 +1,4 @@
-"""Tiny synthetic LiDAR worlds with known answers, for the GT tests and benchmarks.
+"""Tiny synthetic LiDAR worlds with known answers, for the GT tests and ``benchmarks/bench_gt.py`` (test-only).
 
 A flat ground plane plus oriented boxes (static buildings and labelled moving objects) ray-cast by an
 OS2-64-like spinning LiDAR (rings × columns) that drives along a known trajectory. Written in K-Radar's
@@ -17,6 +17,7 @@ import numpy as np
 from denserradar.geometry.grid import RadarGrid
 from denserradar.geometry.se3 import Calibration, invert, make_pose, rot_z
 from denserradar.io.types import LIDAR_FIELDS, Box3D, Labels, LidarScan, RadarFrame
+from denserradar.synth.raycast import _box_hits
 
 
 @dataclass
@@ -84,22 +85,11 @@ def lidar_rays(n_rings: int, n_columns: int, vertical_fov_deg=(-22.5, 22.5)) -> 
     return d, np.repeat(np.arange(n_rings), n_columns)
 
 
-def _ray_box(origin: np.ndarray, dirs: np.ndarray, pose: np.ndarray, size: np.ndarray) -> np.ndarray:
-    """Entry distance of each ray into an oriented box (inf when missed); slab method in the box frame."""
-    T = invert(pose)
-    o = T[:3, :3] @ origin + T[:3, 3]
-    d = (dirs @ np.ascontiguousarray(T[:3, :3].T)).astype(np.float32)
-    o = o.astype(np.float32)
-    half = (size / 2.0).astype(np.float32)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / d
-        t1 = (-half - o) * inv
-        t2 = (half - o) * inv
-    lo, hi = np.minimum(t1, t2), np.maximum(t1, t2)
-    tmin = np.maximum(np.maximum(lo[:, 0], lo[:, 1]), lo[:, 2])  # nan (0 · inf) only on exact edges
-    tmax = np.minimum(np.minimum(hi[:, 0], hi[:, 1]), hi[:, 2])
-    hit = (tmax >= np.maximum(tmin, 0.0))
-    return np.where(hit & (tmin > 0), tmin, np.inf)
+def _ray_box(origin: np.ndarray, dirs: np.ndarray, box: "WorldBox", frame: int) -> np.ndarray:
+    """Entry distance of each ray into a box at ``frame`` (inf when missed): the simulator's slab test."""
+    center = np.asarray(box.center_m, float) + frame * np.asarray(box.velocity_m_per_frame, float)
+    t, _ = _box_hits(center, np.asarray(box.size_m, float), box.heading_rad, origin, dirs)
+    return t
 
 
 def raycast(world: World, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -116,7 +106,7 @@ def raycast(world: World, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarra
     best = np.where(t_ground > 0, t_ground, np.inf)
     hit_id[np.isfinite(best)] = -1
     for b, box in enumerate(world.boxes):
-        t = _ray_box(origin, dirs_w, box.pose(frame), np.asarray(box.size_m, float))
+        t = _ray_box(origin, dirs_w, box, frame)
         closer = t < best
         best[closer] = t[closer]
         hit_id[closer] = b
