@@ -20,8 +20,8 @@ POLAR_DEFAULT_PFA = 0.0005
 class CFARConfig(StrictModel):
     method: Literal["ca", "os"] = "ca"
     domain: Literal["cube", "polar"] = "polar"
-    pfa: float | None = Field(None, gt=0, lt=1)  # CA design false-alarm rate; None = domain default
-    os_rate: float = Field(0.02, gt=0, lt=1)  # OS threshold = quantile (1 - os_rate) of the training cells
+    pfa: float | None = None  # CA design false-alarm rate in (0, 1); None = domain default
+    os_rate: float = 0.02  # in (0, 1): OS threshold = quantile (1 - os_rate) of the training cells
     engine: Literal["auto", "numba", "numpy"] = "auto"  # OS-CFAR engine
 
     # cube domain (the devkit's Cartesian arr_zyx cube, ROI 20 x 200 x 248)
@@ -56,6 +56,10 @@ class CFARConfig(StrictModel):
     def _check(self):
         if self.points is not None and self.min_score is not None:
             raise ValueError("give points or min_score, not both")
+        from denserradar.cfar.detectors import check_cfar_settings  # the one check of windows and rates
+
+        check_cfar_settings(self.cube_guard_cells, self.cube_train_cells, pfa=self.pfa, os_rate=self.os_rate)
+        check_cfar_settings(self.polar_guard_cells, self.polar_train_cells)
         return self
 
     @property

@@ -33,6 +33,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from denserradar.optional import numba_available
+
 BOUNDARY_MODES = ("reflect", "mirror", "nearest", "wrap", "constant", "skip")
 # scipy.ndimage mode → np.pad mode (same extension rule).
 _NP_PAD_MODE = {"reflect": "symmetric", "mirror": "reflect", "nearest": "edge", "wrap": "wrap",
@@ -140,9 +142,26 @@ def so_go_pfa(kind: str, t: float, n_half: int) -> float:
     return p_so if kind == "so" else 2.0 * (1.0 + t) ** (-n_half) - p_so
 
 
-def _check_pfa(pfa: float) -> None:
+def _check_pfa(pfa: float, name: str = "pfa") -> None:
     if not (isinstance(pfa, (int, float, np.floating)) and 0.0 < float(pfa) < 1.0):
-        raise ValueError(f"pfa must be in (0, 1), got {pfa!r}")
+        raise ValueError(f"{name} must be in (0, 1), got {pfa!r}")
+
+
+def check_cfar_settings(guard_cells, train_cells, *, pfa: float | None = None, os_rate: float | None = None,
+                        ndim: int = 3) -> None:
+    """The one check of a CFAR setting (parameter objects and the config call it): windows of ``ndim``
+    non-negative integer half-widths with at least one training cell, ``pfa`` and ``os_rate`` in (0, 1).
+
+    Raises:
+        ValueError: naming the bad value.
+    """
+    guard, train = _cells(guard_cells, ndim, "guard_cells"), _cells(train_cells, ndim, "train_cells")
+    if num_training_cells(guard, train) < 1:
+        raise ValueError(f"the window has no training cells (guard_cells={guard}, train_cells={train})")
+    if pfa is not None:
+        _check_pfa(pfa)
+    if os_rate is not None:
+        _check_pfa(os_rate, "os_rate")
 
 
 # ---------------------------------------------------------------------------------------------- box sums
@@ -410,14 +429,6 @@ def _check_footprint(footprint, ndim: int) -> np.ndarray:
     return fp
 
 
-def numba_available() -> bool:
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def os_cfar(power, *, guard_cells=None, train_cells=None, quantile: float = 0.98, scale: float = 1.0,
             footprint: np.ndarray | None = None, mode: str = "mirror", cval: float = 0.0,
             engine: str = "auto") -> np.ndarray:
@@ -580,6 +591,7 @@ __all__ = [
     "os_cfar",
     "os_pfa",
     "quantile_positions",
+    "check_cfar_settings",
     "set_cfar_threads",
     "so_cfar",
     "so_go_pfa",

@@ -31,7 +31,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from denserradar.cfar.detectors import ca_cfar, cfar_score, os_cfar
+from denserradar.cfar.detectors import ca_cfar, cfar_score, check_cfar_settings, os_cfar
 from denserradar.geometry.cube import DEVKIT_CA_OFFSET_M, DEVKIT_OS_OFFSET_M, CubeGrid
 from denserradar.geometry.grid import RadarGrid
 from denserradar.io.predictions import COLUMNS as PREDICTION_COLUMNS
@@ -63,8 +63,7 @@ class CubeCFARParams:
             raise ValueError(f"offsets must be 'devkit' or 'physical', got {self.offsets!r}")
         if self.invalid not in INVALID_HANDLING:
             raise ValueError(f"invalid must be one of {INVALID_HANDLING}, got {self.invalid!r}")
-        if not 0.0 < self.os_rate < 1.0:
-            raise ValueError(f"os_rate must be in (0, 1), got {self.os_rate}")
+        check_cfar_settings(self.guard_cells, self.train_cells, pfa=self.pfa, os_rate=self.os_rate)
 
 
 # ---------------------------------------------------------------------------------------------- cube

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from denserradar.cfar.detectors import ca_cfar, cfar_score, os_cfar
+from denserradar.cfar.detectors import ca_cfar, cfar_score, check_cfar_settings, os_cfar
 from denserradar.geometry.grid import RadarGrid
 
 POLAR_GUARD_CELLS_REA = (4, 2, 2)
@@ -41,8 +41,7 @@ class PolarCFARParams:
     def __post_init__(self):
         if self.doppler not in ("circular", "weighted", "argmax"):
             raise ValueError(f"doppler must be 'circular', 'weighted' or 'argmax', got {self.doppler!r}")
-        if not 0.0 < self.os_rate < 1.0:
-            raise ValueError(f"os_rate must be in (0, 1), got {self.os_rate}")
+        check_cfar_settings(self.guard_cells, self.train_cells, pfa=self.pfa, os_rate=self.os_rate)
 
 
 def doppler_reduce(power: np.ndarray) -> np.ndarray:

@@ -5,7 +5,7 @@
 * ``GT_DIR/<seq>/<RRRRR>.npz``: ``occupied`` ``(M, 3)`` int16 fine-grid (range, elevation, azimuth) indices,
   ``visible_until`` ``(fE, fA)`` int16, ``meta`` (JSON string); optional ``<seq>/stitched/<RRRRR>.pcd``.
 
-The GT part writes with :func:`save_gt` / :func:`prepare_gt_dir`; training, evaluation and the tests read
+The GT part writes with :func:`save_gt` (the folder claimed with :func:`~denserradar.io.batch.claim_output`); training, evaluation and the tests read
 through :class:`GTStore` (:meth:`GTStore.dense` = :func:`~denserradar.gt.voxelize.densify` +
 :func:`~denserradar.gt.visibility.observed_mask`, the only implementations of both).
 """
@@ -18,11 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from denserradar.errors import ConfigError, DataFormatError, DenserRadarError, MissingDataError
+from denserradar.errors import DataFormatError, DenserRadarError, MissingDataError
 from denserradar.geometry.grid import RadarGrid
 from denserradar.gt.visibility import observed_mask
 from denserradar.gt.voxelize import densify
-from denserradar.io.atomic import save_npz, write_json
+from denserradar.io.atomic import save_npz
+from denserradar.io.batch import claim_output, read_meta
 from denserradar.io.types import FrameKey
 
 META_FILE = "meta.json"
@@ -82,38 +83,6 @@ def load_gt(path: str | Path) -> tuple[np.ndarray, np.ndarray, dict]:
         raise DataFormatError(path, f"bad arrays: occupied {occupied.shape} {occupied.dtype}, "
                                     f"visible_until {visible.shape}")
     return occupied, visible, meta
-
-
-def read_meta(gt_dir: str | Path) -> dict | None:
-    """``GT_DIR/meta.json`` as a dict, or None when absent."""
-    path = Path(gt_dir) / META_FILE
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise DataFormatError(path, f"invalid JSON ({exc})") from exc
-
-
-def prepare_gt_dir(gt_dir: str | Path, meta: dict) -> bool:
-    """Create ``gt_dir`` with ``meta`` or check that the folder was made with the same config hash.
-
-    Returns:
-        True when the folder already existed with the same hash (a resumed run).
-
-    Raises:
-        ConfigError: the folder holds GT of another config (never mixed).
-    """
-    gt_dir = Path(gt_dir)
-    old = read_meta(gt_dir)
-    if old is not None:
-        if old.get("config_hash") != meta["config_hash"]:
-            raise ConfigError(f"{gt_dir} holds ground truth of another config (hash {old.get('config_hash')}, "
-                              f"now {meta['config_hash']}); choose another output folder or delete it")
-        return True
-    gt_dir.mkdir(parents=True, exist_ok=True)
-    write_json(gt_dir / META_FILE, meta)
-    return False
 
 
 class GTStore:
@@ -251,10 +220,11 @@ class GTStore:
     def create(cls, folder: str | Path, *, native_grid: RadarGrid, factor: int, config: dict | None = None,
                config_hash: str = "", window: int = 0) -> GTStore:
         """Create (or reopen, same hash) a GT folder with its ``meta.json``."""
-        prepare_gt_dir(folder, gt_meta(config=config or {}, config_hash=config_hash, native_grid=native_grid,
-                                       factor=factor, window=window))
+        claim_output(folder, config_hash, what="ground truth",
+                     meta=gt_meta(config=config or {}, config_hash=config_hash, native_grid=native_grid,
+                                  factor=factor, window=window))
         return cls(folder)
 
 
-__all__ = ["GTStore", "densify", "frame_path", "gt_meta", "load_gt", "observed_mask", "prepare_gt_dir",
-           "read_meta", "save_gt", "stitched_path"]
+__all__ = ["GTStore", "densify", "frame_path", "gt_meta", "load_gt", "observed_mask", "read_meta", "save_gt",
+           "stitched_path"]

@@ -31,6 +31,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from denserradar.optional import numba_available
+
 ENGINES = ("auto", "grid", "kdtree")
 
 # kd-tree engine: neighbours fetched per query at first; full balls are asked again with 4× as many
@@ -48,15 +50,6 @@ def _n_threads(n_queries: int) -> int:
     import numba
 
     return max(1, int(numba.get_num_threads()))
-
-
-@lru_cache(maxsize=1)
-def numba_available() -> bool:
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 def resolve_engine(engine: str) -> str:
