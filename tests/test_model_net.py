@@ -11,7 +11,7 @@ import torch
 
 from denserradar.models.blocks import AttentionGate, RingCrossAttention, crop_to, pool2
 from denserradar.models.config import ModelConfig
-from denserradar.models.denserradar import DenserRadarNet, build_model, coord_channels
+from denserradar.models.denserradar import DenserRadarNet, build_model, coord_channels_like
 
 torch.set_num_threads(1)
 
@@ -61,7 +61,7 @@ def test_pool2_hand_case_and_ceil():
 
 
 def test_coord_channels_hand_case():
-    c = coord_channels(torch.zeros(1, 1, 3, 2, 1))
+    c = coord_channels_like(torch.zeros(1, 1, 3, 2, 1))
     assert c.shape == (1, 3, 3, 2, 1)
     assert c[0, 0, :, 0, 0].tolist() == [-1.0, 0.0, 1.0]
     assert c[0, 1, 0, :, 0].tolist() == [-1.0, 1.0]

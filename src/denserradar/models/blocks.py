@@ -12,6 +12,27 @@ import torch.nn.functional as F
 from torch import nn
 
 
+def coord_channels(shape: tuple[int, int, int], *, device=None, dtype=torch.float32) -> torch.Tensor:
+    """CoordConv channels: normalised cell-index coordinates.
+
+    These are index positions, not physical angles (the network only needs to know where a cell
+    sits in the tensor; physical conversions stay in :class:`RadarGrid`).
+
+    Args:
+        shape: ``(R, E, A)``.
+
+    Returns:
+        ``(3, R, E, A)``: channel 0 = range index, 1 = elevation index, 2 = azimuth index, each mapped
+        linearly from ``0 .. n-1`` to ``[-1, 1]`` (an axis of length 1 gives 0).
+    """
+    if len(shape) != 3 or any(int(n) < 1 for n in shape):
+        raise ValueError(f"shape must be three positive sizes (R, E, A), got {shape}")
+    axes = [torch.linspace(-1.0, 1.0, n, device=device, dtype=dtype) if n > 1
+            else torch.zeros(1, device=device, dtype=dtype) for n in shape]
+    grids = torch.meshgrid(*axes, indexing="ij")
+    return torch.stack(grids, dim=0)
+
+
 def crop_to(x: torch.Tensor, size: tuple[int, ...] | torch.Size) -> torch.Tensor:
     """Crop the trailing 3 spatial axes of ``x`` (B, C, R, E, A) to ``size`` (R', E', A'), keeping the
     origin (cell ``i`` of the result is cell ``i`` of ``x``). Raises if ``x`` is smaller than ``size``."""

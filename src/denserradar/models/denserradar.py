@@ -22,20 +22,15 @@ import torch
 from torch import nn
 from torch.utils.checkpoint import checkpoint
 
-from denserradar.models.blocks import ConvBlock, OutputHead, UpBlock, crop_to, pool2
+from denserradar.models.blocks import ConvBlock, OutputHead, UpBlock, coord_channels, crop_to, pool2
 from denserradar.models.losses import focal_last_loss, hybrid_loss, voxel_weights
 from denserradar.models.task import Task
 
 
-def coord_channels(x: torch.Tensor) -> torch.Tensor:
-    """(B, C, R, E, A) -> (B, 3, R, E, A): range, elevation, azimuth index coordinates in [-1, 1]."""
+def coord_channels_like(x: torch.Tensor) -> torch.Tensor:
+    """(B, C, R, E, A) -> (B, 3, R, E, A): :func:`~denserradar.models.blocks.coord_channels` of x's grid."""
     b, _, r, e, a = x.shape
-
-    def axis(n: int, shape: tuple[int, ...]) -> torch.Tensor:
-        return torch.linspace(-1.0, 1.0, n, device=x.device, dtype=x.dtype).view(shape)
-
-    grids = torch.broadcast_tensors(axis(r, (1, 1, r, 1, 1)), axis(e, (1, 1, 1, e, 1)), axis(a, (1, 1, 1, 1, a)))
-    return torch.cat(grids, dim=1).expand(b, 3, r, e, a)
+    return coord_channels((r, e, a), device=x.device, dtype=x.dtype).unsqueeze(0).expand(b, 3, r, e, a)
 
 
 class DenserRadarNet(nn.Module):
@@ -96,7 +91,7 @@ class DenserRadarNet(nn.Module):
         f = self.output_factor
         size = x.shape[-3:]
         if self.coord_conv:
-            x = torch.cat([x, coord_channels(x)], dim=1)
+            x = torch.cat([x, coord_channels_like(x)], dim=1)
         e0 = self.stem(x)                                   # (B, w0, R, E, A)
         e1 = self._run(self.down1, pool2(e0))               # (B, w1, ⌈R/2⌉, ...)
         e2 = self._run(self.down2, pool2(e1))               # (B, w2, ⌈R/4⌉, ...)

@@ -31,17 +31,26 @@ def voxel_weights(observed: torch.Tensor, unobserved_weight: float) -> torch.Ten
 
 
 def focal_loss(logits: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None, *,
-               alpha: float = 0.95, gamma: float = 2.0) -> torch.Tensor:
-    """Mean binary focal loss ``-α_t (1 - p_t)^γ log p_t`` over the voxels in ``mask`` (all if None; a
-    float ``mask`` is a weight: ``Σ w·loss / Σ w``).
+               alpha: float = 0.95, gamma: float = 2.0, balanced: bool = True) -> torch.Tensor:
+    """Mean binary focal loss ``-α_t (1 - p_t)^γ log p_t`` (Lin et al. 2017) over the voxels in ``mask``
+    (all if None; a float ``mask`` is a weight: ``Σ w·loss / Σ w``; 0 when the mask is empty).
 
     ``p = σ(logits)``; ``p_t = p`` where target = 1 else ``1 - p``; ``α_t = α`` for positives, ``1 - α``
-    for negatives. Computed from logits (log-sigmoid), so it is finite for any logit.
+    for negatives (``balanced``, DenserRadar), or ``α`` for both (``balanced=False``, RPD-Net). Computed
+    from logits (log-sigmoid), so it is finite for any logit. Shapes: logits, target, mask alike.
     """
-    logits, target = logits.float(), target.float()
+    if logits.shape != target.shape:
+        raise ValueError(f"logits {tuple(logits.shape)} and target {tuple(target.shape)} differ in shape")
+    if mask is not None and mask.shape != logits.shape:
+        raise ValueError(f"mask {tuple(mask.shape)} must have the shape of logits {tuple(logits.shape)}")
+    if alpha <= 0 or gamma < 0:
+        raise ValueError(f"need alpha > 0 and gamma >= 0, got alpha={alpha}, gamma={gamma}")
+    if logits.dtype != torch.float64:  # half-precision logits are scored in float32; float64 stays
+        logits = logits.float()
+    target = target.to(logits.dtype)
     log_p_t = -F.binary_cross_entropy_with_logits(logits, target, reduction="none")
     p_t = log_p_t.exp()
-    alpha_t = target * alpha + (1 - target) * (1 - alpha)
+    alpha_t = target * alpha + (1 - target) * (1 - alpha) if balanced else alpha
     loss = -alpha_t * (1 - p_t).pow(gamma) * log_p_t
     if mask is None:
         return loss.mean()

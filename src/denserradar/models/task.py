@@ -135,16 +135,8 @@ class Task:
 
     def backward_step(self, loss: torch.Tensor, optimizer: torch.optim.Optimizer,
                       parameters: Iterable[torch.nn.Parameter]) -> float:
-        """zero_grad, backward, clip to ``grad_clip_norm`` (if set), step. Returns the gradient norm
-        before clipping (nan when clipping is off)."""
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        params = [p for p in parameters if p.grad is not None]
-        norm = float("nan")
-        if self.grad_clip_norm is not None and params:
-            norm = float(torch.nn.utils.clip_grad_norm_(params, self.grad_clip_norm))
-        optimizer.step()
-        return norm
+        """:func:`backward_step` with this task's ``grad_clip_norm``."""
+        return backward_step(loss, optimizer, parameters, self.grad_clip_norm)
 
     def train_mode(self) -> None:
         for m in self.modules().values():
@@ -168,3 +160,17 @@ class Task:
 
     def num_parameters(self, name: str = "model") -> int:
         return sum(p.numel() for p in self.modules()[name].parameters())
+
+
+def backward_step(loss: torch.Tensor, optimizer: torch.optim.Optimizer, parameters: Iterable[torch.nn.Parameter],
+                  grad_clip_norm: float | None) -> float:
+    """zero_grad, backward, clip the gradient norm to ``grad_clip_norm`` (if set), step. Returns the
+    gradient norm before clipping (nan when clipping is off)."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    params = [p for p in parameters if p.grad is not None]
+    norm = float("nan")
+    if grad_clip_norm is not None and params:
+        norm = float(torch.nn.utils.clip_grad_norm_(params, grad_clip_norm))
+    optimizer.step()
+    return norm
