@@ -153,6 +153,8 @@ def bench_evaluate(n_frames: int = 4, n_gt: int = 200_000, n_cand: int = 150_000
     from pathlib import Path
 
     from denserradar.geometry.grid import RadarGrid
+    from denserradar.gt.store import GTStore
+    from denserradar.io.types import FrameKey
     from denserradar.metrics.config import EvalConfig
     from denserradar.metrics.evaluate import evaluate_methods
 
@@ -161,8 +163,7 @@ def bench_evaluate(n_frames: int = 4, n_gt: int = 200_000, n_cand: int = 150_000
     rng = np.random.default_rng(3)
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        (root / "gt" / "s").mkdir(parents=True)
-        (root / "gt" / "meta.json").write_text(json.dumps({"grid": fine.to_dict(), "native_grid": native.to_dict()}))
+        store = GTStore.create(root / "gt", native_grid=native, factor=2, config_hash="bench")
         shape = np.array(fine.spatial_shape)
         for name in ("A", "B"):
             (root / name / "s").mkdir(parents=True)
@@ -170,7 +171,7 @@ def bench_evaluate(n_frames: int = 4, n_gt: int = 200_000, n_cand: int = 150_000
                                                                                "score"]}))
         for f in range(n_frames):
             occ = np.unique((rng.random((n_gt, 3)) * shape).astype(np.int16), axis=0)
-            np.savez(root / "gt" / "s" / f"{f:05d}.npz", occupied=occ)
+            store.write(FrameKey("s", f), occ, np.full(shape[1:], shape[0], np.int16))
             gt_xyz = fine.index_to_cartesian(occ)
             for name in ("A", "B"):
                 near = gt_xyz[rng.integers(0, len(gt_xyz), n_cand // 2)] + rng.normal(0, 0.3, (n_cand // 2, 3))
