@@ -167,6 +167,21 @@ def test_run_writes_the_contract_and_resumes_after_an_interruption(data_root, tm
         b, _, _ = load_gt(frame_path(tmp_path / "fresh", "1", r))
         np.testing.assert_array_equal(a, b)
     assert json.loads((out / "summary.json").read_text())["sequences"][0]["done"] == N_FRAMES - 3
+    # summary.json describes the whole folder (the resumed frames' counts are read back), not the last run
+    whole = json.loads((out / "summary.json").read_text())["sequences"][0]
+    ref = json.loads((tmp_path / "fresh" / "summary.json").read_text())["sequences"][0]
+    for k in ("mean_occupied", "mean_occupied_ungated", "mean_stitched_points"):
+        assert whole[k] == pytest.approx(ref[k]) and whole[k] > 0
+    # a rerun with nothing to do describes the same folder, in strict JSON (null, never NaN)
+    run_gt(cfg, data_root, out, progress=False)
+
+    def refuse(constant):
+        raise ValueError(f"not strict JSON: {constant}")
+
+    again = json.loads((out / "summary.json").read_text(), parse_constant=refuse)["sequences"][0]
+    assert (again["done"], again["skipped"]) == (0, N_FRAMES)
+    for k in ("mean_occupied", "mean_stitched_points", "odometry_ate_m", "odometry_rpe_m", "precision_tol1"):
+        assert again[k] == whole[k]
 
     # a changed config never mixes with the old output
     with pytest.raises(ConfigError, match="another config"):
