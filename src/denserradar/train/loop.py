@@ -26,6 +26,7 @@ from denserradar.config import config_hash
 from denserradar.errors import ConfigError, MissingDataError
 from denserradar.gt.store import GTStore
 from denserradar.io.atomic import write_json, write_text
+from denserradar.io.batch import claim_output
 from denserradar.io.types import FrameKey
 from denserradar.train import ddp
 from denserradar.train.cache import build_cache
@@ -219,6 +220,8 @@ def _train(model_cfg, train_cfg, info: ddp.DistInfo, *, data: Path, gt_dir: Path
         if ckpt["config_hash"] != cfg_hash:
             raise ConfigError(f"{last}: trained with another config (hash {ckpt['config_hash']}, now {cfg_hash}); "
                               "use another --out")
+    if info.is_main:  # the run folder's meta.json + hash, as every output; a killed save's temporaries go
+        claim_output(out_dir, cfg_hash, what="a training run", meta={"config": cfg_dict})
     dc = train_cfg.data
     rows = tuple(dc.elevation_rows) if dc.elevation_rows is not None else None
 
