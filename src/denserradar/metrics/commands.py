@@ -54,7 +54,7 @@ def evaluate(
     aggregate: str | None = typer.Option(None, "--aggregate", help="Table values: mean (of per-frame) or pooled."),
     config: Path | None = typer.Option(None, "--config", "-c", help="YAML overrides (section `eval`)."),
     strict: bool = typer.Option(False, "--strict", help="Fail on the first bad file instead of skipping the frame."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Reuse an OUT written with another config."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Empty an OUT written with another config and start again."),
 ):
     """Score every method's point clouds with RPCD/RPCA at fixed point budgets (the paper's Table II).
 
