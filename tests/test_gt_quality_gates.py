@@ -3,12 +3,12 @@ the GT end to end on a tiny snowy simulated world."""
 
 import numpy as np
 import pytest
+from gt_world import street_world, write_world
 
 from denserradar.geometry.se3 import make_pose, rot_z
 from denserradar.gt.config import GTConfig
 from denserradar.gt.quality import QualityGateError, chain_consistency, gate_sequence, surface_thickness
 from denserradar.gt.runner import run_gt
-from denserradar.gt.synthetic import street_world, write_world
 
 
 def test_surface_thickness_of_a_plane_and_a_smeared_plane():

@@ -260,11 +260,7 @@ def test_volume_clutter_falls_as_range_squared():
 
 def test_render_of_scattering_centres_matches_the_naive_sum():
     """The naive 4-deep reference of the renderer, on a real frame's scattering centres and floor bounce."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from test_synth_radar import naive_render
+    from test_synth_radar import naive_render  # tests/ is on sys.path (pytest's rootdir conftest)
 
     from denserradar.synth.radar import render_power
 

@@ -6,11 +6,9 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import torch
-
 from conftest import write_dataset
 
 pytestmark = pytest.mark.slow

@@ -3,13 +3,10 @@
 from __future__ import annotations
 
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-
 from conftest import tiny_config, tiny_grid, write_dataset
 
 from denserradar.errors import ConfigError
