@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from gt_world import World, WorldBox, labels_of, raycast, street_world
 
 from denserradar.geometry.se3 import invert, make_pose, rot_z
 from denserradar.gt.quality import trajectory_errors
@@ -13,7 +14,6 @@ from denserradar.gt.registration import (
     voxel_downsample,
 )
 from denserradar.gt.split import split_scan
-from denserradar.gt.synthetic import World, WorldBox, labels_of, raycast, street_world
 
 
 def _grid_plane(origin, u, v, n_u=30, n_v=30, step=0.2):
