@@ -30,7 +30,7 @@ def synth(
         denserradar synth data/sim --sequences 3 --frames 60 --seed 7 -j 2
 
         denserradar info data/sim
-        denserradar synth /tmp/realism --realism --seed 101     # noise, centres, angles, floor, weather
+        denserradar synth /tmp/realism --realism --seed 101   # realism report
     """
     import time
 
