@@ -83,7 +83,7 @@ import torch.nn.functional as F
 from pydantic import BaseModel, ValidationError
 from torch import nn
 
-from denserradar.models.blocks import float32_logits
+from denserradar.models.blocks import coord_channels, float32_logits
 from denserradar.errors import ConfigError
 from denserradar.models.config import RPDNetConfig
 from denserradar.models.task import Task
@@ -128,27 +128,6 @@ def minmax_normalise(log_power: torch.Tensor, *, eps: float = 1e-12) -> torch.Te
     lo = flat.min(dim=1).values.view(-1, 1, 1, 1)
     hi = flat.max(dim=1).values.view(-1, 1, 1, 1)
     return (log_power - lo) / (hi - lo).clamp_min(eps)
-
-
-def coord_channels(shape: tuple[int, int, int], *, device=None, dtype=torch.float32) -> torch.Tensor:
-    """CoordConv channels: normalised cell-index coordinates.
-
-    These are index positions, not physical angles (the network only needs to know where a cell
-    sits in the tensor; physical conversions stay in :class:`RadarGrid`).
-
-    Args:
-        shape: ``(R, E, A)``.
-
-    Returns:
-        ``(3, R, E, A)``: channel 0 = range index, 1 = elevation index, 2 = azimuth index, each mapped
-        linearly from ``0 .. n-1`` to ``[-1, 1]`` (an axis of length 1 gives 0).
-    """
-    if len(shape) != 3 or any(int(n) < 1 for n in shape):
-        raise ValueError(f"shape must be three positive sizes (R, E, A), got {shape}")
-    axes = [torch.linspace(-1.0, 1.0, n, device=device, dtype=dtype) if n > 1
-            else torch.zeros(1, device=device, dtype=dtype) for n in shape]
-    grids = torch.meshgrid(*axes, indexing="ij")
-    return torch.stack(grids, dim=0)
 
 
 def prepare_input(log_power_max: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
