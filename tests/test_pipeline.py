@@ -1,5 +1,6 @@
 """The front door: `denserradar demo --quick` end to end, and the experiment config."""
 
+import json
 from pathlib import Path
 
 import pytest
@@ -62,6 +63,12 @@ def test_demo_quick_end_to_end(tmp_path):
     # scored on the training world's held-out frames and on both unseen worlds
     assert {w for w, _ in res.results} == {"train", "unseen_clear", "unseen_snow"}
     assert "heavy snow" in summary and "held-out frames" in summary
+    # the odometry block per world: the compared methods plus the LiDAR odometry reference, on the truth
+    for world in ("train", "unseen_clear"):
+        odo = json.loads((out / "results" / world / "odometry" / "summary.json").read_text())["methods"]
+        assert {"DenserRadar", "RPD-Net", "CA-CFAR"} <= set(odo) and any(k.startswith("LiDAR odometry") for k in odo)
+        assert all(v["frames"] > 0 for v in odo.values())
+    assert "Radar odometry" in summary and (out / "results" / "train" / "odometry" / "trajectories.png").is_file()
     # A rerun reuses every cached step: no frame, checkpoint, cache, GT or prediction file is written again
     # (per-sequence files such as sim_truth/ego_poses.npz are rewritten identically; frames never are).
     outputs = [p for p in out.rglob("*") if p.is_file() and p.suffix in (".mat", ".pt", ".npy", ".npz", ".pcd")

@@ -306,6 +306,16 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
             thresholds = {name: {b: p["threshold"] for b, p in result.budget_points[name].items()} for name in methods}
             shares = unobserved_shares(gt_dir, methods, thresholds, result.frames, region=eval_cfg.region)
             _write_seed_tables(result, sub, rows, seeds_of, title=title, world=w, reference=rows[0], shares=shares)
+    # 7. downstream: radar odometry on every compared method's clouds, per world (pipeline/odometry.py)
+    from denserradar.pipeline.odometry import TITLE, odometry_block
+
+    odometry_rows = [label for label in comparison_rows if not label.endswith("(coverage)")]
+    for w in worlds:
+        with _step(f"radar odometry ({w.name})", t):
+            clouds = {_display(label, m, seeds_of[label]): w.preds[m] for label in odometry_rows for m in seeds_of[label]}
+            block = odometry_block(cfg, out / "results" / w.name, w.data, clouds,
+                                   sorted(_frames_of(w.preds[first_method])), quiet=quiet)
+            res.tables[f"{TITLE} — {w.label}"] = block.table
     res.worlds = {w.name: w.label for w in worlds}
     _write_summary(res)
     return res
@@ -411,6 +421,10 @@ def _write_summary(res: ProtocolResult) -> None:
             key = f"{title} — {wlabel}"
             res.tables[key] = md.read_text() if md.is_file() else ""
             lines += [f"## {key}", "", res.tables[key], ""]
+    for world, wlabel in res.worlds.items():  # the odometry block (pipeline/odometry.py)
+        if odometry := res.tables.get(f"Radar odometry (downstream) — {wlabel}"):
+            lines += [f"## Radar odometry (downstream) — {wlabel}", "", odometry, "",
+                      f"![trajectories](results/{world}/odometry/trajectories.png)", ""]
     lines += ["## Step timings", "", "| step | seconds |", "|---|---:|"]
     lines += [f"| {k} | {v:.1f} |" for k, v in res.timings.items()]
     lines += [f"| **total** | {sum(res.timings.values()):.1f} |", ""]
