@@ -27,6 +27,7 @@ def lidar_odometry_poses(gt_config, data: Path, sequences: list[str], folder: Pa
     ``folder/<seq>.npz`` (``lidar_index``, ``poses``: LiDAR → world) unless already there."""
     from denserradar.gt.pipeline import GTPipeline
     from denserradar.io.atomic import save_npz
+    from denserradar.io.axes import find_grid
     from denserradar.io.kradar import open_dataset
 
     pipe = GTPipeline(gt_config)
@@ -45,15 +46,15 @@ def odometry_block(cfg, results: Path, data: Path, clouds: dict[str, Path], test
                    quiet: bool = False):
     """Run the block on one world (``clouds``: table row → PRED_DIR) into ``results/odometry``; returns
     the :class:`~denserradar.odometry.runner.OdometryResult`."""
-    from denserradar.geometry.grid import RadarGrid
+    from denserradar.io.axes import find_grid
     from denserradar.io.kradar import open_dataset
     from denserradar.io.sim_truth import ego_poses_path
-    from denserradar.metrics.budget import scale_budgets
+    from denserradar.geometry.budget import scale_budgets
     from denserradar.odometry.config import OdometryConfig
     from denserradar.odometry.runner import run_odometry
 
     folder = Path(results) / "odometry"
-    points = scale_budgets([ODOMETRY_BUDGET_KRADAR], RadarGrid.find(data))[0]
+    points = scale_budgets([ODOMETRY_BUDGET_KRADAR], find_grid(data))[0]
     ocfg = OdometryConfig(points=points)
     sequences = sorted({f.rpartition("/")[0] for f in test_frames})
     lidar = lidar_odometry_poses(cfg.gt, data, sequences, folder / "lidar_poses")
