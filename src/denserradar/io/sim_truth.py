@@ -85,17 +85,23 @@ def write_surface(sequence_root: str | Path, radar_index: int, xyz: np.ndarray) 
     return path
 
 
+def _load_optional(path: Path, what: str) -> np.ndarray | None:
+    """The array in ``path``, or ``None`` when there is no such file; a damaged file raises
+    :class:`DataFormatError` naming it and ``what`` it should hold."""
+    if not path.is_file():
+        return None
+    try:
+        return np.load(path, allow_pickle=False)
+    except Exception as exc:
+        raise DataFormatError(path, f"cannot read {what} ({exc})") from exc
+
+
 def read_surface(sequence_root: str | Path, radar_index: int) -> np.ndarray | None:
     """``(M, 3)`` float32 true surface samples of a frame, or ``None`` when the sequence has none
     (real data). Raises :class:`DataFormatError` for a damaged file."""
     path = surface_path(sequence_root, radar_index)
-    if not path.is_file():
-        return None
-    try:
-        arr = np.load(path, allow_pickle=False)
-    except Exception as exc:
-        raise DataFormatError(path, f"cannot read surface samples ({exc})") from exc
-    return np.asarray(arr, dtype=np.float32).reshape(-1, 3)
+    arr = _load_optional(path, "surface samples")
+    return None if arr is None else np.asarray(arr, dtype=np.float32).reshape(-1, 3)
 
 
 def lidar_particles_path(sequence_root: str | Path, lidar_index: int) -> Path:
@@ -117,12 +123,9 @@ def read_lidar_particles(sequence_root: str | Path, lidar_index: int) -> np.ndar
     """``(P,)`` int64 particle rows of a scan, or ``None`` when the sequence has none (real data, or simulated
     before the file existed). Raises :class:`DataFormatError` for a damaged file."""
     path = lidar_particles_path(sequence_root, lidar_index)
-    if not path.is_file():
+    arr = _load_optional(path, "particle rows")
+    if arr is None:
         return None
-    try:
-        arr = np.load(path, allow_pickle=False)
-    except Exception as exc:
-        raise DataFormatError(path, f"cannot read particle rows ({exc})") from exc
     arr = np.asarray(arr)
     if arr.ndim != 1 or not np.issubdtype(arr.dtype, np.integer):
         raise DataFormatError(path, f"particle rows must be a 1-D integer array, got {arr.dtype} {arr.shape}")
