@@ -148,6 +148,36 @@ def test_usage_errors_are_one_line(capsys, tmp_path):
     assert code == 2 and "--log-level" in one_error_line(err)
 
 
+def test_name_value_pairs_keep_order_and_refuse_bad_items():
+    import typer
+
+    from denserradar.cli_support import name_value_pairs
+
+    got = name_value_pairs(["B=runs/b", "A=file:x=1.npz"], "--pred", form="METHOD=DIR")
+    assert list(got.items()) == [("B", "runs/b"), ("A", "file:x=1.npz")]  # order given; value after the first '='
+    assert name_value_pairs([], "--given") == {}
+    for item in ("runs/b", "=runs/b", "B="):  # missing '=', empty name, empty value
+        with pytest.raises(typer.BadParameter, match=rf"^--pred must be METHOD=DIR, got '{re.escape(item)}'$"):
+            name_value_pairs([item], "--pred", form="METHOD=DIR")
+    with pytest.raises(typer.BadParameter, match=r"^--given: name 'L' given twice \('L=b'\)$"):
+        name_value_pairs(["L=a", "L=b"], "--given")
+
+
+@pytest.mark.parametrize("command", ["evaluate", "odometry"])
+def test_bad_name_value_items_are_one_line_naming_option_and_item(capsys, tmp_path, command):
+    gt = tmp_path / "gt"
+    gt.mkdir()
+    head = {"evaluate": ["evaluate", str(tmp_path / "out"), "--gt", str(gt)],
+            "odometry": ["odometry", str(tmp_path), str(tmp_path / "out")]}[command]
+    code, _, err = run_main(capsys, [*head, "--pred", "A=x", "--pred", "A=y"])
+    line = one_error_line(err)
+    assert code == 2 and "--pred" in line and "'A' given twice" in line and "'A=y'" in line
+    code, _, err = run_main(capsys, [*head, "--pred", "nothing"])
+    line = one_error_line(err)
+    assert code == 2 and "--pred must be" in line and "'nothing'" in line
+    assert not (tmp_path / "out").exists()
+
+
 def test_unknown_config_section_is_an_error(capsys, tmp_path):
     cfg = tmp_path / "c.yaml"
     cfg.write_text("gtt:\n  window: 3\n")

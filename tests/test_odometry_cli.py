@@ -91,7 +91,7 @@ def test_cli_bad_inputs_give_one_clear_line(sim, tmp_path, capsys):
     assert "at least 2 consecutive frames" in capsys.readouterr().err
     # bad --pred syntax
     assert _exit_code(["odometry", str(data), str(tmp_path / "o4"), "--pred", "nothing"]) == 2
-    assert "NAME=VALUE" in capsys.readouterr().err
+    assert "--pred must be NAME=PRED_DIR, got 'nothing'" in capsys.readouterr().err
 
 
 def test_cli_empty_frames_count_as_failed_registrations(sim, tmp_path, capsys):

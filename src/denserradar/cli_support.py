@@ -8,6 +8,8 @@ The ``*/commands.py`` modules import this (never :mod:`denserradar.cli`, which i
 * :func:`output_dir` — an OUT folder argument, refused in one line *before* anything is written when it
   is an existing file (or lies inside one).
 * :func:`existing` — an input path that must exist (a file or a folder), checked before any work.
+* :func:`name_value_pairs` — the items of a repeatable ``NAME=VALUE`` option (``--pred A=runs/a``) as a
+  dict in the order given; a malformed or repeated item is one line naming the option and the item.
 
 Config keys are overridden by flags with :func:`denserradar.config.flag_overrides` (one way for all).
 """
@@ -93,3 +95,25 @@ def existing(path: Path, what: str, *, folder: bool | None = None) -> Path:
     if folder is False and not path.is_file():
         raise MissingDataError(path, f"{what} must be a file, got a folder")
     return path
+
+
+def name_value_pairs(items: list[str], option: str, *, form: str = "NAME=VALUE") -> dict[str, str]:
+    """The items of a repeatable ``NAME=VALUE`` option as ``{name: value}``, in the order given.
+
+    ``form`` is how the option's help spells an item (``METHOD=DIR``); its left part names the name in the
+    duplicate message. An item without ``=``, with an empty name or an empty value, or a name given twice
+    is refused with one line (a ``typer.BadParameter``) naming ``option`` and the item. The value is all
+    after the first ``=`` (it may contain ``=``).
+    """
+    import typer
+
+    pairs: dict[str, str] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name or not value:
+            raise typer.BadParameter(f"{option} must be {form}, got {item!r}")
+        if name in pairs:
+            noun = form.partition("=")[0].lower() or "name"
+            raise typer.BadParameter(f"{option}: {noun} {name!r} given twice ({item!r})")
+        pairs[name] = value
+    return pairs

@@ -8,18 +8,6 @@ from pathlib import Path
 import typer
 
 
-def _parse_preds(items: list[str]) -> dict[str, Path]:
-    preds: dict[str, Path] = {}
-    for item in items:
-        name, sep, path = item.partition("=")
-        if not sep or not name or not path:
-            raise typer.BadParameter(f"--pred must be METHOD=DIR, got {item!r}")
-        if name in preds:
-            raise typer.BadParameter(f"method {name!r} given twice")
-        preds[name] = Path(path)
-    return preds
-
-
 def _parse_ints(text: str, option: str) -> list[int]:
     try:
         values = [int(v) for v in text.replace(" ", "").split(",") if v]
@@ -71,13 +59,13 @@ def evaluate(
             --frames-figure 2 runs/eval
     """
     from denserradar.cli_support import console as make_console
-    from denserradar.cli_support import existing, output_dir, show_progress
+    from denserradar.cli_support import existing, name_value_pairs, output_dir, show_progress
     from denserradar.config import flag_overrides, load_section
     from denserradar.metrics.config import EvalConfig
     from denserradar.metrics.evaluate import evaluate_methods, write_ablation_table
     from denserradar.report.tables import rich_table
 
-    preds = _parse_preds(pred)
+    preds = {m: Path(d) for m, d in name_value_pairs(pred, "--pred", form="METHOD=DIR").items()}
     existing(gt, "GT folder (--gt)", folder=True)
     output_dir(out)
     cfg = load_section(EvalConfig, "eval", config, flag_overrides({

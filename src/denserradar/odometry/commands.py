@@ -8,18 +8,6 @@ from typing import Optional
 import typer
 
 
-def _pairs(items: list[str], option: str) -> dict[str, str]:
-    out: dict[str, str] = {}
-    for item in items:
-        name, sep, value = item.partition("=")
-        if not sep or not name or not value:
-            raise typer.BadParameter(f"{option} must be NAME=VALUE, got {item!r}")
-        if name in out:
-            raise typer.BadParameter(f"{option}: name {name!r} given twice")
-        out[name] = value
-    return out
-
-
 def odometry(
     data: Path = typer.Argument(..., help="K-Radar-layout dataset (real or `denserradar synth`)."),
     out: Path = typer.Argument(..., help="Results folder (TUM trajectories, frames.csv, summary.json, table.md, figure)."),
@@ -44,15 +32,15 @@ def odometry(
         denserradar odometry data/sim runs/odometry --points 1940 \\
             --pred DenserRadar=runs/detect --pred CA-CFAR=runs/cacfar
     """
-    from denserradar.cli_support import echo, existing, output_dir, show_progress
+    from denserradar.cli_support import echo, existing, name_value_pairs, output_dir, show_progress
     from denserradar.config import flag_overrides, load_section
     from denserradar.odometry.config import OdometryConfig
     from denserradar.odometry.runner import run_odometry
 
     existing(data, "dataset")
     output_dir(out)
-    preds = _pairs(pred, "--pred")
-    given_specs = _pairs(given, "--given")
+    preds = name_value_pairs(pred, "--pred", form="NAME=PRED_DIR")
+    given_specs = name_value_pairs(given, "--given", form="NAME=file:PATH")
     cfg = load_section(OdometryConfig, "odometry", config, flag_overrides({"odometry.points": points}))
     seqs = [s for s in sequences.split(",") if s] if sequences else None
     res = run_odometry(data, out, preds, config=cfg, reference=reference, given=given_specs, sequences=seqs,
