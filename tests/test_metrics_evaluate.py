@@ -126,6 +126,29 @@ def test_end_to_end_known_answers(scene):
     assert res.curves["Perfect"][0].threshold == -np.inf
 
 
+def test_budgets_come_from_geometry_budget_on_a_non_default_grid(tmp_path):
+    """evaluate's operating points are geometry.budget's budget_points for the GT's native grid (scaled or
+    not, duplicates merged), on a grid that is neither K-Radar's nor mini's."""
+    from denserradar.geometry.budget import budget_points
+
+    native = RadarGrid.uniform(n_range=40, range_step_m=0.5, n_elevation=8, elevation_step_deg=2.0, n_azimuth=12,
+                               azimuth_step_deg=2.0, n_doppler=8, doppler_step_mps=0.25)
+    fine = native.upsampled(2)
+    store = GTStore.create(tmp_path / "gt", native_grid=native, factor=2, config_hash="test", window=3)
+    _, E, A = fine.spatial_shape
+    occ = np.stack(np.unravel_index(np.arange(0, 400, 7), (10, E, A)), 1) + [10, 0, 0]
+    store.write(FrameKey("s", 0), occ, np.zeros((E, A), np.int16), {"n": len(occ)})
+    xyz = fine.index_to_cartesian(occ)
+    write_pred(tmp_path / "p", {("s", 0): (xyz, np.linspace(0, 1, len(xyz)))})
+    asked = [10000, 5000, 5001]
+    # hand: 40·8·12 = 3840 cells of 256·37·107 = 1013504: 5000 → 18.94 → 19, 5001 → 19, 10000 → 37.9 → 38
+    for scale, expect in ((True, [19, 38]), (False, [5000, 5001, 10000])):
+        res = evaluate_methods(tmp_path / "gt", {"P": tmp_path / "p"}, None,
+                               config=EvalConfig(budgets=asked, scale_budgets=scale, curve_points=4))
+        assert res.budgets == expect == sorted(set(budget_points(asked, native, scale=scale)))
+        assert sorted(res.budget_points["P"]) == expect
+
+
 def test_rerun_resumes_and_config_change_refused(scene):
     tmp, _, preds, _ = scene
     out = tmp / "eval"

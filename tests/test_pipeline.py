@@ -47,6 +47,18 @@ def test_mini_config_file_matches_the_demo():
     assert set(cfg.experiment.runs) == {"denserradar", "rpdnet"} and cfg.synth.preset == "mini"
 
 
+def test_odometry_block_budget_follows_the_runs_budget_scaling():
+    from denserradar.geometry.grid import RadarGrid
+    from denserradar.pipeline.config import load_project_config
+    from denserradar.pipeline.odometry import ODOMETRY_BUDGET_KRADAR, odometry_points
+
+    cfg = load_project_config(None)
+    grid = RadarGrid.mini()  # 128·16·48 = 98304 cells of 256·37·107 = 1013504: 20000 → 1939.9 → 1940
+    assert cfg.eval.scale_budgets and odometry_points(cfg, grid) == 1940
+    cfg.eval.scale_budgets = False  # the evaluation then uses its budgets as given, and so does the block
+    assert odometry_points(cfg, grid) == ODOMETRY_BUDGET_KRADAR
+
+
 @pytest.mark.slow
 def test_demo_quick_end_to_end(tmp_path):
     from denserradar.pipeline.demo import run_demo

@@ -17,7 +17,8 @@ Protocol:
    problem found only while scoring (NaN coordinates, a garbled stitched PCD) drops the frame from
    the scores but not from the threshold solve.
 2. Budgets (K-Radar points/frame, default 5k/10k/20k/50k) are scaled to the dataset's native grid
-   with :func:`~denserradar.geometry.budget.scale_budgets` (``budget · R·E·A / (256·37·107)``).
+   with :func:`~denserradar.geometry.budget.budget_points` (``budget · R·E·A / (256·37·107)``; as given
+   when ``scale_budgets`` is off).
 3. Per method and budget, :func:`~denserradar.geometry.budget.threshold_for_budget` finds the score
    threshold giving that mean points/frame over the frames; an operating point whose achieved mean
    is off by more than ``budget_tolerance`` (a method without enough candidates, or without a score)
@@ -45,7 +46,7 @@ from denserradar.io.atomic import save_npz
 from denserradar.io.batch import claim_output, map_frames
 from denserradar.io.predictions import open_predictions
 from denserradar.io.types import FrameKey
-from denserradar.geometry.budget import scale_budgets, threshold_for_budget
+from denserradar.geometry.budget import budget_points, threshold_for_budget
 from denserradar.metrics.config import EvalConfig
 from denserradar.metrics.frame import score_frame
 from denserradar.metrics.neighbours import GTIndex
@@ -134,8 +135,7 @@ def evaluate_methods(gt_dir: str | Path, preds: Mapping[str, str | Path], out_di
     gt = GTStore(gt_dir)
     gt_frames = gt.select(frames)
     methods = {name: open_predictions(name, path) for name, path in preds.items()}
-    eff_budgets = scale_budgets(cfg.budgets, gt.native_grid) if cfg.scale_budgets else list(cfg.budgets)
-    eff_budgets = sorted(set(eff_budgets))
+    eff_budgets = sorted(set(budget_points(cfg.budgets, gt.native_grid, scale=cfg.scale_budgets)))
     chash = config_hash(cfg)
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:

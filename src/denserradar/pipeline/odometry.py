@@ -7,7 +7,8 @@ Called by :func:`denserradar.pipeline.runner.run_protocol` after the evaluation;
 and ``OUT/results/<world>/odometry/lidar_poses/<seq>.npz``, for every world of the protocol.
 
 Budget: the K-Radar-grid 20k points per frame (the paper's third budget), scaled to the grid like the
-evaluation's budgets, each frame's top-N points by score — chosen before any odometry result was seen.
+evaluation's budgets (:func:`odometry_points`: as given when ``eval.scale_budgets`` is off), each frame's
+top-N points by score — chosen before any odometry result was seen.
 Frames: the test frames of the comparison (those the learned methods were not trained on), for every
 method alike.
 """
@@ -20,6 +21,14 @@ import numpy as np
 
 ODOMETRY_BUDGET_KRADAR = 20_000
 TITLE = "Radar odometry (downstream)"
+
+
+def odometry_points(cfg, grid) -> int:
+    """Points per frame of the block on ``grid``: :data:`ODOMETRY_BUDGET_KRADAR` as the run's config turns a
+    budget into points (``cfg.eval.scale_budgets``, :func:`~denserradar.geometry.budget.budget_points`)."""
+    from denserradar.geometry.budget import budget_points
+
+    return budget_points([ODOMETRY_BUDGET_KRADAR], grid, scale=cfg.eval.scale_budgets)[0]
 
 
 def lidar_odometry_poses(gt_config, data: Path, sequences: list[str], folder: Path) -> Path:
@@ -49,12 +58,11 @@ def odometry_block(cfg, results: Path, data: Path, clouds: dict[str, Path], test
     from denserradar.io.axes import find_grid
     from denserradar.io.kradar import open_dataset
     from denserradar.io.sim_truth import ego_poses_path
-    from denserradar.geometry.budget import scale_budgets
     from denserradar.odometry.config import OdometryConfig
     from denserradar.odometry.runner import run_odometry
 
     folder = Path(results) / "odometry"
-    points = scale_budgets([ODOMETRY_BUDGET_KRADAR], find_grid(data))[0]
+    points = odometry_points(cfg, find_grid(data))
     ocfg = OdometryConfig(points=points)
     sequences = sorted({f.rpartition("/")[0] for f in test_frames})
     lidar = lidar_odometry_poses(cfg.gt, data, sequences, folder / "lidar_poses")
