@@ -132,3 +132,38 @@ def test_cli_usage_error_is_one_clean_message():
     r = subprocess.run([sys.executable, "-m", "denserradar", "config", "show", "--bogus"], capture_output=True,
                        text=True)
     assert r.returncode == 2 and "Traceback" not in r.stderr and "bogus" in r.stderr
+
+
+def test_nearest_rigid_hand_case_reference_and_property():
+    from scipy.linalg import polar
+
+    from denserradar.geometry.se3 import nearest_rigid
+
+    # hand case: a rotation scaled by 1.5 (and a wrong last row) → the rotation, the translation kept
+    T = make_pose(rot_z(0.3), (1.0, 2.0, 3.0))
+    M = T.copy()
+    M[:3, :3] *= 1.5
+    M[3, :3] = 0.2
+    np.testing.assert_allclose(nearest_rigid(M), T, atol=1e-12)
+    # diag(2, 3, 4) → identity; a singular matrix still gives a rotation
+    np.testing.assert_allclose(nearest_rigid(np.diag([2.0, 3.0, 4.0, 1.0]))[:3, :3], np.eye(3), atol=1e-12)
+    assert np.linalg.det(nearest_rigid(np.diag([1.0, 1.0, 0.0, 1.0]))[:3, :3]) == pytest.approx(1.0)
+    # naive reference: the orthogonal factor of the polar decomposition (for det > 0 it is the nearest rotation)
+    rng = np.random.default_rng(3)
+    from scipy.spatial.transform import Rotation
+
+    rots = Rotation.random(50, random_state=4).as_matrix()
+    noisy = rots + 0.05 * rng.standard_normal(rots.shape)
+    batch = np.tile(np.eye(4), (50, 1, 1))
+    batch[:, :3, :3] = noisy
+    out = nearest_rigid(batch)
+    for k in range(50):
+        np.testing.assert_allclose(out[k, :3, :3], polar(noisy[k])[0], atol=1e-10)
+    # property: orthonormal, det +1, idempotent, and no random rotation near it is closer to the input
+    np.testing.assert_allclose(np.linalg.det(out[:, :3, :3]), 1.0, atol=1e-12)
+    np.testing.assert_allclose(nearest_rigid(out), out, atol=1e-12)
+    near = Rotation.from_rotvec(0.05 * rng.standard_normal((200, 3)))
+    for k in range(5):
+        best = np.linalg.norm(out[k, :3, :3] - noisy[k])
+        others = (Rotation.from_matrix(out[k, :3, :3]) * near).as_matrix()
+        assert np.all(np.linalg.norm(others - noisy[k], axis=(1, 2)) >= best - 1e-12)

@@ -113,3 +113,26 @@ def test_map_icp_rejects_bad_parameters():
         MapIcpOdometry(voxel_m=0)
     with pytest.raises(ValueError):
         MapIcpOdometry(min_gate_m=3.0, initial_gate_m=2.0)
+
+
+def test_map_icp_poses_stay_rigid_over_a_long_chain():
+    """Regression (a 40-scan K-Radar-like sequence crashed in scipy's ``from_matrix`` on a singular "rotation"):
+    the constant-velocity prediction ``P₁ P₀⁻¹ P₁`` with the transpose as inverse amplified the rounding
+    of the rotations by 1 + √2 per scan. Three registered scans of a turning street, then 60 scans too
+    sparse to register (the prediction carries the chain), then a registered one again."""
+    world = street_world(n_frames=3, n_columns=512, yaw_rate_rad_per_frame=0.02, noise_m=0.01)
+    world.n_rings = 32
+    scans = [p.static_xyz for p in _scans(world)]
+    odo = MapIcpOdometry()
+    poses = [odo.next_pose(k, static_xyz=xyz) for k, xyz in enumerate(scans)]
+    for k in range(3, 63):
+        poses.append(odo.next_pose(k, static_xyz=np.zeros((3, 3))))  # < 6 points: no registration
+    poses.append(odo.next_pose(63, static_xyz=scans[-1]))  # the crash was here (deviation angle)
+    poses = np.stack(poses)
+    R = poses[:, :3, :3]
+    np.testing.assert_allclose(np.einsum("nji,njk->nik", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
+    # the blind scans follow the constant velocity exactly: P_k = P_2 (P_1⁻¹ P_2)^(k-2)
+    step = invert(poses[1]) @ poses[2]
+    np.testing.assert_allclose(poses[62], poses[2] @ np.linalg.matrix_power(step, 60), atol=1e-8)
+

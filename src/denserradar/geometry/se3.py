@@ -49,6 +49,23 @@ def invert(T: np.ndarray) -> np.ndarray:
     return out
 
 
+def nearest_rigid(T: np.ndarray) -> np.ndarray:
+    """``(..., 4, 4)``: ``T`` with its 3 × 3 block replaced by the nearest rotation (Frobenius norm: ``U Vᵀ``
+    of the SVD ``U Σ Vᵀ``, the last axis flipped when that would be a reflection) and the last row ``0 0 0 1``.
+
+    Products of rotations pick up rounding (~1e-16 each); :func:`invert` takes the transpose as the inverse,
+    so a recursion such as the constant-velocity prediction ``P₁ P₀⁻¹ P₁`` amplifies the non-orthogonal part
+    (by 1 + √2 per step for that one: benchmarks/gt.md). Chains that feed poses back project them here."""
+    T = np.array(T, dtype=np.float64)
+    U, _, Vt = np.linalg.svd(T[..., :3, :3])
+    d = np.where(np.linalg.det(U @ Vt) < 0, -1.0, 1.0)
+    U[..., :, 2] *= d[..., None]
+    T[..., :3, :3] = U @ Vt
+    T[..., 3, :3] = 0.0
+    T[..., 3, 3] = 1.0
+    return T
+
+
 def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply a 4 × 4 transform to ``(N, 3)`` points (extra columns, if any, are kept unchanged)."""
     points = np.asarray(points)

@@ -32,7 +32,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from denserradar.geometry.se3 import invert
+from denserradar.geometry.se3 import invert, nearest_rigid
 
 
 def se3_exp_approx(delta: np.ndarray) -> np.ndarray:
@@ -203,7 +203,9 @@ class MapIcpOdometry:
             return np.eye(4)
         if len(self._poses) == 1:
             return self._poses[-1].copy()
-        return self._poses[-1] @ (invert(self._poses[-2]) @ self._poses[-1])
+        # projected: with the transpose as inverse this recursion amplifies rounding by 1 + √2 per scan
+        # (a 40-scan sequence ended in a singular "rotation"; benchmarks/gt.md)
+        return nearest_rigid(self._poses[-1] @ (invert(self._poses[-2]) @ self._poses[-1]))
 
     def prepare(self, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Source points (registration grid), map points and their normals (map grid), scan frame."""
@@ -223,7 +225,7 @@ class MapIcpOdometry:
             res = plane_register(src, tgt, tgt_normals, pred, gate_m=diag["gate_m"], max_iterations=self.max_iterations,
                                 degeneracy_ratio=self.degeneracy_ratio, lever_arm_m=self.lever_arm_m,
                                 threads=self.threads)
-            pose = res.T
+            pose = nearest_rigid(res.T)
             diag.update(inlier_ratio=res.inlier_ratio, rms_residual_m=res.rms_residual_m,
                         degenerate_directions=res.degenerate_directions, min_eigen_ratio=res.min_eigen_ratio,
                         iterations=res.iterations)
