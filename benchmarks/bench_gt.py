@@ -8,6 +8,7 @@ pipeline (every frame recomputes its 21 scans).
 
     python benchmarks/bench_gt.py                       # 30 frames, t = 10: today's pipeline vs the new default
     python benchmarks/bench_gt.py --frames 10 --workers 2 --data /tmp/gt_bench_data
+    python benchmarks/bench_gt.py --frames 10 --workers 2 --weather heavysnow   # the same street in heavy snow
 """
 
 from __future__ import annotations
@@ -19,8 +20,11 @@ from pathlib import Path
 import numpy as np
 
 
-def make_data(root: Path, n_frames: int, columns: int) -> Path:
-    """Write (once) a street world of ``n_frames`` scans on K-Radar's grid; returns the dataset root."""
+def make_data(root: Path, n_frames: int, columns: int, weather: str = "clear") -> Path:
+    """Write (once) a street world of ``n_frames`` scans on K-Radar's grid; returns the dataset root.
+
+    ``weather = heavysnow``: the simulator's heavy-snow LiDAR model (particle probability, mean particle
+    range and dropout of ``SynthConfig().weather_for("heavysnow")``) on the same street."""
     import sys
 
     from denserradar.geometry.grid import RadarGrid
@@ -28,11 +32,20 @@ def make_data(root: Path, n_frames: int, columns: int) -> Path:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' street world
     from gt_world import street_world, write_world
 
+    if weather != "clear":
+        root = root.with_name(f"{root.name}_{weather}")
     marker = root / f".bench_{n_frames}_{columns}"
     if marker.is_file():
         return root
     t0 = time.perf_counter()
     world = street_world(n_frames=n_frames, n_columns=columns)
+    if weather != "clear":
+        from denserradar.synth.config import SynthConfig
+
+        w = SynthConfig().weather_for(weather)
+        world.particle_probability = w.lidar_particle_probability
+        world.particle_mean_range_m = w.lidar_particle_mean_range_m
+        world.dropout_probability = w.lidar_dropout_probability
     write_world(world, root, "1", grid=RadarGrid.kradar(), write_radar=False)
     marker.write_text("ok\n")
     print(f"wrote {n_frames} scans in {time.perf_counter() - t0:.1f} s")
@@ -66,9 +79,45 @@ def configs(args):
     from denserradar.gt.config import GTConfig
 
     today = GTConfig(window=args.window, odometry="loam-icp", gate=args.gate, weather_filter={"enabled": "off"},
-                     quality={"backward_check": False, "thickness_every": 10 ** 6})
-    new = GTConfig(window=args.window, odometry=args.odometry, gate=args.gate, weather_filter={"enabled": "on"})
-    return [("today (loam-icp, no filter, no quality)", today), (f"new default ({args.odometry}, DROR, quality)", new)]
+                     quality={"backward_check": False, "thickness_every": 10 ** 6, "misfit_window": 0})
+    snowy = args.weather != "clear"  # the default's "auto" turns the filter on for a snowy description.txt
+    new = GTConfig(window=args.window, odometry=args.odometry, gate=args.gate,
+                   weather_filter={"enabled": "on" if snowy else "off"})
+    return [("before issue 16 (loam-icp, no filter, no quality)", today),
+            (f"default ({args.odometry}, {'DROR on' if snowy else 'no filter'}, quality signals)", new)]
+
+
+def time_filters(sequence, frames) -> None:
+    """CPU ms per scan of DROR with the k-d tree and on the range image, and whether they agree."""
+    from denserradar.gt.weather import (
+        azimuth_resolution_from_rings,
+        dror_outliers,
+        dror_outliers_organised,
+        elevation_resolution_from_rings,
+    )
+
+    cpu = {"k-d tree": 0.0, "range image": 0.0}
+    differ = removed = 0
+    for r in frames:
+        scan = sequence.read_lidar(sequence.lidar_index_for(r))
+        xyz = scan.xyz.astype(np.float64)
+        has = np.einsum("ij,ij->i", xyz, xyz) > 0.25
+        xyz, ring = xyz[has], scan.field("ring")[has]
+        column = azimuth_resolution_from_rings(xyz, ring, 0.35)
+        alpha = max(column, elevation_resolution_from_rings(xyz, ring, 0.0))
+        c0 = time.process_time()
+        tree = dror_outliers(xyz, azimuth_resolution_deg=alpha)
+        c1 = time.process_time()
+        image = dror_outliers_organised(xyz, ring, azimuth_resolution_deg=alpha, column_step_deg=column)
+        c2 = time.process_time()
+        cpu["k-d tree"] += c1 - c0
+        cpu["range image"] += c2 - c1
+        differ += int((tree != image).sum())
+        removed += int(tree.sum())
+    n = len(frames)
+    print(f"DROR per scan (CPU ms): k-d tree {1000 * cpu['k-d tree'] / n:.1f}, range image "
+          f"{1000 * cpu['range image'] / n:.1f} ({cpu['k-d tree'] / max(cpu['range image'], 1e-9):.1f}x); "
+          f"{removed / n:.0f} removed per scan, {differ} points differ over {n} scans")
 
 
 def main(argv=None) -> None:
@@ -81,6 +130,8 @@ def main(argv=None) -> None:
     ap.add_argument("--baseline-frames", type=int, default=0, help="also time the uncached pipeline on this many")
     ap.add_argument("--data", type=Path, default=Path("/tmp/denserradar_gt_bench"))
     ap.add_argument("--workers", type=int, default=1, help="also time run_gt with 1 and this many processes")
+    ap.add_argument("--weather", default="clear", choices=["clear", "heavysnow", "rain"],
+                    help="heavysnow / rain: the simulator's particle model on the same street (data in DATA_<weather>)")
     args = ap.parse_args(argv)
 
     from denserradar.geometry.grid import RadarGrid
@@ -89,7 +140,7 @@ def main(argv=None) -> None:
 
     t = args.window
     n_total = args.frames + 2 * t
-    make_data(args.data, n_total, args.columns)
+    args.data = make_data(args.data, n_total, args.columns, args.weather)
     sequence = open_dataset(args.data)[0]
     frames = sequence.labelled_radar_indices()[:n_total]
     grid = RadarGrid.kradar()
@@ -98,6 +149,7 @@ def main(argv=None) -> None:
     print(f"scan points: {n_points:,} (64 × {args.columns} rays); window t = {t}; gate {args.gate}; "
           f"GT grid {grid.upsampled(2).spatial_shape}")
     timed = frames[t:t + args.frames + 1]  # frames k = t … t + frames in order (the first t scans: warm-up)
+    time_filters(sequence, frames[:5])
     for name, cfg in configs(args):
         wall, cpu, out = run_frames(sequence, cfg, timed, power, cached=True)
         stages: dict[str, float] = {}

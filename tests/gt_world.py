@@ -52,6 +52,11 @@ class World:
     noise_m: float = 0.0
     seed: int = 0
     extra: dict = field(default_factory=dict)
+    # weather particles as the simulator draws them (synth/lidar.py): each ray returns from a particle with
+    # this probability at min_range + Exp(mean) in front of its surface; rays drop out with dropout_probability
+    particle_probability: float = 0.0
+    particle_mean_range_m: float = 5.0
+    dropout_probability: float = 0.0
 
 
 def street_world(*, n_frames: int = 12, speed_m_per_frame: float = 0.8, n_columns: int = 1024,
@@ -94,7 +99,7 @@ def _ray_box(origin: np.ndarray, dirs: np.ndarray, box: "WorldBox", frame: int) 
 
 def raycast(world: World, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Scan of ``frame``: ``(points (N, 3) LiDAR frame, ring (N,), hit_id (N,))``; ``hit_id`` is -1 for the
-    ground, else the index of the box hit."""
+    ground, -3 for a weather particle, else the index of the box hit."""
     pose = world.ego_poses[frame]
     dirs_l, ring = lidar_rays(world.n_rings, world.n_columns, world.vertical_fov_deg)
     dirs_w = dirs_l @ np.ascontiguousarray(pose[:3, :3].T)
@@ -111,6 +116,15 @@ def raycast(world: World, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarra
         best[closer] = t[closer]
         hit_id[closer] = b
     keep = best <= world.max_range_m
+    if world.particle_probability > 0 or world.dropout_probability > 0:
+        weather = np.random.default_rng(10_000 + world.seed + frame)
+        keep &= weather.random(best.shape[0]) >= world.dropout_probability
+        r_particle = 0.5 + weather.exponential(world.particle_mean_range_m, best.shape[0])
+        particle = (weather.random(best.shape[0]) < world.particle_probability) & \
+            (r_particle < np.where(keep, best, np.inf))
+        best = np.where(particle, r_particle, best)
+        hit_id = np.where(particle, -3, hit_id)  # -3: a weather particle
+        keep |= particle
     rng = best[keep]
     if world.noise_m > 0:
         rng = rng + np.random.default_rng(world.seed + frame).normal(0, world.noise_m, rng.shape)

@@ -7,7 +7,13 @@ from gt_world import street_world, write_world
 
 from denserradar.geometry.se3 import make_pose, rot_z
 from denserradar.gt.config import GTConfig
-from denserradar.gt.quality import QualityGateError, chain_consistency, gate_sequence, surface_thickness
+from denserradar.gt.quality import (
+    QualityGateError,
+    chain_consistency,
+    gate_sequence,
+    scan_misfit,
+    surface_thickness,
+)
 from denserradar.gt.runner import run_gt
 
 
@@ -20,6 +26,59 @@ def test_surface_thickness_of_a_plane_and_a_smeared_plane():
     assert surface_thickness(smeared) == pytest.approx(0.05, abs=0.01)  # edges of the copies lower it a bit
     noisy = plane + np.c_[np.zeros((20000, 2)), rng.normal(0, 0.01, 20000)]
     assert surface_thickness(noisy) == pytest.approx(0.01, rel=0.35)  # λ_min of a 20-point fit < σ²
+
+
+def test_scan_misfit_hand_case():
+    # two neighbour scans see the floor z = 0 on a 0.1 m grid; the scan's points lie 3 cm above it
+    g = np.arange(0.0, 2.0, 0.1)
+    floor = np.array([(x, y, 0.0) for x in g for y in g])
+    scan = np.array([(0.55, 0.55, 0.03), (1.05, 0.95, 0.03), (0.45, 1.35, 0.03)])
+    assert scan_misfit(scan, [floor, floor + [0.05, 0.05, 0.0]]) == pytest.approx(0.03, abs=1e-9)
+    # a scan far from every neighbour has no support; no neighbours at all: NaN
+    assert np.isnan(scan_misfit(scan + [0, 0, 5.0], [floor]))
+    assert np.isnan(scan_misfit(scan, []))
+
+
+def _naive_misfit(points, others, neighbours=5, radius_m=0.5, min_support=8):
+    out = []
+    for p in points:
+        pool = []
+        for o in others:
+            d = np.linalg.norm(o - p, axis=1)
+            order = np.argsort(d)[:neighbours]
+            pool.extend(o[i] for i in order if d[i] <= radius_m)
+        if len(pool) < min_support:
+            continue
+        pool = np.array(pool)
+        c = pool.mean(axis=0)
+        n = np.linalg.svd(pool - c)[2][-1]
+        out.append(abs(n @ (p - c)))
+    return float(np.median(out)) if out else float("nan")
+
+
+def test_scan_misfit_matches_a_naive_loop():
+    rng = np.random.default_rng(1)
+    # a bumpy surface seen by three scans with noise, the scan slightly off
+    xy = rng.uniform(0, 3, (600, 2))
+    surf = np.c_[xy, 0.2 * np.sin(xy[:, 0] * 2)]
+    others = [surf[i::3] + rng.normal(0, 0.01, (200, 3)) for i in range(3)]
+    scan = surf[:150] + [0, 0, 0.02] + rng.normal(0, 0.01, (150, 3))
+    assert scan_misfit(scan, others, samples=150) == pytest.approx(_naive_misfit(scan, others), rel=1e-9)
+
+
+def test_scan_misfit_statistics_noise_level_and_offset():
+    """Noise-only misfit of a plane ~ the median of |N(0, σ²(1 + 1/K))| = 0.674 σ; an offset d dominates it."""
+    rng = np.random.default_rng(2)
+    sigma = 0.01
+
+    def plane(n):
+        return np.c_[rng.uniform(0, 20, (n, 2)), rng.normal(0, sigma, n)]
+
+    others = [plane(40000) for _ in range(4)]
+    clean = scan_misfit(plane(40000), others, samples=3000)
+    assert clean == pytest.approx(0.674 * sigma * np.sqrt(1 + 1 / 20), rel=0.1)
+    shifted = scan_misfit(plane(40000) + [0, 0, 0.1], others, samples=3000)
+    assert shifted == pytest.approx(0.1, abs=0.01)
 
 
 def test_chain_consistency_hand_case():
@@ -45,26 +104,31 @@ def street(tmp_path_factory):
     return root, world
 
 
-def test_a_corrupted_pose_is_flagged_and_strict_refuses_it(street, tmp_path):
+def test_a_corrupted_pose_is_flagged_with_the_default_limits_and_strict_refuses_it(street, tmp_path):
+    """Default quality config (window and gate only change the GT): the clean street passes, one pose moved by
+    0.3 m / 1.1° is flagged by the worst scan's misfit, wherever it is (the middle, the last scan)."""
     root, world = street
-    # this clean street stitches to ~9 mm thick surfaces (1 cm scan noise): the limit is set at 25 mm
-    cfg = {"window": 2, "gate": "none",
-           "quality": {"thickness_every": 1, "thickness_window": 2, "max_thickness_m": 0.025}}
-    clean = run_gt(GTConfig(odometry="map-icp", **cfg), root, tmp_path / "clean", progress=False)
+    cfg = {"window": 2, "gate": "none"}
+    limits = GTConfig().quality
+    clean = run_gt(GTConfig(**cfg), root, tmp_path / "clean", progress=False)  # default odometry
     sig = clean.odometry["1"]
     assert clean.flags == {}
-    assert sig["inlier_ratio"] > 0.9 and sig["fb_rpe_m"] < 0.01 and sig["thickness_m"] < 0.03
-    # the same scans with one pose moved by 0.3 m: the stitched map around it is smeared
-    poses = world.ego_poses.copy()
-    poses[5] = poses[5] @ make_pose(rot_z(0.02), (0.3, 0.2, 0.0))
-    np.savez(tmp_path / "bad.npz", lidar_index=np.arange(1, 11), poses=poses)
-    bad_cfg = GTConfig(odometry=f"file:{tmp_path / 'bad.npz'}", **cfg)
-    bad = run_gt(bad_cfg, root, tmp_path / "bad", progress=False)
-    assert bad.odometry["1"]["thickness_m"] > 2 * sig["thickness_m"]
-    assert "1" in bad.flags and "thickness_m" in bad.flags["1"][0]
-    assert bad.per_sequence()[0]["flagged"].startswith("thickness_m")
-    with pytest.raises(QualityGateError, match="sequence 1: thickness_m"):
-        run_gt(bad_cfg, root, tmp_path / "bad_strict", progress=False, strict=True)
+    assert sig["scan_misfit_m"] < limits.max_scan_misfit_m / 3  # ~6 mm with 1 cm scan noise
+    assert sig["inlier_ratio"] > 0.9 and sig["fb_rpe_m"] < 0.01
+    for k, strict in ((5, False), (9, True)):
+        poses = world.ego_poses.copy()
+        poses[k] = poses[k] @ make_pose(rot_z(0.02), (0.3, 0.2, 0.0))
+        np.savez(tmp_path / f"bad{k}.npz", lidar_index=np.arange(1, 11), poses=poses)
+        bad_cfg = GTConfig(odometry=f"file:{tmp_path / f'bad{k}.npz'}", **cfg)
+        if strict:
+            with pytest.raises(QualityGateError, match="sequence 1: scan_misfit_m"):
+                run_gt(bad_cfg, root, tmp_path / f"bad{k}", progress=False, strict=True)
+            continue
+        bad = run_gt(bad_cfg, root, tmp_path / f"bad{k}", progress=False)
+        assert bad.odometry["1"]["scan_misfit_m"] > 3 * limits.max_scan_misfit_m
+        assert bad.odometry["1"]["scan_misfit_worst_frame"] == k + 1  # radar index of the moved scan
+        assert "1" in bad.flags and any("scan_misfit_m" in r for r in bad.flags["1"])
+        assert "scan_misfit_m" in bad.per_sequence()[0]["flagged"]
 
 
 def test_end_to_end_on_a_tiny_snowy_world(tmp_path):

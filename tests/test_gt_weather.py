@@ -6,6 +6,7 @@ import pytest
 from denserradar.gt.weather import (
     azimuth_resolution_from_rings,
     dror_outliers,
+    dror_outliers_organised,
     elevation_resolution_from_rings,
     removal_scores,
     weather_wants_filter,
@@ -84,8 +85,51 @@ def test_dror_on_a_simulated_heavy_snow_scan():
     s = removal_scores(removed[has], particle[has])
     assert s["particles"] > 200
     assert s["recall"] > 0.9 and s["precision"] > 0.8
+    # the range-image version removes exactly the same points (rings 1.4° apart: α = max(column, ring step))
+    alpha = max(res, elevation_resolution_from_rings(snow[has, :3], snow[has, 6], 0.0))
+    tree = dror_outliers(snow[has, :3], azimuth_resolution_deg=alpha)
+    image = dror_outliers_organised(snow[has, :3], snow[has, 6], azimuth_resolution_deg=alpha, column_step_deg=res)
+    assert tree.sum() > 200 and image.tolist() == tree.tolist()
     clear, none = simulate_lidar(pose, weather=cfg.weather_for("normal"), rng=np.random.default_rng(1), **kw)
     assert not none.any()
     hc = np.linalg.norm(clear[:, :3], axis=1) > 0.5
     lost = dror_outliers(clear[hc, :3], azimuth_resolution_deg=res)
     assert lost.mean() < 0.01
+
+
+def test_dror_organised_hand_case():
+    # rings 0.5° apart, columns 0.2°: a 5 × 5 patch around 10 m ahead, one lone return at 3 m in the same
+    # window of cells, one at 0.6 m (nearer than SR_min / (β α): the k-d tree branch) next to two others
+    el, az = np.meshgrid(np.deg2rad(np.arange(5) * 0.5), np.deg2rad(np.arange(5) * 0.2), indexing="ij")
+    patch = 10.0 * np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], -1).reshape(-1, 3)
+    lone = 3.0 * np.array([[np.cos(np.deg2rad(0.4)), np.sin(np.deg2rad(0.4)), 0.0]])
+    close = np.array([[0.6, 0.0, 0.0], [0.62, 0.0, 0.0], [0.6, 0.02, 0.0], [0.6, 0.0, 0.035]])
+    pts = np.concatenate([patch, lone, close])
+    ring = np.concatenate([np.repeat(np.arange(5), 5), [0], [0, 0, 0, 0]])
+    # SR at 10 m: 3 · 10 · 0.5° = 0.26 m: the patch (0.035 m columns, 0.087 m rings) keeps its points;
+    # near the sensor SR = 0.04 m: [0.6, 0, 0] has the three others within it (0.02, 0.02, 0.035 m); the others
+    # are 0.028 m (two of them) or 0.0403 m apart: two, two and one neighbours
+    out = dror_outliers_organised(pts, ring, azimuth_resolution_deg=0.5, column_step_deg=0.2)
+    assert out.tolist() == [False] * 25 + [True] + [False, True, True, True]
+    assert out.tolist() == dror_outliers(pts, azimuth_resolution_deg=0.5).tolist()
+    with pytest.raises(ValueError, match="ring values"):
+        dror_outliers_organised(pts, ring[:-1], azimuth_resolution_deg=0.5, column_step_deg=0.2)
+
+
+def test_dror_organised_matches_the_tree_on_random_scans():
+    """Exact equality with the k-d tree version: rings of uneven spacing, several returns per cell, returns
+    across the azimuth seam, points near the sensor, a few isolated points among surfaces."""
+    rng = np.random.default_rng(5)
+    for trial in range(3):
+        n = 6000
+        ring = rng.integers(0, 16, n)
+        el = np.deg2rad(-15 + ring * 2.0 + rng.normal(0, 0.05, n) + (ring > 8) * 0.7)
+        az = rng.uniform(-np.pi, np.pi, n)
+        rng_m = np.where(rng.random(n) < 0.1, rng.uniform(0.3, 40, n), 8 + 4 * np.sin(3 * az) + 0.5 * ring / 16)
+        pts = rng_m[:, None] * np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], 1)
+        for alpha, step in ((2.0, 0.4), (0.5, 0.5), (3.0, 1.7)):
+            tree = dror_outliers(pts, azimuth_resolution_deg=alpha, max_range_m=30.0)
+            image = dror_outliers_organised(pts, ring, azimuth_resolution_deg=alpha, column_step_deg=step,
+                                            max_range_m=30.0, chunk=1000)
+            assert 0 < tree.sum() < n
+            assert image.tolist() == tree.tolist(), (trial, alpha, step)

@@ -67,16 +67,18 @@ def _print_summary(summary, out: Path) -> None:
     table = Table(title=f"dense GT → {out} (config {summary.config_hash}{', resumed' if summary.resumed else ''})")
     # means per frame; ATE / RPE (m per frame) of the odometry and voxel precision / recall (±1 cell)
     # against the simulator's truth, when the data has it
-    # quality signals without truth: registration inliers, forward-vs-backward odometry (m/frame), map thickness
+    # quality signals without truth: registration inliers, forward-vs-backward odometry (m/frame), map thickness,
+    # the worst scan's misfit against its neighbours (m)
     for col in ("seq", "done", "skip", "fail", "occupied", "ungated", "stitched pts", "ATE m", "RPE m", "P±1",
-                "R±1", "inliers", "fb m", "thick m"):
+                "R±1", "inliers", "fb m", "thick m", "misfit m"):
         table.add_column(col, justify="left" if col == "seq" else "right")
     for row in summary.per_sequence():
         table.add_row(row["sequence"], str(row["done"]), str(row["skipped"]), str(row["failed"]),
                       _fmt(row["mean_occupied"]), _fmt(row["mean_occupied_ungated"]),
                       _fmt(row["mean_stitched_points"], 0), _fmt(row["odometry_ate_m"], 3),
                       _fmt(row["odometry_rpe_m"], 4), _fmt(row["precision_tol1"], 3), _fmt(row["recall_tol1"], 3),
-                      _fmt(row["inlier_ratio"], 3), _fmt(row["fb_rpe_m"], 4), _fmt(row["thickness_m"], 3))
+                      _fmt(row["inlier_ratio"], 3), _fmt(row["fb_rpe_m"], 4), _fmt(row["thickness_m"], 3),
+                      _fmt(row["scan_misfit_m"], 3))
     console.print(table)
     for name, reasons in summary.flags.items():
         console.print(f"[yellow]flagged[/yellow] sequence {name}: {', '.join(reasons)}")

@@ -97,11 +97,14 @@ class QualityConfig(StrictModel):
     backward_check: bool = True  # run the odometry backwards too (doubles the odometry's cost)
     thickness_every: int = Field(10, ge=1)  # thickness of the stitched map around every this-many-th frame
     thickness_window: int = Field(5, ge=1)  # ... stitching this many scans on each side
+    misfit_window: int = Field(2, ge=0)  # each scan against the scans this many positions before and after (0: off)
+    misfit_samples: int = Field(1000, ge=10)  # points of each scan whose misfit is measured
     min_inlier_ratio: float | None = 0.7
     max_rms_residual_m: float | None = 0.08
     max_fb_rpe_m: float | None = 0.02
     max_fb_end_m: float | None = 0.5
     max_thickness_m: float | None = 0.06
+    max_scan_misfit_m: float | None = 0.05
 
     def limits(self) -> dict:
         return {k: v for k, v in self.model_dump().items() if k.startswith(("min_", "max_"))}

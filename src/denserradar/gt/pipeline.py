@@ -41,6 +41,7 @@ from denserradar.gt.voxelize import fov_prefilter, point_cells, unique_cells
 from denserradar.gt.weather import (
     azimuth_resolution_from_rings,
     dror_outliers,
+    dror_outliers_organised,
     elevation_resolution_from_rings,
     removal_scores,
     weather_wants_filter,
@@ -309,12 +310,15 @@ class GTPipeline:
         xyz = scan.xyz
         has_return = np.einsum("ij,ij->i", xyz, xyz) > self.config.split.min_range_m ** 2
         ring = scan.field("ring")[has_return] if "ring" in scan.fields else None
-        res = wf.azimuth_resolution_deg or max(azimuth_resolution_from_rings(xyz[has_return], ring, 0.35),
-                                               elevation_resolution_from_rings(xyz[has_return], ring, 0.0))
+        column_deg = azimuth_resolution_from_rings(xyz[has_return], ring, 0.35)
+        res = wf.azimuth_resolution_deg or max(column_deg, elevation_resolution_from_rings(xyz[has_return], ring, 0.0))
         noise = np.zeros(len(scan), dtype=bool)
-        noise[has_return] = dror_outliers(xyz[has_return], azimuth_resolution_deg=res, beta=wf.beta,
-                                          min_neighbours=wf.min_neighbours, min_radius_m=wf.min_radius_m,
-                                          max_range_m=wf.max_range_m, threads=self.config.registration.threads)
+        kw = {"azimuth_resolution_deg": res, "beta": wf.beta, "min_neighbours": wf.min_neighbours,
+              "min_radius_m": wf.min_radius_m, "max_range_m": wf.max_range_m}
+        if ring is not None:  # the range image: the same outliers as the k-d tree, several times faster
+            noise[has_return] = dror_outliers_organised(xyz[has_return], ring, column_step_deg=column_deg, **kw)
+        else:
+            noise[has_return] = dror_outliers(xyz[has_return], threads=self.config.registration.threads, **kw)
         return noise
 
     def pose(self, sequence, radar_index: int) -> np.ndarray:
@@ -505,7 +509,9 @@ class GTPipeline:
     def quality_signals(self, sequence) -> dict:
         """Per-sequence quality signals that need no truth (:class:`~denserradar.gt.config.QualityConfig`):
         registration inlier ratio / RMS residual, forward vs backward odometry, stitched-map thickness."""
-        from denserradar.gt.quality import chain_consistency, surface_thickness
+        from scipy.spatial import cKDTree
+
+        from denserradar.gt.quality import chain_consistency, scan_misfit, surface_thickness
 
         st = self.state(sequence)
         qc = self.config.quality
@@ -539,6 +545,20 @@ class GTPipeline:
         thick = [t for t in thick if np.isfinite(t)]
         if thick:  # the worst stretch of the sequence
             out["thickness_m"] = float(np.max(thick))
+        # every scan against the surfaces of its neighbours (itself left out): the worst scan
+        have_misfit = have if qc.misfit_window else []
+        world = {p: transform_f32(st.poses[p], st.quality_clouds[p]) for p in have_misfit}
+        trees = {p: cKDTree(world[p]) for p in have_misfit}
+        misfit = {}
+        for p in have_misfit:
+            near = [trees[q] for q in have_misfit if 0 < abs(q - p) <= qc.misfit_window]
+            if near:
+                misfit[p] = scan_misfit(world[p], near, samples=qc.misfit_samples)
+        misfit = {p: m for p, m in misfit.items() if np.isfinite(m)}
+        if misfit:
+            worst = max(misfit, key=misfit.get)
+            out["scan_misfit_m"] = float(misfit[worst])
+            out["scan_misfit_worst_frame"] = float(st.frames[worst])
         return out
 
     def sequence_report(self, sequence) -> dict:

@@ -99,6 +99,53 @@ def surface_thickness(points: np.ndarray, *, samples: int = 2000, neighbours: in
     return float(np.mean(np.sqrt(np.maximum(lam[:, 0], 0.0))))
 
 
+def scan_misfit(points: np.ndarray, others: list, *, samples: int = 1000, neighbours: int = 5,
+                radius_m: float = 0.5, min_support: int = 8, seed: int = 0) -> float:
+    """How far one scan's surfaces lie from the same surfaces seen by its neighbouring scans (m).
+
+    ``points``: ``(N, 3)`` one scan's static points; ``others``: the neighbouring scans, each an ``(M, 3)``
+    array or a ``scipy.spatial.cKDTree`` of one, all in the same frame as ``points``. For up to ``samples``
+    random points ``p`` of the scan, the ``neighbours`` nearest points of *every* other scan within
+    ``radius_m`` are pooled; where at least ``min_support`` were found, a plane is fitted to them (centroid
+    ``c``, normal ``n`` = smallest-eigenvalue direction) and ``|nᵀ(p − c)|`` is the misfit. Returns the
+    median misfit (NaN when no sample has support).
+
+    Unlike the thickness of a stitched window (:func:`surface_thickness`), the scan itself is left out of the
+    surfaces it is compared with, so one scan stitched with a wrong pose stands out by its full error
+    instead of being diluted by the scans around it (benchmarks/gt.md)."""
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    trees = [o if isinstance(o, cKDTree) else cKDTree(np.asarray(o, dtype=np.float64).reshape(-1, 3))
+             for o in others]
+    trees = [t for t in trees if t.n > 0]
+    if pts.shape[0] == 0 or not trees:
+        return float("nan")
+    rng = np.random.default_rng(seed)
+    query = pts[rng.choice(pts.shape[0], size=min(samples, pts.shape[0]), replace=False)]
+    pooled, valid = [], []
+    for tree in trees:
+        k = min(neighbours, tree.n)
+        dist, idx = tree.query(query, k=k, distance_upper_bound=radius_m)
+        dist, idx = dist.reshape(len(query), k), idx.reshape(len(query), k)
+        ok = np.isfinite(dist)
+        pooled.append(tree.data[np.where(ok, idx, 0)])
+        valid.append(ok)
+    nb = np.concatenate(pooled, axis=1)  # (S, K, 3)
+    ok = np.concatenate(valid, axis=1)  # (S, K)
+    count = ok.sum(axis=1)
+    keep = count >= min_support
+    if not keep.any():
+        return float("nan")
+    nb, ok, count, query = nb[keep], ok[keep], count[keep], query[keep]
+    w = ok[..., None].astype(np.float64)
+    centroid = (nb * w).sum(axis=1) / count[:, None]
+    d = (nb - centroid[:, None, :]) * w
+    _, vec = np.linalg.eigh(np.einsum("ski,skj->sij", d, d))
+    normal = vec[:, :, 0]
+    return float(np.median(np.abs(np.einsum("si,si->s", normal, query - centroid))))
+
+
 def chain_consistency(forward: np.ndarray, backward: np.ndarray) -> dict[str, float]:
     """Forward vs backward odometry of the same scans, both ``(N, 4, 4)`` in scan order (LiDAR → world).
 

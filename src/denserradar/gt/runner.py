@@ -27,7 +27,7 @@ from denserradar.io.batch import FrameResult, claim_output, map_frames
 
 SUMMARY_FILE = "summary.json"
 ODOMETRY_FILE = "odometry_tasks.json"  # per task (a contiguous frame range) its odometry errors, kept across runs
-QUALITY_SIGNALS = ("inlier_ratio", "rms_residual_m", "fb_rpe_m", "fb_end_m", "thickness_m")  # need no truth
+QUALITY_SIGNALS = ("inlier_ratio", "rms_residual_m", "fb_rpe_m", "fb_end_m", "thickness_m", "scan_misfit_m")  # need no truth
 
 
 def _frame_stats(result: FrameResult, key: str) -> dict:

@@ -56,6 +56,112 @@ def dror_outliers(xyz: np.ndarray, *, azimuth_resolution_deg: float, beta: float
     return out
 
 
+def dror_outliers_organised(xyz: np.ndarray, ring: np.ndarray, *, azimuth_resolution_deg: float,
+                            column_step_deg: float, beta: float = 3.0, min_neighbours: int = 3,
+                            min_radius_m: float = 0.04, max_range_m: float = 30.0,
+                            chunk: int = 16384) -> np.ndarray:
+    """:func:`dror_outliers` on the scan's range image instead of a k-d tree: the same outliers, faster.
+
+    ``xyz``: ``(N, 3)`` returns of one spinning-LiDAR scan (LiDAR frame, m; no-return rows left out),
+    ``ring``: ``(N,)`` their beam; ``column_step_deg``: the horizontal step between columns.
+
+    Every return goes into a cell (ring, azimuth column); returns sharing a cell go into further layers. A
+    point ``q`` within ``SR(p)`` of ``p`` is seen from the sensor at most ``θ = asin(SR(p) / r_xy(p))``
+    away from ``p`` in azimuth and in elevation, and ``SR / r_xy = β α`` beyond ``SR_min / (β α)``: so the
+    neighbours can only be in a fixed window of rings and columns around ``p`` (the rings whose elevations
+    come within ``θ``, the columns within ``θ`` plus one), searched nearest cells first; a point stops being
+    searched once it has ``min_neighbours``. Points closer than ``SR_min / (β α)`` horizontally (their ``θ``
+    is larger) are counted with a k-d tree over the returns near the sensor. The count is exact, so the
+    outliers equal :func:`dror_outliers`' (``tests/test_gt_weather.py`` checks it)."""
+    if azimuth_resolution_deg <= 0 or column_step_deg <= 0 or beta <= 0 or min_neighbours < 1 \
+            or min_radius_m < 0 or max_range_m <= 0:
+        raise ValueError("DROR needs azimuth_resolution_deg > 0, column_step_deg > 0, beta > 0, "
+                         "min_neighbours >= 1, min_radius_m >= 0, max_range_m > 0")
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    ring = np.asarray(ring).reshape(-1)
+    if ring.shape[0] != xyz.shape[0]:
+        raise ValueError(f"DROR: {ring.shape[0]} ring values for {xyz.shape[0]} points")
+    n = xyz.shape[0]
+    out = np.zeros(n, dtype=bool)
+    r_xy = np.hypot(xyz[:, 0], xyz[:, 1])
+    tested = r_xy <= max_range_m
+    if not tested.any():
+        return out
+    ba = beta * np.deg2rad(azimuth_resolution_deg)
+    radius = np.maximum(min_radius_m, ba * r_xy)
+    theta = float(np.arcsin(min(ba, 1.0)))  # window half-angle for points with SR = β α r_xy
+    wide = tested & (radius > ba * r_xy * (1 + 1e-12))  # SR_min dominates: a wider angle, k-d tree below
+    # --- cells: ring (ordered by elevation) × azimuth column, layers for shared cells
+    columns = max(1, int(round(360.0 / column_step_deg)))
+    col_rad = 2 * np.pi / columns
+    az = np.mod(np.arctan2(xyz[:, 1], xyz[:, 0]), 2 * np.pi)
+    col = np.minimum((az / col_rad).astype(np.int64), columns - 1)
+    el = np.arctan2(xyz[:, 2], r_xy)
+    ids, ring_idx = np.unique(ring.astype(np.int64), return_inverse=True)
+    lo = np.full(ids.size, np.inf)
+    hi = np.full(ids.size, -np.inf)
+    np.minimum.at(lo, ring_idx, el)
+    np.maximum.at(hi, ring_idx, el)
+    order = np.argsort((lo + hi) / 2, kind="stable")  # rings by elevation
+    rank_of = np.empty_like(order)
+    rank_of[order] = np.arange(order.size)
+    ring_idx = rank_of[ring_idx]
+    lo, hi = lo[order], hi[order]
+    rings = ids.size
+    # ring window: the farthest ring whose elevations come within θ of another ring's
+    dr = 0
+    for i in range(rings):
+        near = np.flatnonzero((lo <= hi[i] + theta) & (hi >= lo[i] - theta))
+        dr = max(dr, int(np.abs(near - i).max()))
+    dc = int(np.ceil(theta / col_rad)) + 1
+    if 2 * dc + 1 > columns:  # the window would wrap onto itself (a very coarse scan): the k-d tree
+        return dror_outliers(xyz, azimuth_resolution_deg=azimuth_resolution_deg, beta=beta,
+                             min_neighbours=min_neighbours, min_radius_m=min_radius_m, max_range_m=max_range_m)
+    cell = ring_idx * columns + col
+    srt = np.argsort(cell, kind="stable")
+    _, first, inv = np.unique(cell[srt], return_index=True, return_inverse=True)
+    layer = np.empty(n, dtype=np.int64)
+    layer[srt] = np.arange(n) - first[inv]
+    layers = int(layer.max()) + 1
+    image = np.full((layers, rings + 2 * dr, columns + 2 * dc), -1, dtype=np.int64)
+    image[layer, ring_idx + dr, col + dc] = np.arange(n)
+    if dc:  # azimuth wraps around
+        image[:, :, :dc] = image[:, :, columns:columns + dc]
+        image[:, :, columns + dc:] = image[:, :, dc:2 * dc]
+    # --- offsets, nearest first; each point searched until it has its neighbours
+    oy, ox = np.meshgrid(np.arange(-dr, dr + 1), np.arange(-dc, dc + 1), indexing="ij")
+    oy, ox = oy.ravel(), ox.ravel()
+    step_el = max(float(np.median(np.diff((lo + hi) / 2))) if rings > 1 else col_rad, 1e-6)
+    by_angle = np.argsort((oy * step_el) ** 2 + (ox * col_rad) ** 2, kind="stable")
+    oy, ox = oy[by_angle], ox[by_angle]
+    count = np.zeros(n, dtype=np.int64)
+    todo = np.flatnonzero(tested & ~wide)
+    r2 = radius * radius
+    for stage in (slice(0, 9), slice(9, None)):  # the 3 × 3 cells, then the rest of the window
+        sy, sx = oy[stage], ox[stage]
+        still = []
+        for start in range(0, todo.size, chunk):
+            p = todo[start:start + chunk]
+            cand = image[:, ring_idx[p, None] + dr + sy[None, :], col[p, None] + dc + sx[None, :]]  # (L, P, O)
+            cand = cand.transpose(1, 0, 2).reshape(p.size, -1)
+            valid = (cand >= 0) & (cand != p[:, None])
+            diff = xyz[np.where(valid, cand, 0)] - xyz[p, None, :]
+            close = valid & (np.einsum("pki,pki->pk", diff, diff) <= r2[p, None])
+            count[p] += close.sum(axis=1)
+            still.append(p[count[p] < min_neighbours])
+        todo = np.concatenate(still) if still else todo[:0]
+    out[todo] = True
+    if wide.any():  # near the sensor: a k-d tree over the returns that can be their neighbours
+        w = np.flatnonzero(wide)
+        reach = np.flatnonzero(r_xy <= float(r_xy[w].max() + radius[w].max()))
+        k = min(min_neighbours + 1, reach.size)
+        dist, _ = cKDTree(xyz[reach]).query(xyz[w], k=k, distance_upper_bound=float(radius[w].max()))
+        dist = dist.reshape(w.size, k)
+        kth = dist[:, -1] if k == min_neighbours + 1 else np.full(w.size, np.inf)
+        out[w] = ~(kth <= radius[w])
+    return out
+
+
 def azimuth_resolution_from_rings(xyz: np.ndarray, ring: np.ndarray | None, default_deg: float) -> float:
     """Horizontal angular resolution (deg) of a spinning-LiDAR scan: the median azimuth step between
     consecutive returns of the same ring (no-return rows need not be present); ``default_deg`` without rings
