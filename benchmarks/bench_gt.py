@@ -79,7 +79,7 @@ def configs(args):
     from denserradar.gt.config import GTConfig
 
     today = GTConfig(window=args.window, odometry="loam-icp", gate=args.gate, weather_filter={"enabled": "off"},
-                     quality={"backward_check": False, "thickness_every": 10 ** 6, "misfit_window": 0})
+                     quality={"backward_check": False, "thickness_every": 0, "misfit_window": 0})
     snowy = args.weather != "clear"  # the default's "auto" turns the filter on for a snowy description.txt
     new = GTConfig(window=args.window, odometry=args.odometry, gate=args.gate,
                    weather_filter={"enabled": "on" if snowy else "off"})

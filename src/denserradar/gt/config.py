@@ -95,7 +95,8 @@ class QualityConfig(StrictModel):
     """
 
     backward_check: bool = True  # run the odometry backwards too (doubles the odometry's cost)
-    thickness_every: int = Field(10, ge=1)  # thickness of the stitched map around every this-many-th frame
+    thickness_every: int = Field(10, ge=0)  # thickness of the stitched map around every this-many-th frame and
+    # the last one (0: off)
     thickness_window: int = Field(5, ge=1)  # ... stitching this many scans on each side
     misfit_window: int = Field(2, ge=0)  # each scan against the scans this many positions before and after (0: off)
     misfit_samples: int = Field(1000, ge=10)  # points of each scan whose misfit is measured

@@ -535,7 +535,10 @@ class GTPipeline:
                                          np.stack([rev[p] for p in positions])))
         thick = []
         have = sorted(p for p in st.quality_clouds if p in st.poses)
-        for p in have[::qc.thickness_every]:
+        sampled = have[::qc.thickness_every] if qc.thickness_every else []
+        if sampled and have[-1] - sampled[-1] > qc.thickness_window:  # the end of the sequence too
+            sampled.append(have[-1])
+        for p in sampled:
             near = [q for q in have if abs(q - p) <= qc.thickness_window]
             if len(near) < 2:
                 continue
