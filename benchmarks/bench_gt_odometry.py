@@ -7,7 +7,7 @@ is compared with the simulator's exact poses (``sim_truth/ego_poses.npz``).
 
     python benchmarks/bench_gt_odometry.py --seeds 101 102 --weathers normal        # development worlds
     python benchmarks/bench_gt_odometry.py --seeds 201 202 203 204 --weathers normal rain heavysnow \\
-        --backends map-gicp loam-icp kiss-icp --gt                                  # the reported worlds
+        --backends loam-icp map-icp kiss-icp --gt                                  # the reported worlds
 
 ``--gt`` also builds the GT (``--window``, gate none) and reports voxel precision / recall (±1 cell)
 against the simulator's surfaces, with the weather filter on (the default) and off.
@@ -26,13 +26,17 @@ def world(root: Path, seed: int, weather: str, frames: int, sequences: int) -> P
 
     out = root / f"s{seed}_{weather}"
     marker = out / ".complete"
+    shape = f"{sequences} x {frames}\n"
+    if marker.is_file() and marker.read_text() != shape:  # a world written with another size (or before)
+        raise SystemExit(f"{out}: simulated as {marker.read_text().strip()!r}, not {shape.strip()!r}; "
+                         "use another --root or delete the folder")
     if not marker.is_file():
         t0 = time.perf_counter()
         res = synthesize_dataset(out, sequences=sequences, frames=frames, preset="mini", seed=seed, weather=weather)
         bad = [r for r in res if r.status == "failed"]
         if bad:
             raise RuntimeError(f"{out}: {len(bad)} frames failed ({bad[0].error})")
-        marker.write_text("ok\n")
+        marker.write_text(shape)
         print(f"# simulated {out} in {time.perf_counter() - t0:.0f} s", flush=True)
     return out
 
@@ -80,7 +84,7 @@ def main(argv=None) -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[101, 102])
     ap.add_argument("--worlds", nargs="+", help="SEED:WEATHER pairs instead of every seed × weather")
     ap.add_argument("--weathers", nargs="+", default=["normal"])
-    ap.add_argument("--backends", nargs="+", default=["map-gicp", "loam-icp"])
+    ap.add_argument("--backends", nargs="+", default=["loam-icp", "map-icp"])
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--sequences", type=int, default=2)
     ap.add_argument("--root", type=Path, default=Path("/tmp/denserradar_gt_worlds"))
@@ -104,8 +108,8 @@ def main(argv=None) -> None:
                       f"{e['rpe_deg']:.3f} | {e['end_drift_m']:.3f} | {e['seconds_per_scan']:.3f} |", flush=True)
     if args.gt:
         print("\n| seed | weather | seq | backend | weather filter | ATE m | GT P±1 | GT R±1 | removed P | removed R "
-              "| inliers | fb RPE m | thickness m | flagged |")
-        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+              "| inliers | fb RPE m | thickness m | misfit m | flagged |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
         for seed, weather in pairs:
             data = world(args.root, seed, weather, args.frames, args.sequences)
             for wf in (False, True):
@@ -117,6 +121,7 @@ def main(argv=None) -> None:
                           f"{r['odometry_ate_m']:.3f} | {r['precision_tol1']:.3f} | {r['recall_tol1']:.3f} | "
                           f"{r['weather_removed_precision']:.3f} | {r['weather_removed_recall']:.3f} | "
                           f"{r['inlier_ratio']:.3f} | {r['fb_rpe_m']:.4f} | {r['thickness_m']:.3f} | "
+                          f"{r['scan_misfit_m']:.3f} | "
                           f"{r['flagged'] or '-'} |", flush=True)
     if args.json:
         args.json.write_text(json.dumps(results, indent=1, default=float))

@@ -90,8 +90,16 @@ class QualityConfig(StrictModel):
 
     Signals: ``inlier_ratio`` / ``rms_residual_m`` (registration, mean over the scans; map-icp and loam-icp),
     ``fb_rpe_m`` / ``fb_end_m`` (forward vs backward odometry over the same scans), ``thickness_m`` (mean
-    point-to-plane thickness of the stitched static map around sampled frames, the worst of them). Limits chosen on the
-    development worlds of benchmarks/gt.md (clean runs sit well inside them; one 0.3 m pose jump exceeds them).
+    point-to-plane thickness of the stitched static map around sampled frames, the worst of them),
+    ``scan_misfit_m`` (each scan's median point-to-plane distance to the surfaces of the ``misfit_window``
+    scans on either side, itself left out; the worst scan, whose radar index is ``scan_misfit_worst_frame``).
+
+    Limits chosen on the development worlds only (seeds 101, 102, clear, and 102 in heavy snow; 2 × 40 frames;
+    the distributions are in benchmarks/gt.md): clean sequences with loam-icp or map-icp have a worst-scan misfit
+    of 11–13 mm, sequences with one pose moved by 0.1 m / 0.4° 70–100 mm and by 0.3 m / 1.1° 115–165 mm, so
+    ``max_scan_misfit_m = 0.05`` passes the clean ones by ~4× and flags every corrupted one. The stitched
+    thickness does not separate them (clean 15 mm, one pose moved by 0.3 m 20–36 mm: the other scans of the
+    window dilute it), so it only bounds a generally smeared map.
     """
 
     backward_check: bool = True  # run the odometry backwards too (doubles the odometry's cost)
