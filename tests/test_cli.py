@@ -244,6 +244,63 @@ def test_console_is_wide_when_piped():
     assert "12,345,678.910" in cap.get()  # the last column is there in full, not cut at 80 columns
 
 
+def _tiny_train_yaml(tmp_path):
+    import yaml
+
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(yaml.safe_dump({
+        "model": {"widths": [8, 8, 16, 16]},
+        "train": {"steps": 2, "batch_size": 2, "warmup_steps": 1, "log_every": 1, "val_every": 2,
+                  "checkpoint_every": 2, "tensorboard": False, "amp": "off", "channels_last": False,
+                  "val_max_frames": 2, "data": {"block_frames": 2, "gap_frames": 1}}}))
+    return cfg
+
+
+def test_quiet_train_prints_nothing_and_its_summary_is_not_cut_in_a_file(tmp_path):
+    """The training loop prints through the one console: nothing with --quiet (no bar, no summary); piped,
+    its summary and skip lines are whole (not wrapped or cut at 80 columns)."""
+    import torch
+    from conftest import write_dataset
+
+    torch.set_num_threads(1)
+    data, gt = tmp_path / "d" / ("x" * 40), tmp_path / "gt"  # a long path: the skip line is > 80 columns
+    write_dataset(data, gt, sequences=("1",), frames=6)
+    bad = data / "1" / "radar_tesseract" / "tesseract_00002.mat"
+    bad.write_bytes(b"garbage")
+    args = ["train", "-c", str(_tiny_train_yaml(tmp_path)), "--data", str(data), "--gt", str(gt)]
+    res = CliRunner().invoke(app, ["--quiet", *args, "--out", str(tmp_path / "q")])
+    assert res.exit_code == 0, res.output
+    assert res.output == "" and (tmp_path / "q" / "checkpoint.pt").is_file()
+    res = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "loud")])
+    assert res.exit_code == 0, res.output
+    skip = [ln for ln in res.output.splitlines() if ln.startswith("skipped 1/00002")]
+    assert len(skip) == 1 and str(bad) in skip[0] and len(skip[0]) > 80, res.output  # whole, on one line
+    assert "frames cached / reused / failed" in res.output and "5 / 0 / 1" in res.output
+
+
+def test_protocol_steps_follow_quiet_and_are_not_cut_in_a_file(capsys):
+    from denserradar import cli_support
+    from denserradar.console import console
+    from denserradar.pipeline.runner import _step
+
+    name = "ground truth of test world " + "w" * 90  # longer than 80 columns
+    try:
+        cli_support.set_global_options(quiet=True)
+        with _step(console(stderr=True), name, timings := {}):
+            pass
+        assert capsys.readouterr().err == "" and name in timings
+        cli_support.set_global_options(quiet=False)
+        with _step(console(stderr=True), name, timings):
+            pass
+        err = capsys.readouterr().err
+        assert sum(name in ln for ln in err.splitlines()) == 2, err  # the rule and the tick, each whole
+        with _step(console(stderr=True, silent=True), name, timings):  # run_protocol(quiet=True)
+            pass
+        assert capsys.readouterr().err == ""
+    finally:
+        cli_support.set_global_options(quiet=False)
+
+
 # ------------------------------------------------------------------ help text
 def _commands():
     group = get_command(app)

@@ -92,7 +92,7 @@ def test_demo_quick_end_to_end(tmp_path):
 
 
 @pytest.mark.slow
-def test_experiment_end_to_end_writes_both_tables(tmp_path):
+def test_experiment_end_to_end_writes_both_tables(tmp_path, capsys):
     """A tiny cross-world protocol: two ablation runs x two seeds + one CFAR, scored on the training world's
     held-out frames and on an unseen world -> Table II and Table III per world, mean ± std over seeds."""
     from denserradar.pipeline.runner import run_protocol
@@ -113,6 +113,9 @@ def test_experiment_end_to_end_writes_both_tables(tmp_path):
     cfg = load_experiment_config(cfg_path)
     assert set(cfg.experiment.runs) == {"a", "b"}  # a YAML `runs` replaces the default five
     res = run_protocol(cfg, out=tmp_path / "exp", quiet=True)
+    printed = capsys.readouterr()
+    # quiet: no step announcements (✓), no progress bars (tqdm's "%|") of GT, training, detect, CFAR, eval
+    assert "✓" not in printed.err + printed.out and "%|" not in printed.err + printed.out, printed.err[-2000:]
     out = tmp_path / "exp"
     for world in ("train", "unseen"):
         comparison = (out / "results" / world / "comparison" / "table.md").read_text()

@@ -2,9 +2,9 @@
 
 The ``*/commands.py`` modules import this (never :mod:`denserradar.cli`, which imports them):
 
-* :func:`console` — a rich Console honouring ``--quiet`` (and silent on torchrun ranks > 0); when the
-  output is not a terminal (piped to a file) it is wide, so tables are not cut to 80 columns.
-* :func:`show_progress` — whether progress bars are wanted (not with ``--quiet``, not on rank > 0).
+* :func:`console`, :func:`show_progress`, :func:`echo`, :func:`set_global_options` — the one console and
+  the global ``--quiet`` / ``--log-level``, defined in :mod:`denserradar.console` (the bottom layer, so the
+  training loop and the protocol runner print through the same console) and handed on from here.
 * :func:`output_dir` — an OUT folder argument, refused in one line *before* anything is written when it
   is an existing file (or lies inside one).
 * :func:`existing` — an input path that must exist (a file or a folder), checked before any work.
@@ -16,59 +16,21 @@ Config keys are overridden by flags with :func:`denserradar.config.flag_override
 
 from __future__ import annotations
 
-import logging
-import os
 from pathlib import Path
 
+from denserradar.console import (
+    PIPE_WIDTH,
+    console,
+    echo,
+    is_secondary_rank,
+    quiet,
+    set_global_options,
+    show_progress,
+)
 from denserradar.errors import ConfigError, MissingDataError
 
-PIPE_WIDTH = 200  # columns of the console when the output is a file or a pipe
-
-_state = {"quiet": False}
-
-
-def is_secondary_rank() -> bool:
-    """True in a torchrun worker other than rank 0 (only rank 0 prints)."""
-    return os.environ.get("RANK", "0") not in ("", "0")
-
-
-def set_global_options(*, quiet: bool = False, log_level: str | None = None) -> None:
-    """Apply the global options (called by the app's callback before every command)."""
-    _state["quiet"] = bool(quiet) or is_secondary_rank()
-    level = log_level.upper() if log_level else ("WARNING" if _state["quiet"] else "INFO")
-    logging.basicConfig(format="%(levelname)s %(name)s: %(message)s")
-    logging.getLogger("denserradar").setLevel(level)
-
-
-def quiet() -> bool:
-    return _state["quiet"] or is_secondary_rank()
-
-
-def show_progress(no_progress: bool = False) -> bool:
-    """Progress bars on, unless ``--quiet`` (global), a command's own ``no_progress``, or rank > 0."""
-    return not (no_progress or quiet())
-
-
-def console(*, stderr: bool = False, record: bool = False):
-    """A rich Console for a command's tables and messages (see the module docstring)."""
-    from rich.console import Console
-
-    probe = Console(stderr=stderr)
-    width = None if probe.is_terminal else max(probe.width, PIPE_WIDTH)
-    if record and quiet():
-        import io
-
-        # a recording console keeps what it prints (console.txt) even when --quiet silences the screen
-        return Console(file=io.StringIO(), record=True, width=width or probe.width)
-    return Console(stderr=stderr, record=record, width=width, quiet=quiet())
-
-
-def echo(message: str) -> None:
-    """One informational line on stdout (silent with ``--quiet`` and on rank > 0)."""
-    if not quiet():
-        import typer
-
-        typer.echo(message)
+__all__ = ["PIPE_WIDTH", "console", "echo", "existing", "is_secondary_rank", "name_value_pairs", "output_dir",
+           "quiet", "set_global_options", "show_progress"]
 
 
 def output_dir(path: Path, what: str = "OUT") -> Path:

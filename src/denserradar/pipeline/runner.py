@@ -32,13 +32,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from rich.console import Console
 
 from denserradar.config import config_hash, deep_merge
+from denserradar.console import console as make_console
+from denserradar.console import quiet as global_quiet
 from denserradar.io.atomic import save_config
 from denserradar.errors import ConfigError
-
-console = Console(stderr=True)
 
 
 @dataclass
@@ -54,8 +53,8 @@ class ProtocolResult:
 
 
 @contextlib.contextmanager
-def _step(name: str, timings: dict[str, float]):
-    """Announce a step, time it into ``timings`` and confirm it when it succeeds."""
+def _step(console, name: str, timings: dict[str, float]):
+    """Announce a step on ``console``, time it into ``timings`` and confirm it when it succeeds."""
     console.rule(f"[bold]{name}")
     t0 = time.perf_counter()
     try:
@@ -90,7 +89,8 @@ def run_config(cfg, run) -> dict:
     return merged
 
 
-def _train_run(cfg, name: str, run, data: Path, gt_dir: Path, run_dir: Path, *, seed: int | None = None) -> Path:
+def _train_run(cfg, name: str, run, data: Path, gt_dir: Path, run_dir: Path, *, console, quiet: bool,
+               seed: int | None = None) -> Path:
     from denserradar.pipeline.config import load_project_config
 
     final = run_dir / "checkpoint.pt"
@@ -118,7 +118,8 @@ def _train_run(cfg, name: str, run, data: Path, gt_dir: Path, run_dir: Path, *, 
         cfg_path = run_dir / "run_config.yaml"
         save_config(run_cfg, run_dir, "run_config.yaml")
         cmd = [sys.executable, "-m", "torch.distributed.run", f"--nproc_per_node={nproc}", "-m", "denserradar",
-               "train", "--config", str(cfg_path), "--data", str(data), "--gt", str(gt_dir), "--out", str(run_dir)]
+               *(["--quiet"] if quiet else []), "train", "--config", str(cfg_path), "--data", str(data),
+               "--gt", str(gt_dir), "--out", str(run_dir)]
         if resume:
             cmd.append("--resume")
         console.print("running: " + " ".join(cmd))
@@ -128,7 +129,7 @@ def _train_run(cfg, name: str, run, data: Path, gt_dir: Path, run_dir: Path, *, 
 
     # one radar cache for every run and world (its key hashes the source and the crop)
     return Path(train(run_cfg, data=data, gt_dir=gt_dir, out_dir=run_dir, resume=resume,
-                      cache_dir=run_dir.parent.parent / "cache"))
+                      cache_dir=run_dir.parent.parent / "cache", progress=not quiet))
 
 
 @dataclass
@@ -148,9 +149,15 @@ def _method_name(name: str, seed: int, seeds: list[int]) -> str:
     return name if len(seeds) == 1 else f"{name}__s{seed}"
 
 
-def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> ProtocolResult:
-    """Run (or resume) the whole protocol described by an experiment config; see the module docstring."""
+def run_protocol(cfg, *, out: Path | None = None, quiet: bool | None = None) -> ProtocolResult:
+    """Run (or resume) the whole protocol described by an experiment config; see the module docstring.
+
+    ``quiet``: no step announcements, progress bars or training summaries (on stderr/stdout); ``None``
+    follows the global ``--quiet`` (:mod:`denserradar.console`, the console every command prints with)."""
     from denserradar.pipeline.config import TRAINING_WORLD, run_seeds, world_synth
+
+    quiet = global_quiet() if quiet is None else (quiet or global_quiet())
+    console = make_console(stderr=True, silent=quiet)
 
     exp = cfg.experiment
     out = Path(out if out is not None else exp.out)
@@ -161,7 +168,7 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
     # 1. data -------------------------------------------------------------------------------------
     if exp.data is None:
         data = out / "data"
-        with _step("simulate the world", t):
+        with _step(console, "simulate the world", t):
             _simulate(cfg.synth, data, workers=exp.workers)
     else:
         data = Path(exp.data)
@@ -173,7 +180,7 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
     for name, w in exp.test_worlds.items():
         wdata = Path(w.data) if w.data is not None else out / "worlds" / name / "data"
         if w.data is None:
-            with _step(f"simulate test world {name}", t):
+            with _step(console, f"simulate test world {name}", t):
                 _simulate(world_synth(cfg, w), wdata, workers=exp.workers)
         worlds.append(World(name, w.label, wdata, "all"))
 
@@ -183,21 +190,22 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
     gt_dirs: dict[str, Path] = {}
     for variant, gcfg in gt_variants(cfg).items():
         gt_dirs[variant] = out / "gt" / variant
-        with _step(f"ground truth: {variant} (window {gcfg.window}, factor {gcfg.factor})", t):
-            run_gt(gcfg, data, gt_dirs[variant], workers=exp.workers, save_stitched=False, sequences=exp.sequences)
+        with _step(console, f"ground truth: {variant} (window {gcfg.window}, factor {gcfg.factor})", t):
+            run_gt(gcfg, data, gt_dirs[variant], workers=exp.workers, save_stitched=False, sequences=exp.sequences,
+                   progress=not quiet)
     for w in worlds:
         if w.name == TRAINING_WORLD:
             w.gt_dense = gt_dirs["dense"]
             w.gt_native = gt_dirs.get("dense_native")
             continue
         w.gt_dense = out / "worlds" / w.name / "gt" / "dense"
-        with _step(f"ground truth of test world {w.name} (window {cfg.gt.window})", t):
-            run_gt(cfg.gt, w.data, w.gt_dense, workers=exp.workers, save_stitched=False)
+        with _step(console, f"ground truth of test world {w.name} (window {cfg.gt.window})", t):
+            run_gt(cfg.gt, w.data, w.gt_dense, workers=exp.workers, save_stitched=False, progress=not quiet)
         if exp.native_gt_column:
             w.gt_native = out / "worlds" / w.name / "gt" / "dense_native"
-            with _step(f"native-resolution ground truth of test world {w.name}", t):
+            with _step(console, f"native-resolution ground truth of test world {w.name}", t):
                 run_gt(cfg.gt.model_copy(update={"factor": 1}), w.data, w.gt_native, workers=exp.workers,
-                       save_stitched=False)
+                       save_stitched=False, progress=not quiet)
 
     # 3-4. learned methods: every run x seed, detected on every world -------------------------------
     from denserradar.train.detect import detect
@@ -215,10 +223,11 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
         for seed in seeds:
             mname = _method_name(name, seed, seeds)
             run_dir = out / "runs" / mname
-            with _step(f"train {mname}", t):
-                ckpt = _train_run(cfg, name, run, data, gt_dirs[run.gt], run_dir, seed=seed)
+            with _step(console, f"train {mname}", t):
+                ckpt = _train_run(cfg, name, run, data, gt_dirs[run.gt], run_dir, console=console, quiet=quiet,
+                                  seed=seed)
             for w in worlds:
-                with _step(f"detect {mname} on {w.name}", t):
+                with _step(console, f"detect {mname} on {w.name}", t):
                     w.preds[mname] = out / "pred" / w.name / mname
                     detect(ckpt, w.data, w.preds[mname], frames=w.frames,
                            sequences=exp.sequences if w.name == TRAINING_WORLD else None,
@@ -263,7 +272,7 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
         for domain in exp.cfar_domains:
             for method in exp.cfar_methods:
                 name = cfar_method_name(method, domain)
-                with _step(f"{method.upper()}-CFAR ({domain}) on {w.name}", t):
+                with _step(console, f"{method.upper()}-CFAR ({domain}) on {w.name}", t):
                     w.preds[name] = out / "pred" / w.name / name
                     run_cfar(w.data, w.preds[name], method=method, domain=domain, config=cfg.cfar,
                              points=largest, workers=exp.workers, frame_keys=test_frames, progress=not quiet)
@@ -292,7 +301,7 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
             methods = {_display(label, m, seeds_of[label]): w.preds[m] for label in rows for m in seeds_of[label]}
             sub = out / "results" / w.name / folder
             gt_dir = w.gt_native if folder == "comparison_native" else w.gt_dense
-            with _step(f"evaluate ({title.split(' —')[0]}, {w.name})", t):
+            with _step(console, f"evaluate ({title.split(' —')[0]}, {w.name})", t):
                 result = evaluate_methods(gt_dir, methods, sub, config=eval_cfg, frames=test_frames,
                                           figure_frames=exp.figure_frames if folder == "comparison" else 0,
                                           overwrite=True, progress=not quiet)
@@ -311,7 +320,7 @@ def run_protocol(cfg, *, out: Path | None = None, quiet: bool = False) -> Protoc
 
     odometry_rows = [label for label in comparison_rows if not label.endswith("(coverage)")]
     for w in worlds:
-        with _step(f"radar odometry ({w.name})", t):
+        with _step(console, f"radar odometry ({w.name})", t):
             clouds = {_display(label, m, seeds_of[label]): w.preds[m] for label in odometry_rows for m in seeds_of[label]}
             block = odometry_block(cfg, out / "results" / w.name, w.data, clouds,
                                    sorted(_frames_of(w.preds[first_method])), quiet=quiet)

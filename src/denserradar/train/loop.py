@@ -179,7 +179,7 @@ def training_config(model_cfg, train_cfg) -> dict:
 
 def train(config=None, *, data: str | Path, gt_dir: str | Path, out_dir: str | Path, resume: bool = False,
           model: str | None = None, cache_dir: str | Path | None = None, device: str = "auto",
-          strict: bool = False, progress: bool = True, overrides: dict | None = None) -> Path:
+          strict: bool = False, progress: bool | None = None, overrides: dict | None = None) -> Path:
     """Train a model; returns the path of the final checkpoint (``out_dir/checkpoint.pt``).
 
     Args:
@@ -191,7 +191,13 @@ def train(config=None, *, data: str | Path, gt_dir: str | Path, out_dir: str | P
         cache_dir: radar cache root (default ``out_dir/cache``).
         device: ``auto`` (GPU of the local rank when available), ``cpu`` or ``cuda``.
         strict: fail on the first bad frame instead of skipping it.
+        progress: the progress bar and the closing summary table; ``None`` follows the global ``--quiet``
+            (:func:`denserradar.console.show_progress`).
     """
+    from denserradar.console import show_progress
+
+    if progress is None:
+        progress = show_progress()
     model_cfg, train_cfg = resolve_sections(config)
     if model is not None:
         model_cfg = model_cfg.model_copy(update={"name": model})
@@ -370,8 +376,9 @@ def to_yaml_dict(d: dict) -> str:
 
 
 def _summary(name, step, split, metrics, report, no_gt, task) -> None:
-    from rich.console import Console
     from rich.table import Table
+
+    from denserradar.console import console
 
     table = Table(title=f"train {name}: {step} steps")
     table.add_column("item")
@@ -383,9 +390,10 @@ def _summary(name, step, split, metrics, report, no_gt, task) -> None:
     table.add_row("frames without GT", str(no_gt))
     for k, v in metrics.items():
         table.add_row(k, f"{v:.4g}")
-    Console().print(table)
+    con = console()  # the one console: silent with --quiet, not cut to 80 columns in a file
+    con.print(table)
     for key, problem in (report.failed if report else [])[:10]:
-        Console().print(f"[yellow]skipped {key}: {problem}[/yellow]")
+        con.print(f"[yellow]skipped {key}: {problem}[/yellow]")
 
 
 __all__ = ["FrameKey", "amp_dtype_for", "lr_lambda", "train", "validate"]
