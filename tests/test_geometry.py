@@ -167,3 +167,20 @@ def test_nearest_rigid_hand_case_reference_and_property():
         best = np.linalg.norm(out[k, :3, :3] - noisy[k])
         others = (Rotation.from_matrix(out[k, :3, :3]) * near).as_matrix()
         assert np.all(np.linalg.norm(others - noisy[k], axis=(1, 2)) >= best - 1e-12)
+
+
+def test_grid_axes_are_frozen_float64_copies():
+    from denserradar.geometry.cube import CubeGrid
+    from denserradar.geometry.grid import frozen_axis
+
+    values = [[0, 1], [2, 3]]
+    axis = frozen_axis(values)
+    assert axis.dtype == np.float64 and axis.tolist() == [0.0, 1.0, 2.0, 3.0] and not axis.flags.writeable
+    source = np.arange(3.0)
+    assert not np.shares_memory(frozen_axis(source), source)  # a copy: the caller's array stays writable
+    for grid in (RadarGrid.mini(), CubeGrid.kradar()):  # both grids freeze their axes the same way
+        for name in ("range_m", "doppler_mps") if isinstance(grid, RadarGrid) else ("z_m", "x_m", "z_data_m"):
+            with pytest.raises(ValueError, match="read-only"):
+                getattr(grid, name)[0] = 1.0
+    with pytest.raises(ValueError, match="y_m must be non-empty"):
+        CubeGrid([0.0], [], [0.0], [0.0])

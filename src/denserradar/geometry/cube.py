@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from denserradar.geometry.grid import frozen_axis
+
 KRADAR_VOXEL_M = 0.4
 # The devkit's ROI of the cube CFAR (z, y, x), metres.
 KRADAR_CUBE_ROI = {"z": (-2.0, 5.6), "y": (-40.0, 39.6), "x": (0.0, 98.8)}
@@ -52,10 +54,9 @@ class CubeGrid:
 
     def __post_init__(self):
         for name in ("z_m", "y_m", "x_m", "z_data_m"):
-            arr = np.asarray(getattr(self, name), dtype=np.float64).ravel().copy()
+            arr = frozen_axis(getattr(self, name))
             if arr.size < 1:
                 raise ValueError(f"{name} must be non-empty")
-            arr.setflags(write=False)
             object.__setattr__(self, name, arr)
         if self.z_data_m.shape != self.z_m.shape:
             raise ValueError(f"z_data_m {self.z_data_m.shape} must match z_m {self.z_m.shape}")

@@ -34,6 +34,13 @@ KRADAR_DOPPLER_FIRST_MPS = -1.9325912475585938
 AXIS_NAMES = ("doppler", "range", "elevation", "azimuth")
 
 
+def frozen_axis(values) -> np.ndarray:
+    """``values`` as a read-only 1-D float64 copy: an axis of a frozen grid (``RadarGrid``, ``CubeGrid``)."""
+    arr = np.asarray(values, dtype=np.float64).ravel().copy()
+    arr.setflags(write=False)
+    return arr
+
+
 def _uniform_step(values: np.ndarray, name: str) -> float:
     if values.ndim != 1 or values.size < 1:
         raise ValueError(f"{name} axis must be a non-empty 1-D array, got shape {values.shape}")
@@ -64,9 +71,7 @@ class RadarGrid:
 
     def __post_init__(self):
         for name in ("range_m", "arr_elevation_deg", "arr_azimuth_deg", "doppler_mps"):
-            arr = np.asarray(getattr(self, name), dtype=np.float64).ravel().copy()
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
+            object.__setattr__(self, name, frozen_axis(getattr(self, name)))
         # Validate uniform spacing once; steps are cached.
         object.__setattr__(self, "_steps", tuple(
             _uniform_step(getattr(self, n), n)

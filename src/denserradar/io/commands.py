@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 from collections import Counter
 from pathlib import Path
@@ -9,6 +10,15 @@ from pathlib import Path
 import typer
 
 from denserradar.errors import DenserRadarError
+
+
+@contextlib.contextmanager
+def _noted(problems: list[str]):
+    """Run a probe of the sequence; a :class:`DenserRadarError` it raises becomes one line of ``problems``."""
+    try:
+        yield
+    except DenserRadarError as exc:
+        problems.append(str(exc))
 
 
 def summarize_sequence(seq, *, check_frames: bool = True) -> dict:
@@ -46,45 +56,30 @@ def summarize_sequence(seq, *, check_frames: bool = True) -> dict:
         "label_versions": {},
         "problems": problems,
     }
-    try:
+    with _noted(problems):
         out["description"] = seq.description
-    except DenserRadarError as exc:
-        problems.append(str(exc))
-    try:
+    with _noted(problems):
         calib = seq.calibration
         out["frame_diff"] = calib.frame_diff
-        out["calibration"] = {
-            "frame_diff": calib.frame_diff,
-            "dx": calib.dx,
-            "dy": calib.dy,
-            "z_offset": calib.z_offset,
-        }
-    except DenserRadarError as exc:
-        problems.append(str(exc))
+        out["calibration"] = {"frame_diff": calib.frame_diff, "dx": calib.dx, "dy": calib.dy,
+                              "z_offset": calib.z_offset}
     if not radar:
         problems.append(f"{seq.root}: no radar tensors in radar_tesseract/")
     else:
-        try:
+        with _noted(problems):
             info = tensor_info(seq.tensor_path(radar[0]))
-            out.update(
-                tensor_shape=list(info["shape"]), tensor_dtype=info["dtype"], mat_version=info["mat_version"]
-            )
+            out.update(tensor_shape=list(info["shape"]), tensor_dtype=info["dtype"],
+                       mat_version=info["mat_version"])
             if tuple(info["shape"]) != seq.grid.shape:
-                problems.append(
-                    f"{seq.tensor_path(radar[0])}: tensor shape {tuple(info['shape'])} does not match "
-                    f"the grid {seq.grid.shape}"
-                )
-        except DenserRadarError as exc:
-            problems.append(str(exc))
+                problems.append(f"{seq.tensor_path(radar[0])}: tensor shape {tuple(info['shape'])} does not "
+                                f"match the grid {seq.grid.shape}")
     if not lidar:
         problems.append(f"{seq.root}: no LiDAR scans in os2-64/")
     else:
-        try:
+        with _noted(problems):
             scan = seq.read_lidar(lidar[0])
             out["lidar_points_first"] = len(scan)
             out["lidar_fields"] = list(scan.fields)
-        except DenserRadarError as exc:
-            problems.append(str(exc))
     if not labelled:
         problems.append(f"{seq.root}: no label files in info_label/")
     labels = seq.all_labels()
