@@ -133,3 +133,21 @@ def test_dror_organised_matches_the_tree_on_random_scans():
                                             max_range_m=30.0, chunk=1000)
             assert 0 < tree.sum() < n
             assert image.tolist() == tree.tolist(), (trial, alpha, step)
+
+
+def test_dror_organised_finds_a_neighbour_at_the_edge_of_its_window():
+    """p has three neighbours, the third at 0.999 SR where a tangent from the sensor touches p's sphere: the
+    largest azimuth offset a neighbour can have (asin(SR / r) = 6.005° = 15.01 column steps of 0.4°); the
+    cells put it 16 columns away. A window narrower than the bound misses it and calls p noise."""
+    alpha, step, r = 2.0, 0.4, 10.0
+    sr = 3.0 * r * np.deg2rad(alpha)
+    az_p = np.deg2rad(0.495 * step)
+    d = 0.999 * sr
+    az = np.array([az_p, az_p - np.deg2rad(step), az_p - np.deg2rad(2 * step), az_p + np.arcsin(d / r)])
+    rad = np.array([r, r, r, np.sqrt(r * r - d * d)])
+    pts = np.stack([rad * np.cos(az), rad * np.sin(az), np.zeros(4)], 1)
+    assert np.linalg.norm(pts[3] - pts[0]) == pytest.approx(d)
+    ring = np.zeros(4, dtype=int)
+    tree = dror_outliers(pts, azimuth_resolution_deg=alpha)
+    image = dror_outliers_organised(pts, ring, azimuth_resolution_deg=alpha, column_step_deg=step)
+    assert not tree[0] and image.tolist() == tree.tolist()

@@ -69,8 +69,8 @@ def dror_outliers_organised(xyz: np.ndarray, ring: np.ndarray, *, azimuth_resolu
     point ``q`` within ``SR(p)`` of ``p`` is seen from the sensor at most ``θ = asin(SR(p) / r_xy(p))``
     away from ``p`` in azimuth and in elevation, and ``SR / r_xy = β α`` beyond ``SR_min / (β α)``: so the
     neighbours can only be in a fixed window of rings and columns around ``p`` (the rings whose elevations
-    come within ``θ``, the columns within ``θ`` plus one), searched nearest cells first; a point stops being
-    searched once it has ``min_neighbours``. Points closer than ``SR_min / (β α)`` horizontally (their ``θ``
+    come within ``θ``, the columns within ``θ`` plus one). The 3 × 5 cells (rings ±1, columns ±2) are counted for every point with
+    whole-image arithmetic; only points still short of ``min_neighbours`` search the rest of the window. Points closer than ``SR_min / (β α)`` horizontally (their ``θ``
     is larger) are counted with a k-d tree over the returns near the sensor. The count is exact, so the
     outliers equal :func:`dror_outliers`' (``tests/test_gt_weather.py`` checks it)."""
     if azimuth_resolution_deg <= 0 or column_step_deg <= 0 or beta <= 0 or min_neighbours < 1 \
@@ -95,7 +95,7 @@ def dror_outliers_organised(xyz: np.ndarray, ring: np.ndarray, *, azimuth_resolu
     columns = max(1, int(round(360.0 / column_step_deg)))
     col_rad = 2 * np.pi / columns
     az = np.mod(np.arctan2(xyz[:, 1], xyz[:, 0]), 2 * np.pi)
-    col = np.minimum((az / col_rad).astype(np.int64), columns - 1)
+    col = np.floor(az / col_rad + 0.5).astype(np.int64) % columns  # cells centred on the column azimuths
     el = np.arctan2(xyz[:, 2], r_xy)
     ids, ring_idx = np.unique(ring.astype(np.int64), return_inverse=True)
     lo = np.full(ids.size, np.inf)
@@ -123,33 +123,55 @@ def dror_outliers_organised(xyz: np.ndarray, ring: np.ndarray, *, azimuth_resolu
     layer = np.empty(n, dtype=np.int64)
     layer[srt] = np.arange(n) - first[inv]
     layers = int(layer.max()) + 1
-    image = np.full((layers, rings + 2 * dr, columns + 2 * dc), -1, dtype=np.int64)
-    image[layer, ring_idx + dr, col + dc] = np.arange(n)
-    if dc:  # azimuth wraps around
-        image[:, :, :dc] = image[:, :, columns:columns + dc]
-        image[:, :, columns + dc:] = image[:, :, dc:2 * dc]
-    # --- offsets, nearest first; each point searched until it has its neighbours
+    pr = max(dr, 1)  # rows of padding: at least the 3 × 5 cells of stage 1
+    image = np.full((layers, rings + 2 * pr, columns + 2 * dc), -1, dtype=np.int64)
+    image[layer, ring_idx + pr, col + dc] = np.arange(n)
+    image[:, :, :dc] = image[:, :, columns:columns + dc]  # azimuth wraps around
+    image[:, :, columns + dc:] = image[:, :, dc:2 * dc]
+    r2 = radius * radius
+    count = np.zeros(n, dtype=np.int64)
+    # stage 1, whole-image arithmetic: first-layer returns against the first-layer returns of the 3 × 5 cells
+    # around them (same ring ±2 columns: a ground return far away has only its own ring within reach)
+    top = image[0]
+    filled = top >= 0
+    safe = np.where(filled, top, 0)
+    coords = [np.where(filled, xyz[safe, i], np.nan) for i in range(3)]
+    core = (slice(pr, pr + rings), slice(dc, dc + columns))
+    r2_core = np.where(filled, r2[safe], -1.0)[core]
+    cnt = np.zeros((rings, columns), dtype=np.int64)
+    around = [(a, b) for a in (-1, 0, 1) for b in range(-2, 3) if (a, b) != (0, 0)]
+    for a, b in around:
+        shifted = (slice(pr + a, pr + a + rings), slice(dc + b, dc + b + columns))
+        d2 = sum((c[core] - c[shifted]) ** 2 for c in coords)
+        cnt += d2 <= r2_core  # NaN (no return) compares False
+    first = layer == 0
+    count[first] = cnt[ring_idx[first], col[first]]
+    # stage 2, per point, for those still short of neighbours (and every return of a further layer): the rest
+    # of the window in the first layer, the whole window in the further layers, and for further-layer returns
+    # the first layer's 3 × 5 cells too
     oy, ox = np.meshgrid(np.arange(-dr, dr + 1), np.arange(-dc, dc + 1), indexing="ij")
     oy, ox = oy.ravel(), ox.ravel()
-    step_el = max(float(np.median(np.diff((lo + hi) / 2))) if rings > 1 else col_rad, 1e-6)
-    by_angle = np.argsort((oy * step_el) ** 2 + (ox * col_rad) ** 2, kind="stable")
-    oy, ox = oy[by_angle], ox[by_angle]
-    count = np.zeros(n, dtype=np.int64)
-    todo = np.flatnonzero(tested & ~wide)
-    r2 = radius * radius
-    for stage in (slice(0, 9), slice(9, None)):  # the 3 × 3 cells, then the rest of the window
-        sy, sx = oy[stage], ox[stage]
-        still = []
-        for start in range(0, todo.size, chunk):
-            p = todo[start:start + chunk]
-            cand = image[:, ring_idx[p, None] + dr + sy[None, :], col[p, None] + dc + sx[None, :]]  # (L, P, O)
-            cand = cand.transpose(1, 0, 2).reshape(p.size, -1)
-            valid = (cand >= 0) & (cand != p[:, None])
-            diff = xyz[np.where(valid, cand, 0)] - xyz[p, None, :]
-            close = valid & (np.einsum("pki,pki->pk", diff, diff) <= r2[p, None])
-            count[p] += close.sum(axis=1)
-            still.append(p[count[p] < min_neighbours])
-        todo = np.concatenate(still) if still else todo[:0]
+    in9 = (np.abs(oy) <= 1) & (np.abs(ox) <= 2)
+    ry, rx = oy[~in9], ox[~in9]
+    ny, nx = np.repeat([-1, 0, 1], 5), np.tile(np.arange(-2, 3), 3)
+    todo = np.flatnonzero(tested & ~wide & ((count < min_neighbours) | ~first))
+    still = []
+    for start in range(0, todo.size, chunk):
+        p = todo[start:start + chunk]
+        r0, c0 = ring_idx[p, None] + pr, col[p, None] + dc
+        parts = [image[0][r0 + ry[None, :], c0 + rx[None, :]]]
+        if layers > 1:
+            rest = image[1:][:, r0 + oy[None, :], c0 + ox[None, :]]  # (L - 1, P, O)
+            parts.append(rest.transpose(1, 0, 2).reshape(p.size, -1))
+            nine = image[0][r0 + ny[None, :], c0 + nx[None, :]]
+            parts.append(np.where(first[p, None], -1, nine))
+        cand = np.concatenate(parts, axis=1)
+        valid = (cand >= 0) & (cand != p[:, None])
+        diff = xyz[np.where(valid, cand, 0)] - xyz[p, None, :]
+        close = valid & (np.einsum("pki,pki->pk", diff, diff) <= r2[p, None])
+        count[p] += close.sum(axis=1)
+        still.append(p[count[p] < min_neighbours])
+    todo = np.concatenate(still) if still else todo[:0]
     out[todo] = True
     if wide.any():  # near the sensor: a k-d tree over the returns that can be their neighbours
         w = np.flatnonzero(wide)
