@@ -52,8 +52,9 @@ def make_data(root: Path, n_frames: int, columns: int, weather: str = "clear") -
     return root
 
 
-def run_frames(sequence, cfg, radar_indices, power, *, cached: bool) -> tuple[float, float, list]:
-    """Wall and CPU seconds of the frames (in order, per-scan cache on) plus the sequence's quality signals."""
+def run_frames(sequence, cfg, radar_indices, power, *, cached: bool) -> tuple[float, float, list, float, int]:
+    """Wall and CPU seconds of the frames (in order, per-scan cache on), the frames, and the CPU seconds of the
+    sequence's quality signals with the number of scans they covered (0, 0 uncached)."""
     from denserradar.gt.pipeline import GTPipeline
 
     pipe = GTPipeline(cfg)
@@ -68,9 +69,13 @@ def run_frames(sequence, cfg, radar_indices, power, *, cached: bool) -> tuple[fl
             pipe = GTPipeline(cfg)  # fresh caches: all 21 scans of the window recomputed
         frames.append(pipe.process_frame(sequence, r, radar_power=power, with_quality=False))
         pipe.evict(sequence, r)
-    if cached:  # the per-sequence quality signals (backward odometry, map thickness) are part of the cost
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    q_cpu, q_scans = 0.0, 0
+    if cached:  # the per-sequence quality signals (backward odometry, thickness, misfit): once per sequence
+        c1 = time.process_time()
         pipe.quality_signals(sequence)
-    return time.perf_counter() - t0, time.process_time() - c0, frames
+        q_cpu, q_scans = time.process_time() - c1, len(pipe.state(sequence).poses)
+    return wall, cpu, frames, q_cpu, q_scans
 
 
 def configs(args):
@@ -151,7 +156,7 @@ def main(argv=None) -> None:
     timed = frames[t:t + args.frames + 1]  # frames k = t … t + frames in order (the first t scans: warm-up)
     time_filters(sequence, frames[:5])
     for name, cfg in configs(args):
-        wall, cpu, out = run_frames(sequence, cfg, timed, power, cached=True)
+        wall, cpu, out, q_cpu, q_scans = run_frames(sequence, cfg, timed, power, cached=True)
         stages: dict[str, float] = {}
         for f in out:
             for k, v in f.timings.items():
@@ -164,8 +169,13 @@ def main(argv=None) -> None:
         print(f"{'whole pipeline':<26}{1000 * wall / len(out):>12.1f}   -> {len(out) / wall:.2f} frames/s wall "
               f"({len(out) / max(wall - read, 1e-9):.2f} without reading the LiDAR); CPU {1000 * cpu / len(out):.0f} "
               f"ms/frame -> {len(out) / cpu:.2f} frames/s per busy core")
+        if q_scans:  # a frame costs one scan's share of them in a long sequence
+            per_scan = q_cpu / q_scans
+            print(f"quality signals: CPU {1000 * q_cpu:.0f} ms for the {q_scans} scans = {1000 * per_scan:.0f} ms per scan; "
+                  f"frame + quality: {1000 * (cpu / len(out) + per_scan):.0f} ms CPU -> "
+                  f"{1 / (cpu / len(out) + per_scan):.2f} frames/s per busy core")
         if args.baseline_frames:
-            _, bc, _ = run_frames(sequence, cfg, timed[: args.baseline_frames], power, cached=False)
+            _, bc, _, _, _ = run_frames(sequence, cfg, timed[: args.baseline_frames], power, cached=False)
             print(f"uncached: CPU {1000 * bc / args.baseline_frames:.0f} ms/frame "
                   f"(cached is {bc / args.baseline_frames / (cpu / len(out)):.1f}x faster)")
         occ = np.mean([f.counts["occupied"] for f in out])
