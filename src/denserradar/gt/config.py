@@ -96,10 +96,10 @@ class QualityConfig(StrictModel):
 
     Limits chosen on the development worlds only (seeds 101, 102, clear, and 102 in heavy snow; 2 × 40 frames;
     the distributions are in benchmarks/gt.md): clean sequences with loam-icp or map-icp have a worst-scan misfit
-    of 11–13 mm, sequences with one pose moved by 0.1 m / 0.4° 70–100 mm and by 0.3 m / 1.1° 115–165 mm, so
-    ``max_scan_misfit_m = 0.05`` passes the clean ones by ~4× and flags every corrupted one. The stitched
-    thickness does not separate them (clean 15 mm, one pose moved by 0.3 m 20–36 mm: the other scans of the
-    window dilute it), so it only bounds a generally smeared map.
+    of 11–14 mm (21 mm where loam-icp drifted by 0.27 m), sequences with one pose moved by 0.1 m / 0.4° 69–109 mm
+    and by 0.3 m / 1.1° 115–207 mm, so ``max_scan_misfit_m = 0.05`` passes the clean ones and flags every
+    corrupted one. The stitched thickness does not separate them (clean 15–43 mm, one pose moved by 0.3 m
+    20–44 mm: the other scans of the window dilute it), so it only bounds a generally smeared map.
     """
 
     backward_check: bool = True  # run the odometry backwards too (doubles the odometry's cost)
