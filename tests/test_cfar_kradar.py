@@ -13,6 +13,7 @@ from denserradar.cfar.kradar import (
     CubeCFARParams,
     CubeResampler,
     build_cube,
+    cell_doppler,
     cube_cfar_points,
     devkit_normalize,
 )
@@ -284,3 +285,104 @@ def test_cube_builder_matches_matlab_rules():
     inside = cube_p != -1
     np.testing.assert_allclose(cube_v[inside], grid.doppler_mps[3])
     assert np.isnan(cube_v[~inside]).all()
+
+
+# ------------------------------------------------------------------ the Doppler column: circular mean
+def _small_grid(n_doppler=4, step=0.5):
+    return RadarGrid.uniform(n_range=12, range_step_m=1.0, n_elevation=5, elevation_step_deg=8.0,
+                             n_azimuth=7, azimuth_step_deg=15.0, n_doppler=n_doppler, doppler_step_mps=step)
+
+
+def test_cell_doppler_two_bins_across_the_wrap_by_hand():
+    # v = [-1, -0.5, 0, 0.5] m/s, span 2 m/s: the bins at +0.5 and -1.0 (≡ +1.0) are neighbours across
+    # the wrap. Equal power: circular mean +0.75 (the linear mean would be -0.25). Power 1 at +0.5 and 3
+    # at -1.0: phasor i - 3, angle π - atan(1/3), v = (π - atan(1/3)) / (2π) · 2 = 1 - atan(1/3)/π.
+    grid = _small_grid()
+    power = np.zeros(grid.shape)
+    power[3, 0, 0, 0], power[0, 0, 0, 0] = 1.0, 1.0
+    power[3, 1, 0, 0], power[0, 1, 0, 0] = 1.0, 3.0
+    power[2, 2, 0, 0] = 5.0  # all power at 0 m/s
+    v = cell_doppler(power, grid)
+    assert v[0, 0, 0] == pytest.approx(0.75, abs=1e-12)
+    assert v[1, 0, 0] == pytest.approx(1.0 - math.atan(1.0 / 3.0) / math.pi, abs=1e-12)
+    assert v[2, 0, 0] == pytest.approx(0.0, abs=1e-12)
+    assert v[3, 0, 0] == 0.0  # no power: 0
+    assert (v >= -1.0).all() and (v < 1.0).all()
+
+
+def test_cell_doppler_matches_radial_velocity_per_cell():
+    grid = _small_grid(n_doppler=16, step=0.24)
+    rng = np.random.default_rng(11)
+    power = rng.exponential(size=grid.shape) * rng.exponential(size=(16, 1, 1, 1))
+    power[:, 0] = 0.0  # empty cells too
+    got = cell_doppler(power.astype(np.float32), grid)
+    D, R, E, A = grid.shape
+    ref = np.zeros((R, E, A))
+    for r in range(R):  # naive: one cell at a time through the grid's own estimator
+        for e in range(E):
+            for a in range(A):
+                ref[r, e, a] = grid.radial_velocity(power[:, r, e, a][:, None].astype(np.float32), "circular")[0]
+    np.testing.assert_allclose(got, ref, atol=1e-9)
+    assert np.all(got[0] == 0.0)
+
+
+def _target_spectra(grid, velocity, n_cells, rng, snr_db=15.0):
+    """``(D, n_cells)`` spectra of one target at ``velocity``: the Doppler FFT's sinc² response (wrapped over
+    the periodic axis) at ``snr_db`` ± 3 dB over an exponential (thermal) noise floor in every bin."""
+    D, step = grid.doppler_mps.size, grid.doppler_step_mps
+    offset = grid.wrap_doppler(grid.doppler_mps - velocity) / step  # bins from the target, circularly
+    kernel = np.sinc(offset) ** 2 + 1e-3  # -30 dB sidelobe floor of a window
+    amp = 10 ** ((snr_db + rng.uniform(-3.0, 3.0, n_cells)) / 10)
+    return kernel[:, None] * amp[None, :] + rng.exponential(size=(D, n_cells))
+
+
+def test_cell_doppler_recovers_a_target_within_a_bin_across_the_whole_span():
+    grid = RadarGrid.mini()  # 16 bins, ±1.93 m/s: the K-Radar span
+    rng = np.random.default_rng(3)
+    vmax, step = grid.doppler_max_mps, grid.doppler_step_mps
+    velocities = np.concatenate([rng.uniform(-vmax, vmax, 40), [-vmax, vmax - 1e-3, -vmax + 0.05, vmax - 0.05]])
+    small = _small_grid(n_doppler=16, step=step)
+    errors, linear_errors = [], []
+    for vel in velocities:
+        spectra = _target_spectra(grid, vel, small.shape[1] * small.shape[2] * small.shape[3], rng)
+        power = spectra.reshape(16, *small.spatial_shape)
+        got = cell_doppler(power, small).ravel()
+        err = np.abs(grid.wrap_doppler(got - vel))
+        errors.append(err)
+        lin = (small.doppler_mps @ spectra) / spectra.sum(0)  # the old linear mean, for contrast
+        linear_errors.append(np.abs(grid.wrap_doppler(lin - vel)))
+    errors, linear_errors = np.concatenate(errors), np.concatenate(linear_errors)
+    assert np.quantile(errors, 0.95) < step, np.quantile(errors, 0.95)
+    assert np.median(errors) < 0.25 * step
+    # the linear mean fails near the wrap: this is what the test guards against
+    near_wrap = np.repeat(np.abs(velocities) > vmax - step, small.shape[1] * small.shape[2] * small.shape[3])
+    assert np.median(linear_errors[near_wrap]) > 2 * step
+
+
+def test_build_cube_doppler_resamples_phasors_not_velocities():
+    grid = _small_grid()
+    z_file = -2.0 + 0.8 * np.arange(6)
+    cube = CubeGrid.from_file_axes(z_file, -6.0 + 0.8 * np.arange(15), 0.8 * np.arange(14))
+    # every native cell: equal power at +0.5 and -1.0 m/s -> every cube cell 0.75 m/s (linear: -0.25)
+    power = np.zeros(grid.shape)
+    power[[0, 3]] = 1.0
+    cube_p, cube_v = build_cube(power, grid, cube, with_doppler=True)
+    inside = cube_p != -1
+    assert inside.sum() > 50
+    np.testing.assert_allclose(cube_v[inside], 0.75, atol=1e-12)
+    assert np.isnan(cube_v[~inside]).all()
+    # native cells alternating in range between -1.0 m/s and +0.5 m/s: interpolated cells lie on the short
+    # arc between them (through ±1), never near the linear midpoint -0.25 m/s
+    power = np.zeros(grid.shape)
+    power[0, 0::2] = 1.0
+    power[3, 1::2] = 1.0
+    cube_p, cube_v = build_cube(power, grid, cube, with_doppler=True)
+    inside = cube_p != -1
+    v = cube_v[inside]
+    on_arc = (v >= 0.5 - 1e-9) | (v <= -1.0 + 1e-9)
+    assert on_arc.all(), v[~on_arc]
+    # naive reference: the circular mean of each cube cell's trilinearly resampled spectrum
+    resample = CubeResampler(grid, cube)
+    spectra = np.stack([resample(power[d]) for d in range(grid.shape[0])])  # (D, Z, Y, X)
+    ref = grid.radial_velocity(spectra[:, inside], "circular")
+    np.testing.assert_allclose(v, ref, atol=1e-9)

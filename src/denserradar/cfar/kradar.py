@@ -153,15 +153,14 @@ def doppler_mean_power(power: np.ndarray) -> np.ndarray:
     return np.add.reduce(power, axis=0, dtype=np.float64) / power.shape[0]
 
 
-def weighted_doppler(power: np.ndarray, grid: RadarGrid, *, mean_power: np.ndarray | None = None) -> np.ndarray:
-    """``(R, E, A)`` power-weighted mean radial velocity (m/s) of every cell (0 where power is 0)."""
+def cell_doppler(power: np.ndarray, grid: RadarGrid) -> np.ndarray:
+    """``(R, E, A)`` radial velocity (m/s) of every cell: the power-weighted *circular* mean of its Doppler
+    spectrum, as the polar CFAR's and the networks' points (``RadarGrid.radial_velocity(…, "circular")``;
+    ``benchmarks/odometry.md``); 0 where the cell has no power."""
     power = np.asarray(power)
-    D = power.shape[0]
-    total = np.add.reduce(power, axis=0, dtype=np.float64) if mean_power is None else mean_power * D
-    moment = np.tensordot(grid.doppler_mps, power, axes=(0, 0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = np.where(total > 0, moment / total, 0.0)
-    return out
+    if power.ndim != 4:
+        raise ValueError(f"power must be (D, R, E, A), got shape {power.shape}")
+    return grid.phasor_velocity(grid.doppler_phasor(power), np.add.reduce(power, axis=0, dtype=np.float64))
 
 
 def build_cube(power: np.ndarray, grid: RadarGrid, cube: CubeGrid | None = None, *,
@@ -172,8 +171,10 @@ def build_cube(power: np.ndarray, grid: RadarGrid, cube: CubeGrid | None = None,
         power: ``(D, R, E, A)`` linear power.
         grid: its radar grid.
         cube: the cube cells (default: the devkit's CFAR ROI, 20 × 200 × 248).
-        with_doppler: also return the ``(Z, Y, X)`` Doppler cube (trilinear resampling of the
-            power-weighted mean radial velocity, m/s; NaN outside the span).
+        with_doppler: also return the ``(Z, Y, X)`` Doppler cube (m/s; NaN outside the span): the
+            power-weighted circular mean of the trilinearly resampled spectrum of each cube cell, i.e. the
+            angle of the resampled Doppler phasors (:meth:`RadarGrid.doppler_phasor`; resampling the
+            velocities themselves would average +v_max and −v_max to 0 across the wrap).
 
     Returns:
         ``(Z, Y, X)`` float64 power cube with −1 outside the span, or ``(cube, doppler_cube)``.
@@ -183,7 +184,10 @@ def build_cube(power: np.ndarray, grid: RadarGrid, cube: CubeGrid | None = None,
     out = resample(rea)
     if not with_doppler:
         return out
-    return out, resample(weighted_doppler(power, grid, mean_power=rea), fill=np.nan)
+    phasor = grid.doppler_phasor(power)
+    phasor_cube = resample(phasor.real, fill=np.nan) + 1j * resample(phasor.imag, fill=np.nan)
+    total_cube = np.where(resample.valid, out * power.shape[0], np.nan)
+    return out, grid.phasor_velocity(phasor_cube, total_cube)
 
 
 # ---------------------------------------------------------------------------------------------- CFAR
@@ -252,10 +256,10 @@ __all__ = [
     "CubeCFARParams",
     "CubeResampler",
     "build_cube",
+    "cell_doppler",
     "cube_cfar_points",
     "cube_resampler",
     "devkit_normalize",
     "devkit_threshold",
     "doppler_mean_power",
-    "weighted_doppler",
 ]

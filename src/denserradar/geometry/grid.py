@@ -289,9 +289,28 @@ class RadarGrid:
                 return np.where(total > 0, (v @ spectra) / total, 0.0)
         if how != "circular":
             raise ValueError(f"how must be 'circular', 'argmax' or 'weighted', got {how!r}")
+        return self.phasor_velocity(self.doppler_phasor(spectra), total)
+
+    def doppler_phasor(self, power: np.ndarray) -> np.ndarray:
+        """``Σ_d P_d exp(2πi v_d / span)`` over the Doppler axis (axis 0) of ``(D, ...)`` linear power.
+
+        Returns the complex ``(...)`` array whose angle is the circular mean radial velocity. It is linear
+        in the power, so a linear resampling (e.g. trilinear onto a Cartesian cube) of the phasors equals
+        the phasor of the resampled spectra: resample this, never the velocity (which wraps)."""
+        power = np.asarray(power)
+        if power.ndim < 1 or power.shape[0] != self.doppler_mps.size:
+            raise ValueError(f"power must be (D={self.doppler_mps.size}, ...), got {power.shape}")
+        angle = 2 * np.pi * self.doppler_mps / self.doppler_span_mps
+        power = power.astype(np.float64, copy=False)  # one real copy at most, never a complex one
+        return np.tensordot(np.cos(angle), power, axes=(0, 0)) + 1j * np.tensordot(np.sin(angle), power, axes=(0, 0))
+
+    def phasor_velocity(self, phasor: np.ndarray, total_power: np.ndarray) -> np.ndarray:
+        """Circular mean radial velocity (m/s, in ``[-v_max, v_max)``) of :meth:`doppler_phasor` values;
+        0 where ``total_power`` (the spectra's summed power, same shape) is not positive, NaN where it is NaN."""
+        phasor, total_power = np.asarray(phasor), np.asarray(total_power, dtype=np.float64)
         span = self.doppler_span_mps
-        phase = np.exp(2j * np.pi * v / span) @ spectra
-        return np.where(total > 0, self.wrap_doppler(np.angle(phase) / (2 * np.pi) * span), 0.0)
+        v = self.wrap_doppler(np.angle(phasor) / (2 * np.pi) * span)
+        return np.where(np.isnan(total_power), np.nan, np.where(total_power > 0, v, 0.0))
 
     # ------------------------------------------------------------------ masks and derived grids
     def fov_mask(self, xyz: np.ndarray, *, min_range_m: float | None = None,
