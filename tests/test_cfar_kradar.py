@@ -13,7 +13,6 @@ from denserradar.cfar.kradar import (
     CubeCFARParams,
     CubeResampler,
     build_cube,
-    cell_doppler,
     cube_cfar_points,
     devkit_normalize,
 )
@@ -288,6 +287,12 @@ def test_cube_builder_matches_matlab_rules():
 
 
 # ------------------------------------------------------------------ the Doppler column: circular mean
+def cell_doppler(power, grid):
+    """(R, E, A) circular mean radial velocity of every cell, through the grid's phasors (what build_cube
+    resamples)."""
+    return grid.phasor_velocity(grid.doppler_phasor(power), power.sum(axis=0, dtype=np.float64))
+
+
 def _small_grid(n_doppler=4, step=0.5):
     return RadarGrid.uniform(n_range=12, range_step_m=1.0, n_elevation=5, elevation_step_deg=8.0,
                              n_azimuth=7, azimuth_step_deg=15.0, n_doppler=n_doppler, doppler_step_mps=step)

@@ -153,16 +153,6 @@ def doppler_mean_power(power: np.ndarray) -> np.ndarray:
     return np.add.reduce(power, axis=0, dtype=np.float64) / power.shape[0]
 
 
-def cell_doppler(power: np.ndarray, grid: RadarGrid) -> np.ndarray:
-    """``(R, E, A)`` radial velocity (m/s) of every cell: the power-weighted *circular* mean of its Doppler
-    spectrum, as the polar CFAR's and the networks' points (``RadarGrid.radial_velocity(…, "circular")``;
-    ``benchmarks/odometry.md``); 0 where the cell has no power."""
-    power = np.asarray(power)
-    if power.ndim != 4:
-        raise ValueError(f"power must be (D, R, E, A), got shape {power.shape}")
-    return grid.phasor_velocity(grid.doppler_phasor(power), np.add.reduce(power, axis=0, dtype=np.float64))
-
-
 def build_cube(power: np.ndarray, grid: RadarGrid, cube: CubeGrid | None = None, *,
                with_doppler: bool = False):
     """The devkit's ``arr_zyx`` cube (loaded orientation) of a 4D tensor.
@@ -256,7 +246,6 @@ __all__ = [
     "CubeCFARParams",
     "CubeResampler",
     "build_cube",
-    "cell_doppler",
     "cube_cfar_points",
     "cube_resampler",
     "devkit_normalize",
