@@ -5,6 +5,8 @@ model:
   loss:
     focal_weight: 20.0   # the paper's 700 loses RPCD at small budgets on this grid (benchmarks/model.md)
 train:
+  data:
+    elevation_rows: [2, 14]   # the rows inside the simulated OS2-64's +-11.25 deg (pipeline/demo.py)
   steps: 120            # the demo trains three seeds at 120 steps instead of one at 240 (issue 12)
   batch_size: 2
   lr: 0.002

@@ -99,6 +99,23 @@ def test_crop_elevation_and_wrap_doppler():
                                [0.0, -v + 0.1, v - 0.1, 10.0 - 2 * v * np.round(10.0 / (2 * v))], atol=1e-9)
 
 
+def test_elevation_rows_within_a_lidar_field_of_view():
+    # K-Radar: rows 8:28 are physical +10 ... -9 deg (the official code's 20 rows); an OS2-64 (+-11.25)
+    # covers stored rows 7:30 (+11 ... -11)
+    g = RadarGrid.kradar()
+    assert g.elevation_rows_within(-9.0, 10.0) == (8, 28)
+    start, stop = g.elevation_rows_within(-11.25, 11.25)
+    assert (start, stop) == (7, 30)
+    assert np.all(np.abs(g.crop_elevation(start, stop).elevation_deg) <= 11.25)
+    assert abs(g.elevation_deg[start - 1]) > 11.25 and abs(g.elevation_deg[stop]) > 11.25
+    # mini: 2-degree rows +-15 ... -> +-11 within the OS2's view: 12 rows
+    assert RadarGrid.mini().elevation_rows_within(-11.25, 11.25) == (2, 14)
+    with pytest.raises(ValueError, match="no elevation row"):
+        g.elevation_rows_within(30.0, 40.0)
+    with pytest.raises(ValueError, match="low < high"):
+        g.elevation_rows_within(5.0, -5.0)
+
+
 def test_se3_inverse_and_calibration():
     T = make_pose(rot_z(0.3), [1.0, 2.0, 3.0])
     np.testing.assert_allclose(invert(T) @ T, np.eye(4), atol=1e-12)

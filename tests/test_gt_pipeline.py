@@ -116,12 +116,16 @@ def test_single_frame_native_grid_and_quality_against_truth(sequence, data_root,
     assert np.all(frame.occupied.max(axis=0) < np.array(sequence.grid.spatial_shape))
     assert frame.quality["ungated_precision_tol0"] > 0.95
     assert frame.quality["ungated_recall_tol1"] > 0.9
-    # rays end at their first return: the nearest occupied voxel or a nearer ground return of the scan
+    # rays end at their first return: the nearest occupied voxel or a nearer return of the scan, except
+    # rays whose first return is the ground, which are observed to the end (behind them is the earth)
     from denserradar.gt.visibility import first_return
 
+    R = sequence.grid.spatial_shape[0]
     nearest = first_return(frame.occupied, sequence.grid.spatial_shape)
-    rays = nearest < sequence.grid.spatial_shape[0]
-    assert rays.any() and np.all((frame.visible_until[rays] >= 1) & (frame.visible_until[rays] <= nearest[rays] + 1))
+    rays = nearest < R
+    vis = frame.visible_until[rays]
+    assert rays.any() and np.all((vis >= 1) & ((vis <= nearest[rays] + 1) | (vis == R)))
+    assert (vis <= nearest[rays] + 1).mean() > 0.5
     assert np.all(frame.visible_until[~rays] <= sequence.grid.spatial_shape[0])
 
 
@@ -273,3 +277,27 @@ def test_frames_in_any_order_give_the_same_gt(sequence):
     for r in (frames[5], frames[2], frames[4], frames[3]):
         got = shuffled.process_frame(sequence, r).occupied
         assert len(np.setxor1d(got.view("i2,i2,i2"), expected[r].view("i2,i2,i2"))) <= 0.01 * len(got)
+
+
+def test_cells_behind_a_ground_return_are_observed_and_lie_below_the_road(sequence):
+    """``visibility_behind_ground: free`` (default): rays ending on the ground are observed to the end, and
+    every cell that gains observation lies below the road surface (at or below the scan's ground returns)."""
+    k = sequence.labelled_radar_indices()[3]
+    free = GTPipeline(_cfg()).process_frame(sequence, k)
+    plain = GTPipeline(_cfg(visibility_behind_ground="unobserved")).process_frame(sequence, k)
+    np.testing.assert_array_equal(free.occupied, plain.occupied)
+    R = sequence.grid.upsampled(2).spatial_shape[0]
+    gained = free.visible_until > plain.visible_until
+    assert gained.sum() > 50  # the street's ground covers many downward rays
+    assert np.all(free.visible_until[gained] == R)
+    assert np.array_equal(free.visible_until[~gained], plain.visible_until[~gained])
+    # the cells gained: beyond the ground return on those rays, so below the road (z < ground + a cell)
+    pipe = GTPipeline(_cfg())
+    grid = pipe.fine_grid(sequence)
+    e, a = np.nonzero(gained)
+    r0 = plain.visible_until[e, a].astype(int)  # first cell behind the ground return
+    behind = np.stack([np.maximum(r0, 0), e, a], axis=1)
+    xyz = grid.index_to_cartesian(behind)
+    lidar = (invert(pipe.lidar_to_radar(sequence)) @ np.c_[xyz, np.ones(len(xyz))].T).T[:, :3]
+    road_z = np.median(pipe.prepare_scan(sequence, k).ground_xyz[:, 2])
+    assert np.quantile(lidar[:, 2], 0.95) < road_z + 0.15  # one fine cell of slack

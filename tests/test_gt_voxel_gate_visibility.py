@@ -95,6 +95,36 @@ def test_visibility_along_a_ray_with_one_wall(fine):
         visible_until(np.zeros((E, A)), R, no_return="maybe")
 
 
+def test_rays_ending_on_the_ground_are_observed_to_their_end(fine):
+    R, E, A = fine.spatial_shape
+    # ray (20, 5): ground at cell 30 (nothing nearer) -> underground behind it, observed to the end;
+    # ray (20, 6): a kerb-high object at 25 before the ground at 30 -> ends at the object as usual;
+    # ray (20, 7): ground at 30 and an object in the same cell -> the ground is the first return;
+    # ray (3, 3): an object only -> unchanged
+    objects = np.array([[25, 20, 6], [30, 20, 7], [50, 3, 3]])
+    ground = np.array([[30, 20, 5], [30, 20, 6], [30, 20, 7], [60, 20, 5]])
+    everything = np.concatenate([objects, ground])
+    first = first_return(everything, fine.spatial_shape)
+    ground_first = first_return(ground, fine.spatial_shape)
+    plain = visible_until(first, R)
+    vis = visible_until(first, R, ground_first=ground_first, behind_ground="free")
+    assert plain[20, 5] == 31 and vis[20, 5] == R
+    assert plain[20, 6] == vis[20, 6] == 26
+    assert vis[20, 7] == R
+    assert plain[3, 3] == vis[3, 3] == 51
+    assert vis[0, 0] == 0  # no return at all: still unobserved
+    # naive reference: per ray, the earliest return; ground first -> R
+    for e, a in [(20, 5), (20, 6), (20, 7), (3, 3), (0, 0)]:
+        r_obj = min([r for r, ee, aa in objects if (ee, aa) == (e, a)] + [R])
+        r_gnd = min([r for r, ee, aa in ground if (ee, aa) == (e, a)] + [R])
+        expected = R if r_gnd < R and r_gnd <= r_obj else (min(r_obj, r_gnd) + 1 if min(r_obj, r_gnd) < R else 0)
+        assert vis[e, a] == expected
+    with pytest.raises(ValueError, match="ground_first"):
+        visible_until(first, R, behind_ground="free")
+    with pytest.raises(ValueError, match="behind_ground"):
+        visible_until(first, R, ground_first=ground_first, behind_ground="earth")
+
+
 def test_gate_from_linear_power_equals_the_log_gate():
     from denserradar.gt.gate import gate_cells_from_power
 

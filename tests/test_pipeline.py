@@ -42,8 +42,12 @@ def test_experiment_config_rejects_unknown_keys(tmp_path):
 
 def test_mini_config_file_matches_the_demo():
     mini = yaml.safe_load((REPO / "configs" / "mini.yaml").read_text())
+    rows = mini["train"].pop("data")["elevation_rows"]
     assert mini["train"] == DEMO["train"] and mini["model"] == DEMO["model"]
     cfg = demo_config()
+    # the demo crops to the rows the simulated LiDAR sees (+-11.25 deg of the mini grid's +-16)
+    assert tuple(rows) == cfg.train.data.elevation_rows == (2, 14)
+    assert demo_config(overrides={"train": {"data": {"elevation_rows": [0, 16]}}}).train.data.elevation_rows == (0, 16)
     assert set(cfg.experiment.runs) == {"denserradar", "rpdnet"} and cfg.synth.preset == "mini"
 
 
@@ -181,4 +185,9 @@ def test_model_region_follows_the_elevation_crop(tmp_path):
     cfg = load_experiment_config(REPO / "configs" / "paper.yaml")
     region = model_region(cfg, tmp_path)
     assert region.elevation_deg == pytest.approx((-9.5, 10.5)) and region.range_m is None
-    assert model_region(demo_config(), tmp_path) is None  # the demo's model sees every row
+    # the demo's models see the mini grid's rows inside the simulated LiDAR's +-11.25 deg (+11 ... -11)
+    mini = tmp_path / "mini"
+    write_grid(RadarGrid.mini(), mini)
+    assert model_region(demo_config(), mini).elevation_deg == pytest.approx((-12.0, 12.0))
+    full = model_region(demo_config(overrides={"train": {"data": {"elevation_rows": [0, 16]}}}), mini)
+    assert full.elevation_deg == pytest.approx((-16.0, 16.0))  # every row: the whole grid

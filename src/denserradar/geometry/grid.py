@@ -354,6 +354,19 @@ class RadarGrid:
             raise ValueError(f"elevation crop {start}:{stop} outside 0:{E}")
         return RadarGrid(self.range_m, self.arr_elevation_deg[start:stop], self.arr_azimuth_deg, self.doppler_mps)
 
+    def elevation_rows_within(self, low_deg: float, high_deg: float) -> tuple[int, int]:
+        """Stored rows ``(start, stop)`` whose *physical* elevation centres lie in ``[low_deg, high_deg]``.
+
+        The crop of ``train.data.elevation_rows`` that matches a LiDAR's vertical field of view (a model
+        trained on LiDAR GT learns nothing in rows the LiDAR never sees; K-Radar's official code keeps 20 of
+        37 rows for the same reason)."""
+        if not low_deg < high_deg:
+            raise ValueError(f"elevation bounds must satisfy low < high, got {low_deg}, {high_deg}")
+        inside = np.flatnonzero((self.elevation_deg >= low_deg - 1e-9) & (self.elevation_deg <= high_deg + 1e-9))
+        if inside.size == 0:
+            raise ValueError(f"no elevation row of the grid lies within [{low_deg}, {high_deg}] deg")
+        return int(inside[0]), int(inside[-1]) + 1
+
     def crop_range(self, start: int, stop: int) -> "RadarGrid":
         """The grid keeping range bins ``start:stop``."""
         R = self.spatial_shape[0]

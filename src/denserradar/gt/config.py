@@ -129,6 +129,9 @@ class GTConfig(StrictModel):
     z_offset_m: float | None = None  # radar↔LiDAR vertical offset; None → the sequence's calibration
     stitch_voxel_m: float = Field(0.05, ge=0)  # each scan's kept points thinned on this grid (0 = off)
     visibility_no_return: Literal["unobserved", "free"] = "unobserved"  # rays without any LiDAR return
+    # rays whose first return is the ground: "free" = observed to their end (behind the ground is earth, so
+    # the radar's ground-bounce ghosts there are negatives); "unobserved" = as behind any other return
+    visibility_behind_ground: Literal["unobserved", "free"] = "free"
     split: SplitConfig = Field(default_factory=SplitConfig)
     ground: GroundConfig = Field(default_factory=GroundConfig)
     features: FeatureConfig = Field(default_factory=FeatureConfig)

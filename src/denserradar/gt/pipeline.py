@@ -61,6 +61,7 @@ class ScanParts:
         features: LOAM features (``None`` unless the odometry uses them).
         registration_xyz: ``(R, 3)`` float32 static points, ground included, on the map grid (``map-icp``
             only, else ``None``).
+        ground_xyz: ``(G, 3)`` float32 the ground returns (for visibility: behind them lies the earth).
         counts: points per part; timings: seconds per stage.
     """
 
@@ -70,6 +71,7 @@ class ScanParts:
     observed_xyz: np.ndarray
     features: Features | None
     registration_xyz: np.ndarray | None = None
+    ground_xyz: np.ndarray | None = None
     counts: dict[str, int] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
 
@@ -286,8 +288,9 @@ class GTPipeline:
         if features is not None:
             counts.update(planar_features=int(features.planar.shape[0]), edge_features=int(features.edges.shape[0]))
         st.quality_clouds[pos] = static_ng[voxel_thin(static_ng, 0.2)]
-        return ScanParts(lidar_index, static_ng, parts.object_points, kept_xyz, features, registration_xyz, counts,
-                         timings)
+        ground_xyz = np.ascontiguousarray(parts.static_xyz[ground], dtype=np.float32)
+        return ScanParts(lidar_index, static_ng, parts.object_points, kept_xyz, features, registration_xyz,
+                         ground_xyz, counts, timings)
 
     def weather_filter_on(self, sequence) -> bool:
         """Whether the weather filter runs on ``sequence`` (``auto``: its description names rain/snow/sleet/fog)."""
@@ -402,13 +405,21 @@ class GTPipeline:
         return np.concatenate([static, dynamic]), counts
 
     def visibility(self, sequence, radar_index: int, occupied: np.ndarray) -> np.ndarray:
-        """``(E', A')`` int16 ``visible_until`` of frame k: first returns of its own scan and ``occupied``."""
+        """``(E', A')`` int16 ``visible_until`` of frame k: first returns of its own scan and ``occupied``
+        (rays ending on the ground observed to their end with ``visibility_behind_ground: free``)."""
         grid = self.fine_grid(sequence)
         parts = self.prepare_scan(sequence, radar_index)
-        own = point_cells(transform_f32(self.lidar_to_radar(sequence), parts.observed_xyz), grid)
+        to_radar = self.lidar_to_radar(sequence)
+        own = point_cells(transform_f32(to_radar, parts.observed_xyz), grid)
         cells = np.concatenate([own, np.asarray(occupied, dtype=np.int64).reshape(-1, 3)])
         R = grid.spatial_shape[0]
-        return visible_until(first_return(cells, grid.spatial_shape), R, no_return=self.config.visibility_no_return)
+        behind = self.config.visibility_behind_ground
+        ground_first = None
+        if behind == "free":
+            ground_first = first_return(point_cells(transform_f32(to_radar, parts.ground_xyz), grid),
+                                        grid.spatial_shape)
+        return visible_until(first_return(cells, grid.spatial_shape), R, no_return=self.config.visibility_no_return,
+                             ground_first=ground_first, behind_ground=behind)
 
     def gate(self, occupied: np.ndarray, radar_power: np.ndarray | None) -> np.ndarray:
         """``(M,)`` bool: occupied fine voxels passing the radar gate (all when the gate is ``none``)."""

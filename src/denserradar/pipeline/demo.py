@@ -49,12 +49,33 @@ QUICK = {
 }
 
 
+def lidar_elevation_rows(cfg) -> tuple[int, int]:
+    """The stored elevation rows of the simulated radar grid inside the simulated LiDAR's vertical view.
+
+    A model trained on LiDAR GT gets no supervision in rows the LiDAR never sees: the mini grid spans
+    ±16° and the OS2-64 ±11.25°, so 4 of its 16 rows held only unobserved cells, and a model free there
+    put most of its points on the radar's ground-bounce ghosts below the road (issue 13). K-Radar's
+    official code crops to 20 of 37 rows for the same reason (``configs/paper.yaml``).
+    """
+    from denserradar.geometry.grid import RadarGrid
+
+    half = cfg.synth.lidar.vertical_fov_deg / 2
+    return RadarGrid.preset(cfg.synth.preset).elevation_rows_within(-half, half)
+
+
 def demo_config(*, quick: bool = False, overrides: dict | None = None):
-    """The demo's experiment config: DenserRadar (A) and RPD-Net, CA- and OS-CFAR, on simulated data."""
+    """The demo's experiment config: DenserRadar (A) and RPD-Net, CA- and OS-CFAR, on simulated data.
+
+    Models train (and every method is scored, through ``eval.region``) on the elevation rows the
+    simulated LiDAR sees (:func:`lidar_elevation_rows`) unless the overrides set
+    ``train.data.elevation_rows``."""
     data = deep_merge(DEMO, QUICK) if quick else dict(DEMO)
     if overrides:
         data = deep_merge(data, overrides)
     cfg = load_experiment_config(overrides=data)
+    if cfg.train.data.elevation_rows is None:
+        rows = lidar_elevation_rows(cfg)
+        cfg = load_experiment_config(overrides=deep_merge(data, {"train": {"data": {"elevation_rows": list(rows)}}}))
     cfg.experiment.runs = {
         "denserradar": RunSpec(label="DenserRadar", table="both", coverage_row=True),
         "rpdnet": RunSpec(label="RPD-Net", model={"name": "rpdnet"}, gt="single_native", table="comparison",
