@@ -23,10 +23,13 @@ class LossConfig(StrictModel):
     focal_gamma: float = 2.0
     dice_smooth: float = 1.0  # additive smoothing of the soft Dice (numerator and denominator)
     scale_weight: float = 0.5  # w: output i weighs w**i (the paper's 1 / 2**i)
-    ignore_unobserved: bool = True  # exclude voxels the GT never observed (mask from visible_until)
-    # with ignore_unobserved: weight of the unobserved voxels as negatives (0 = ignored; 1 = the same as
-    # ignore_unobserved: false). Small weights tell the model that space nobody saw holds nothing it can
-    # claim (below the ground, behind walls) without letting it dominate; benchmarks/model.md
+    # false (the paper's loss): every voxel that is not occupied is a negative. true: voxels the GT never
+    # observed (mask from visible_until) are left out, or weighted by unobserved_weight (0 = ignored, 1 = the
+    # same as false). Measured on the development world (seed 7, 120 steps, benchmarks/model.md "Unobserved
+    # space"): weight 0 / 0.05 / 0.2 / 1 gave held-out RPCD 0.015 / 0.051 / 0.193 / 0.236 and RPCA
+    # 0.017 / 0.074 / 0.289 / 0.738: with unobserved space free, the model's null output sat above its
+    # positives there (ghosts behind walls), so the top points went where nobody looked.
+    ignore_unobserved: bool = False
     unobserved_weight: float = 0.0
 
     @field_validator("focal_alpha", "unobserved_weight")
