@@ -59,7 +59,9 @@ class RPDNetConfig(StrictModel):
     focal_alpha: float = 1.0
     focal_gamma: float = 2.0
     prior_probability: float = 0.01  # initial output probability (adaptation 9)
-    ignore_unobserved: bool = True  # leave voxels the GT never observed out (as DenserRadar does)
+    # false: every non-occupied voxel a negative, as DenserRadar's default (development world seed 7, 60
+    # steps: held-out RPCD/RPCA 0.496/0.648 against 0.454/0.596 with unobserved voxels left out)
+    ignore_unobserved: bool = False
 
     @field_validator("base_width", "levels", "critic_steps")
     @classmethod

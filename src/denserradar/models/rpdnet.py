@@ -61,8 +61,10 @@ Adaptations (each also noted where it is implemented):
    vs 0.87 without the GAN). Weight 0.1 trains (precision@K 0.92), so it is the default;
    ``adversarial_weight: 1.0`` restores the original.
 11. **Supervision** — single-frame LiDAR GT (``denserradar gt ... --window 0 --factor 1``) on the
-   native grid; voxels the GT marks as unobserved are left out of the focal loss (``valid`` mask,
-   ``ignore_unobserved``, as DenserRadar does) and zeroed in both critic inputs.
+   native grid; every voxel that is not occupied is a negative (``ignore_unobserved: false``, as
+   DenserRadar's default, benchmarks/model.md "Unobserved space"); with ``ignore_unobserved: true`` the
+   voxels the GT marks as unobserved are left out of the focal loss (``valid`` mask) and zeroed in both
+   critic inputs.
 12. **Shared training infrastructure** — the trainer's LR schedule (warm-up + cosine by default) acts on
    both optimisers and ``train.grad_clip_norm`` clips the generator's gradients; RPD-Net trains at a
    constant lr without clipping (``train.schedule: constant``, ``train.grad_clip_norm: null`` restore
