@@ -96,10 +96,10 @@ class QualityConfig(StrictModel):
 
     Limits chosen on the development worlds only (seeds 101, 102, clear, and 102 in heavy snow; 2 × 40 frames;
     the distributions are in benchmarks/gt.md): clean sequences with loam-icp or map-icp have a worst-scan misfit
-    of 11–14 mm (21 mm where loam-icp drifted by 0.27 m), sequences with one pose moved by 0.1 m / 0.4° 69–109 mm
-    and by 0.3 m / 1.1° 115–207 mm, so ``max_scan_misfit_m = 0.05`` passes the clean ones and flags every
-    corrupted one. The stitched thickness does not separate them (clean 15–43 mm, one pose moved by 0.3 m
-    20–44 mm: the other scans of the window dilute it), so it only bounds a generally smeared map.
+    of 11–14 mm (21–24 mm where loam-icp drifted by 0.27–0.37 m), sequences with one pose moved by 0.1 m / 0.4°
+    69–109 mm and by 0.3 m / 1.1° 115–207 mm, so ``max_scan_misfit_m = 0.05`` passes the clean ones and flags
+    every corrupted one. The stitched thickness does not separate them (clean 15–49 mm, one pose moved by 0.3 m
+    20–50 mm: the other scans of the window dilute it), so it only bounds a generally smeared map.
     """
 
     backward_check: bool = True  # run the odometry backwards too (doubles the odometry's cost)
@@ -121,8 +121,9 @@ class QualityConfig(StrictModel):
 
 class GTConfig(StrictModel):
     window: int = Field(10, ge=0)  # t: frames stitched before and after frame k (0 = single frame)
-    # loam-icp (the paper's; most accurate on the development worlds once the street was fixed, benchmarks/gt.md)
-    # | map-icp (scan-to-map, degeneracy-aware: holds in corridors) | kiss-icp | truth | file:PATH
+    # loam-icp (the paper's; meets the targets on every reported world, benchmarks/gt.md) | map-icp (scan-to-map,
+    # degeneracy-aware; more accurate on every world measured since its SE(3) fix, ~2x the CPU: the candidate
+    # default, benchmarks/gt.md) | kiss-icp | truth | file:PATH
     odometry: str = "loam-icp"
     gate: str = "top30"  # radar-intensity gate: top30 | topP | percentile:P | abs:LOG10 | none
     factor: int = Field(2, ge=1, le=4)  # GT grid = grid.upsampled(factor); 1 = the native grid
