@@ -10,6 +10,7 @@ from denserradar.geometry.grid import RadarGrid
 from denserradar.geometry.se3 import invert, make_pose, rot_x, rot_z
 from denserradar.odometry.doppler import (
     DopplerParams,
+    collapse_cell_repeats,
     estimate_ego_velocity,
     search_velocity,
     unwrap_with_prior,
@@ -333,3 +334,97 @@ def test_tum_round_trip_and_bad_files(tmp_path):
     bad.write_text("0 1 2 3\n")
     with pytest.raises(DataFormatError, match=r"bad\.tum: line 1"):
         read_tum(bad)
+
+
+# ------------------------------------------------------------------ repeated per-cell Doppler (sub-cell outputs)
+def subcell_cloud(grid, cells, rng, *, per_cell=(1, 8), lower_only=False):
+    """Points on ``grid.upsampled(2)`` sub-cells of native ``cells`` (M, 3), each native cell's Doppler shared by
+    its sub-cells (as DenserRadar's points). ``lower_only``: only sub-cells of the lower elevation half."""
+    fine = grid.upsampled(2)
+    offsets = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    lower = offsets[:, 1] == (0 if fine.elevation_deg[0] < fine.elevation_deg[-1] else 1)
+    pts, owner = [], []
+    for m, c in enumerate(cells):
+        pool = offsets[lower] if lower_only else offsets
+        k = rng.integers(per_cell[0], min(per_cell[1], len(pool)) + 1)
+        pick = pool[rng.choice(len(pool), k, replace=False)]
+        pts.append(fine.index_to_cartesian(2 * c + pick))
+        owner.append(np.full(k, m))
+    return np.concatenate(pts), np.concatenate(owner)
+
+
+def test_collapse_cell_repeats_by_hand():
+    grid = RadarGrid.mini()
+    fine = grid.upsampled(2)
+    a, b = np.array([10, 5, 20]), np.array([30, 8, 7])
+    xyz = np.concatenate([fine.index_to_cartesian(2 * a + np.array([[0, 0, 0], [1, 0, 1], [0, 1, 1]])),
+                          fine.index_to_cartesian((2 * b)[None]), [[0.0, 0.0, 0.0]]])  # last: outside the grid
+    dop = np.array([0.3, 0.3, 0.3, -1.2, 0.7])
+    out_xyz, out_dop, inverse = collapse_cell_repeats(xyz, dop, grid)
+    assert len(out_dop) == 3  # cell a once, cell b once, the outside point as it was
+    np.testing.assert_array_equal(inverse[:3], inverse[0])
+    assert len(set(inverse.tolist())) == 3
+    np.testing.assert_allclose(out_xyz[inverse[0]], grid.index_to_cartesian(a[None].astype(float))[0], atol=1e-12)
+    np.testing.assert_allclose(out_xyz[inverse[3]], grid.index_to_cartesian(b[None].astype(float))[0], atol=1e-12)
+    np.testing.assert_allclose(out_xyz[inverse[4]], [0.0, 0.0, 0.0])
+    assert out_dop[inverse[0]] == 0.3 and out_dop[inverse[3]] == -1.2 and out_dop[inverse[4]] == 0.7
+    # a value that varies inside a cell (a resampled Cartesian column) or no repeat at all: left alone
+    assert collapse_cell_repeats(xyz, np.array([0.3, 0.31, 0.3, -1.2, 0.7]), grid) is None
+    assert collapse_cell_repeats(xyz[2:], dop[2:], grid) is None
+
+
+def test_collapse_cell_repeats_matches_a_naive_grouping():
+    grid = RadarGrid.mini()
+    rng = np.random.default_rng(4)
+    R, E, A = grid.spatial_shape
+    cells = np.unique(np.c_[rng.integers(5, R, 300), rng.integers(0, E, 300), rng.integers(0, A, 300)], axis=0)
+    xyz, owner = subcell_cloud(grid, cells, rng)
+    dop = rng.uniform(-1.9, 1.9, len(cells))[owner]
+    out_xyz, out_dop, inverse = collapse_cell_repeats(xyz, dop, grid)
+    groups = {}
+    for i, p in enumerate(xyz):  # naive: nearest native cell centre by brute force over the cells used
+        d = np.linalg.norm(grid.index_to_cartesian(cells.astype(float)) - p, axis=1)
+        groups.setdefault(int(np.argmin(d)), []).append(i)
+    assert len(out_dop) == len(groups) == len(cells)
+    for m, members in groups.items():
+        rows = set(inverse[members].tolist())
+        assert len(rows) == 1
+        row = rows.pop()
+        np.testing.assert_allclose(out_xyz[row], grid.index_to_cartesian(cells[m][None].astype(float))[0], atol=1e-9)
+        assert out_dop[row] == dop[members[0]]
+
+
+def test_ego_velocity_on_sub_cells_unbiased_and_calibrated_only_when_repeats_collapse():
+    # A static world seen on native cells; each cell's Doppler = -u_centre . v + noise, given to the
+    # cell's sub-cells in the lower elevation half only (a biased selection). Counting every sub-cell at
+    # its own position tilts the directions by a quarter cell (0.5 deg) and biases vz by ~ v_x * 0.5 deg;
+    # one measurement per cell at its centre is unbiased and its covariance is calibrated (NEES ~ 3).
+    grid = RadarGrid.mini()
+    rng = np.random.default_rng(8)
+    v = np.array([10.0, 0.3, 0.0])
+    sigma = 0.03
+    R, E, A = grid.spatial_shape
+    errs = {True: [], False: []}
+    nees = {True: [], False: []}
+    for _ in range(30):
+        cells = np.unique(np.c_[rng.integers(8, R, 700), rng.integers(0, E, 700), rng.integers(0, A, 700)], axis=0)
+        centres = grid.index_to_cartesian(cells.astype(float))
+        u = centres / np.linalg.norm(centres, axis=1, keepdims=True)
+        cell_dop = wrap(-u @ v + rng.normal(0, sigma, len(cells)), SPAN)
+        xyz, owner = subcell_cloud(grid, cells, rng, lower_only=True)
+        for collapse in (True, False):
+            e = estimate_ego_velocity(xyz, cell_dop[owner], span_mps=SPAN, prior_mps=v + 0.2,
+                                      grid=grid if collapse else None)
+            assert e.ok
+            err = e.velocity_mps - v
+            errs[collapse].append(err)
+            nees[collapse].append(err @ np.linalg.solve(e.covariance, err))
+            assert e.inliers.shape == (len(xyz),) and e.inliers.mean() > 0.95
+            if collapse:
+                assert e.num_independent_inliers <= len(cells) < e.num_inliers
+    on, off = np.array(errs[True]), np.array(errs[False])
+    assert abs(on[:, 2].mean()) < 3 * on[:, 2].std() / np.sqrt(len(on)) + 0.005  # no vertical bias
+    assert abs(off[:, 2].mean()) > 0.04  # ~ 10 m/s * 0.5 deg = 0.087 m/s, minus the elevation spread's pull
+    assert np.sqrt(np.mean(np.sum(on ** 2, 1))) < 0.5 * np.sqrt(np.mean(np.sum(off ** 2, 1)))
+    assert 1.5 < np.mean(nees[True]) < 7.0  # chi-square with 3 DOF has mean 3 (4.6 here: the Cauchy weights)
+    assert np.mean(nees[False]) > 10 * np.mean(nees[True])  # 116: bias plus a covariance shrunk by the repeats

@@ -21,6 +21,9 @@ class OdometryConfig(StrictModel):
     points: Optional[int] = Field(None, ge=1)  # per-frame budget: the top-N points by score (None: all)
     unwrap_doppler: bool = True  # Doppler aliased on the grid's span (K-Radar: ±1.93 m/s); False: taken as is
     max_gap_s: float = Field(0.5, gt=0)  # a larger time gap between frames starts a new trajectory segment
+    # a Doppler value repeated over a native cell's points (sub-cell outputs) is one measurement at the
+    # cell's centre (odometry.doppler.collapse_cell_repeats); False: every point is one
+    collapse_doppler_repeats: bool = True
     # ego-velocity
     inlier_threshold_mps: float = Field(0.25, gt=0)
     ransac_iterations: int = Field(60, ge=1)

@@ -20,6 +20,17 @@ wrapped residual is periodic only per direction, so points spread in azimuth mak
 unique best grid cell; with all points near boresight the span-periodic copies ``v + k span`` tie and the
 search keeps the one of smallest speed (documented limitation: such a frame needs a prior).
 Without ``span_mps`` the measurements are taken as unaliased (a radar with enough span, or tests).
+
+Repeated measurements. A network that outputs sub-cells of the native radar cells (DenserRadar: 2 × 2 × 2
+per cell) gives every sub-cell point of a native cell the *same* Doppler value, the cell's: one
+measurement repeated up to 8 times, at positions up to a quarter cell away from where it was measured.
+With ``grid`` given, :func:`estimate_ego_velocity` first collapses such repeats
+(:func:`collapse_cell_repeats`): when the Doppler column is constant per native cell, each cell becomes one
+measurement at the cell's centre, weighted once; a column that varies inside a cell (a Cartesian cube
+CFAR's resampled Doppler) is left as it is. Why (``benchmarks/odometry.md``): the selected sub-cells are
+not symmetric about the cell centre (more of them below it), which tilts every direction and biases the
+vertical velocity in proportion to the speed; counting the repeats also inflates the inlier counts and
+shrinks the covariance by the repetition factor.
 """
 
 from __future__ import annotations
@@ -95,10 +106,16 @@ class EgoVelocity:
     residual_std_mps: float
     searched: bool
     ok: bool
+    independent_inliers: int | None = None  # inlier measurements after collapsing repeats (None: every row)
 
     @property
     def num_inliers(self) -> int:
         return int(self.inliers.sum())
+
+    @property
+    def num_independent_inliers(self) -> int:
+        """Inlier *measurements*: native cells when repeats were collapsed, else :attr:`num_inliers`."""
+        return self.num_inliers if self.independent_inliers is None else int(self.independent_inliers)
 
 
 def wrap(values, span_mps: float) -> np.ndarray:
@@ -210,9 +227,52 @@ def search_velocity(directions: np.ndarray, measured_mps: np.ndarray, span_mps: 
                    coarse[1] + np.arange(-step, step + fine / 2, fine) if params.max_lateral_mps else np.zeros(1))
 
 
+def collapse_cell_repeats(xyz: np.ndarray, doppler_mps: np.ndarray, grid) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """One measurement per native cell when the Doppler column is constant per cell (see the module docstring).
+
+    Args:
+        xyz: ``(N, 3)`` points, radar frame (m).
+        doppler_mps: ``(N,)`` their Doppler values (NaN = none).
+        grid: the radar's native :class:`~denserradar.geometry.grid.RadarGrid`.
+
+    Returns:
+        ``None`` when nothing repeats (no native cell holds two points with a finite Doppler) or when the
+        column varies inside some cell; else ``(xyz_m (M, 3), doppler_m (M,), inverse (N,))``: one row per
+        native cell at its centre with its value, then the rows outside the grid or without Doppler as they
+        were; ``inverse[i]`` is the row of point ``i``.
+    """
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    dop = np.asarray(doppler_mps, dtype=np.float64).ravel()
+    finite = np.all(np.isfinite(xyz), axis=1) & np.isfinite(dop)
+    cell = np.zeros((len(dop), 3), dtype=np.int64)
+    inside = np.zeros(len(dop), bool)
+    if finite.any():
+        cell[finite], inside[finite] = grid.cartesian_to_cell(xyz[finite])
+    use = finite & inside
+    idx = np.flatnonzero(use)
+    flat = np.ravel_multi_index(cell[idx].T, grid.spatial_shape)
+    uniq, first, inv = np.unique(flat, return_index=True, return_inverse=True)
+    if len(uniq) == len(idx):
+        return None
+    lo = np.full(len(uniq), np.inf)
+    hi = np.full(len(uniq), -np.inf)
+    np.minimum.at(lo, inv, dop[idx])
+    np.maximum.at(hi, inv, dop[idx])
+    if np.any(lo != hi):
+        return None
+    rest = np.flatnonzero(~use)
+    out_xyz = np.concatenate([grid.index_to_cartesian(cell[idx[first]].astype(np.float64)), xyz[rest]])
+    out_dop = np.concatenate([lo, dop[rest]])
+    inverse = np.empty(len(dop), dtype=np.int64)
+    inverse[idx] = inv
+    inverse[rest] = len(uniq) + np.arange(len(rest))
+    return out_xyz, out_dop, inverse
+
+
 def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps: float | None = None,
                           prior_mps: np.ndarray | None = None, params: DopplerParams = DopplerParams(),
-                          expected_inliers: int | None = None, source: str | None = None) -> EgoVelocity:
+                          expected_inliers: int | None = None, source: str | None = None,
+                          grid=None) -> EgoVelocity:
     """Radar ego-velocity of one frame from its points' Doppler (see the module docstring).
 
     Args:
@@ -221,9 +281,12 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
         span_mps: the unambiguous Doppler span ``2 v_max`` (``RadarGrid``: ``D × doppler_step``) when the
             measurements wrap; ``None``: unaliased.
         prior_mps: ``(3,)`` a velocity guess (e.g. the previous frame's) to unwrap against.
-        expected_inliers: inliers the prior should explain (e.g. the previous frame's count); fewer than
-            ``prior_min_inlier_share`` of it, or a failed fit, triggers the global search.
+        expected_inliers: inlier measurements the prior should explain (the previous frame's
+            :attr:`EgoVelocity.num_independent_inliers`); fewer than ``prior_min_inlier_share`` of it, or a
+            failed fit, triggers the global search.
         source: file or frame named in errors.
+        grid: the native radar grid: repeated per-cell measurements are collapsed first
+            (:func:`collapse_cell_repeats`); the returned masks and radial velocities are per point again.
 
     Raises:
         DataFormatError: shapes differ, or no point has a finite Doppler value.
@@ -235,6 +298,14 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
                                       f"and {dop.shape}")
     n = len(dop)
     nan3 = np.full(3, np.nan)
+    if grid is not None and n and np.isfinite(dop).any():
+        collapsed = collapse_cell_repeats(xyz, dop, grid)
+        if collapsed is not None:
+            cxyz, cdop, inverse = collapsed
+            e = estimate_ego_velocity(cxyz, cdop, span_mps=span_mps, prior_mps=prior_mps, params=params,
+                                      expected_inliers=expected_inliers, source=source)
+            return EgoVelocity(e.velocity_mps, e.covariance, e.inliers[inverse], e.radial_mps[inverse],
+                               e.residual_std_mps, e.searched, e.ok, independent_inliers=e.num_inliers)
 
     def failed(radial, searched=False):
         return EgoVelocity(nan3.copy(), np.full((3, 3), np.nan), np.zeros(n, bool), radial, float("nan"),
@@ -297,5 +368,5 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
     return EgoVelocity(v, cov, inliers, radial, float(np.sqrt(s2)), searched, True)
 
 
-__all__ = ["DopplerParams", "EgoVelocity", "MIN_RANGE_M", "estimate_ego_velocity", "search_velocity",
+__all__ = ["DopplerParams", "EgoVelocity", "MIN_RANGE_M", "collapse_cell_repeats", "estimate_ego_velocity", "search_velocity",
            "unwrap_with_prior", "wrap"]

@@ -185,11 +185,15 @@ class RadarOdometry:
         span_mps: the Doppler span ``2 v_max`` of the radar (``None``: Doppler not aliased).
         doppler: ego-velocity settings.
         registration: registration settings.
+        grid: the native radar grid: Doppler values repeated over a native cell's points count once, at
+            the cell's centre (:func:`~denserradar.odometry.doppler.collapse_cell_repeats`); ``None``: every
+            point is a measurement.
     """
 
     span_mps: float | None = None
     doppler: DopplerParams = field(default_factory=DopplerParams)
     registration: RegistrationParams = field(default_factory=RegistrationParams)
+    grid: object | None = None  # RadarGrid
 
     def __post_init__(self):
         self.reset()
@@ -266,10 +270,10 @@ class RadarOdometry:
                 source: str | None = None) -> FrameOdometry:
         """Process the next frame: ``xyz`` ``(N, 3)`` radar frame (m), ``doppler_mps`` ``(N,)``, ``time_s``."""
         r = self.registration
-        prev_n = self._ego.num_inliers if self._ego is not None and self._ego.ok else None
+        prev_n = self._ego.num_independent_inliers if self._ego is not None and self._ego.ok else None
         prior = self._ego.velocity_mps if prev_n else None
         ego = estimate_ego_velocity(xyz, doppler_mps, span_mps=self.span_mps, prior_mps=prior,
-                                    params=self.doppler, expected_inliers=prev_n, source=source)
+                                    params=self.doppler, expected_inliers=prev_n, source=source, grid=self.grid)
         xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
         static = xyz[ego.inliers] if ego.ok else xyz[np.all(np.isfinite(xyz), axis=1)]
         static = self._downsample(static)

@@ -210,9 +210,10 @@ def _frames_by_sequence(keys) -> dict[str, list[int]]:
 
 
 def run_method_sequence(pset, seq, radar_indices, cfg: OdometryConfig, *, span_mps: float | None,
-                        strict: bool = False, failed: dict | None = None) -> list[Segment]:
+                        strict: bool = False, failed: dict | None = None, grid=None) -> list[Segment]:
     """Radar odometry of one method on one sequence's frames; bad frames are skipped (recorded in
-    ``failed``) unless ``strict``."""
+    ``failed``) unless ``strict``. ``grid``: the native radar grid (collapses repeated per-cell Doppler
+    values when ``cfg.collapse_doppler_repeats``)."""
     failed = {} if failed is None else failed
     times = frame_times(seq, radar_indices)
     order = np.argsort(times, kind="stable")
@@ -220,7 +221,8 @@ def run_method_sequence(pset, seq, radar_indices, cfg: OdometryConfig, *, span_m
     times = times[order]
     segments = []
     for seg in split_segments(times, cfg.max_gap_s):
-        odo = RadarOdometry(span_mps=span_mps, doppler=cfg.doppler_params(), registration=cfg.registration_params())
+        odo = RadarOdometry(span_mps=span_mps, doppler=cfg.doppler_params(), registration=cfg.registration_params(),
+                            grid=grid if cfg.collapse_doppler_repeats else None)
         rows = {"idx": [], "t": [], "pose": [], "vel": [], "reg": [], "status": [], "n": [], "static": []}
         for i in seg:
             key = FrameKey(seq.name, radar_indices[i])
@@ -397,7 +399,8 @@ def run_odometry(data, out, preds: Mapping[str, str | Path], *, config: Odometry
                    disable=not progress, dynamic_ncols=True)
         for sname, idx in by_seq.items():
             seq = seqs[sname]
-            segs = run_method_sequence(pset, seq, idx, cfg, span_mps=span, strict=strict, failed=mr.failed_frames)
+            segs = run_method_sequence(pset, seq, idx, cfg, span_mps=span, strict=strict, failed=mr.failed_frames,
+                                       grid=grid)
             _attach_reference(segs, resolve_reference(reference, seq), seq)
             mr.segments += segs
             first_segments.setdefault(sname, segs)
