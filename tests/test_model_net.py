@@ -225,3 +225,27 @@ def test_logits_are_float32_under_bf16_autocast_so_scores_do_not_tie():
         logits = net(x)[0]
     assert logits.dtype == torch.float32
     assert torch.unique(logits).numel() > 0.5 * logits.numel()  # bf16 logits: ~100 distinct values
+
+
+# ---------------------------------------------------------------------------------------------- output prior
+def test_output_prior_sets_every_heads_bias_to_the_log_odds():
+    m = tiny(output_prior=0.01)
+    want = math.log(0.01 / 0.99)  # hand value: -4.59512
+    assert want == pytest.approx(-4.59512, abs=1e-5)
+    for head in (m.head0, m.head1, m.head2):
+        assert head.out.bias.item() == pytest.approx(want, abs=1e-6)
+    with pytest.raises(ValueError, match="output prior"):
+        tiny(output_prior=1.0)
+
+
+def test_output_prior_starts_the_probabilities_near_the_prior():
+    x = torch.randn(2, 3, 16, 4, 12)
+    with torch.no_grad():
+        p_default = torch.sigmoid(tiny()(x)[0])
+        p_prior = torch.sigmoid(tiny(output_prior=0.01)(x)[0])
+    # PyTorch's default bias leaves every voxel near 0.5; the prior moves the median to ~1 % (the readout
+    # weights spread it a little around the bias)
+    assert 0.3 < float(p_default.median()) < 0.7
+    assert 0.003 < float(p_prior.median()) < 0.03
+    assert build_model(ModelConfig(output_prior=0.02), doppler_bins=3).head0.out.bias.item() == \
+        pytest.approx(math.log(0.02 / 0.98), abs=1e-6)

@@ -7,6 +7,8 @@ the skip's size (:func:`crop_to`), so any spatial size >= 1 works.
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -186,12 +188,16 @@ class OutputHead(nn.Module):
     """×``factor`` transposed conv, ReLU, 1×1×1 conv to one logit channel: (B, C, R, E, A) ->
     (B, 1, f·R, f·E, f·A) occupancy logits (sigmoid gives the probability)."""
 
-    def __init__(self, in_channels: int, *, factor: int = 2):
+    def __init__(self, in_channels: int, *, factor: int = 2, prior: float | None = None):
         super().__init__()
         mid = max(1, in_channels // 2)
         self.up = (nn.ConvTranspose3d(in_channels, mid, kernel_size=factor, stride=factor) if factor > 1
                    else nn.Conv3d(in_channels, mid, 1))
         self.out = nn.Conv3d(mid, 1, 1)
+        if prior is not None:  # start every voxel at the occupancy prior (Lin et al. 2017, RetinaNet)
+            if not 0.0 < prior < 1.0:
+                raise ValueError(f"output prior must be a probability in (0, 1), got {prior}")
+            nn.init.constant_(self.out.bias, math.log(prior / (1.0 - prior)))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return float32_logits(self.out, F.relu(self.up(x)))

@@ -7,7 +7,7 @@ last output only; the deep-supervision heads are then not built).
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, Optional
 
 from pydantic import Field, field_validator
 
@@ -112,6 +112,12 @@ class ModelConfig(StrictModel):
     dropout: float = 0.0  # dropout after each backbone conv (official code: 0.2)
     grad_checkpointing: bool = False  # recompute backbone blocks in backward (memory for time)
     output_factor: int = 2  # the output grid is the radar grid up-sampled by this factor
+    # initial occupancy probability of every output voxel (the heads' logit bias, as RetinaNet's prior,
+    # Lin et al. 2017); None: PyTorch's default bias init (probability ~0.5 everywhere). With None the
+    # paper's loss spent the demo's 120 steps pushing every voxel down from 0.5: seeds diverged (held-out
+    # RPCD/RPCA 0.236/0.738, 0.197/0.392, 0.123/0.731, the first two tied at 3-4x the budget); with 0.01
+    # 0.137/0.855, 0.139/0.867, 0.145/0.891, at budget (benchmarks/model.md, "Output prior")
+    output_prior: Optional[float] = Field(0.01, gt=0.0, lt=1.0)
     loss: LossConfig = LossConfig()
     rpdnet: RPDNetConfig = Field(default_factory=RPDNetConfig)  # used when name is rpdnet
 

@@ -54,7 +54,8 @@ class DenserRadarNet(nn.Module):
     def __init__(self, in_channels: int, *, widths=(16, 32, 64, 128), kernel_size=(5, 3, 3),
                  attention: str = "gate", attention_heads: int = 4, coord_conv: bool = True,
                  deep_supervision: bool = True, norm: str = "group", dropout: float = 0.0,
-                 output_factor: int = 2, grad_checkpointing: bool = False):
+                 output_factor: int = 2, grad_checkpointing: bool = False,
+                 output_prior: float | None = None):
         super().__init__()
         if len(widths) != 4:
             raise ValueError(f"widths must have 4 entries, got {list(widths)}")
@@ -75,10 +76,10 @@ class DenserRadarNet(nn.Module):
         self.up3 = UpBlock(w3, w2, **up)
         self.up2 = UpBlock(w2, w1, **up)
         self.up1 = UpBlock(w1, w0, **up)
-        self.head0 = OutputHead(w0, factor=output_factor)
+        self.head0 = OutputHead(w0, factor=output_factor, prior=output_prior)
         if deep_supervision:
-            self.head1 = OutputHead(w1, factor=output_factor)
-            self.head2 = OutputHead(w2, factor=output_factor)
+            self.head1 = OutputHead(w1, factor=output_factor, prior=output_prior)
+            self.head2 = OutputHead(w2, factor=output_factor, prior=output_prior)
 
     def _run(self, block: nn.Module, *args: torch.Tensor) -> torch.Tensor:
         if self.grad_checkpointing and self.training and torch.is_grad_enabled():
@@ -115,7 +116,7 @@ def build_model(model_config, *, doppler_bins: int) -> DenserRadarNet:
         doppler_bins, widths=tuple(c.widths), kernel_size=tuple(c.kernel_size), attention=c.attention,
         attention_heads=c.attention_heads, coord_conv=c.coord_conv,
         deep_supervision=c.deep_supervision and c.loss.kind == "hybrid", norm=c.norm, dropout=c.dropout,
-        output_factor=c.output_factor, grad_checkpointing=c.grad_checkpointing)
+        output_factor=c.output_factor, grad_checkpointing=c.grad_checkpointing, output_prior=c.output_prior)
 
 
 class DenserRadarTask(Task):
