@@ -51,6 +51,26 @@ def test_mini_config_file_matches_the_demo():
     assert set(cfg.experiment.runs) == {"denserradar", "rpdnet"} and cfg.synth.preset == "mini"
 
 
+def test_ablation_config_reuses_the_demos_runs():
+    """configs/ablation_mini.yaml pointed at a demo folder must reuse the demo's world, GT and checkpoints:
+    every section but the runs equals the demo's, and A and RPD-Net train with the demo's exact config."""
+    from denserradar.pipeline.config import load_experiment_config
+    from denserradar.pipeline.runner import run_config
+
+    demo = demo_config()
+    abl = load_experiment_config(REPO / "configs" / "ablation_mini.yaml")
+    d, a = demo.model_dump(mode="json"), abl.model_dump(mode="json")
+    for section in d:
+        if section != "experiment":
+            assert d[section] == a[section], section
+    de, ae = d["experiment"], a["experiment"]
+    assert {k: v for k, v in de.items() if k not in ("runs", "out")} == \
+        {k: v for k, v in ae.items() if k not in ("runs", "out")}
+    for name in ("denserradar", "rpdnet"):
+        assert run_config(demo, demo.experiment.runs[name]) == run_config(abl, abl.experiment.runs[name])
+    assert set(abl.experiment.runs) == {"denserradar", "no_attention", "focal_last", "single_frame_gt", "rpdnet"}
+
+
 def test_odometry_block_budget_follows_the_runs_budget_scaling():
     from denserradar.geometry.grid import RadarGrid
     from denserradar.pipeline.config import load_project_config

@@ -1,0 +1,47 @@
+# Table III (A-D) on the demo's world: the demo's settings (pipeline/demo.py) with the default runs
+# A (DenserRadar), B (no attention), C (focal at the end only), D (single-frame GT) and RPD-Net:
+#   denserradar experiment --config configs/ablation_mini.yaml --out demo_out
+# Pointed at a finished `denserradar demo` folder it reuses its world, GT, A's and RPD-Net's
+# checkpoints and the CFAR clouds (same configs, same hashes) and trains only B, C and D.
+# tests/test_pipeline.py checks that these sections equal the demo's.
+synth:
+  preset: mini
+  sequences: 3
+  frames: 60
+  seed: 7                       # the development world (recipes were chosen on it)
+gt:
+  window: 10
+model:
+  loss:
+    focal_weight: 20.0          # λ_F: the paper's 700 loses RPCD at small budgets on this grid (benchmarks/model.md)
+train:
+  steps: 120
+  batch_size: 2
+  lr: 0.002
+  val_every: 0
+  checkpoint_every: 60
+  log_every: 20
+  tensorboard: false
+  data:
+    elevation_rows: [2, 14]     # the rows inside the simulated OS2-64's ±11.25° (pipeline/demo.py)
+experiment:
+  out: demo_out
+  figure_frames: 2
+  workers: 2
+  seeds: [0, 1, 2]
+  cfar_domains: [cube, polar]
+  native_gt_column: true
+  runs:
+    denserradar: {label: "DenserRadar (A)", table: both, coverage_row: true}
+    no_attention: {label: "B: no attention", model: {attention: none}}
+    focal_last: {label: "C: focal at the end only", model: {loss: {kind: focal_last}}}
+    single_frame_gt: {label: "D: single-frame GT", gt: single}
+    rpdnet: {label: "RPD-Net", model: {name: rpdnet}, gt: single_native, table: comparison,
+             train: {steps: 60}, seeds: [0]}
+  test_worlds:
+    unseen_clear:
+      label: "unseen streets (seed 101), clear"
+      synth: {seed: 101, sequences: 1, frames: 30}
+    unseen_snow:
+      label: "unseen streets (seed 202), heavy snow"
+      synth: {seed: 202, sequences: 1, frames: 30, weather: heavysnow}
