@@ -155,21 +155,32 @@ def dror_outliers_organised(xyz: np.ndarray, ring: np.ndarray, *, azimuth_resolu
     ry, rx = oy[~in9], ox[~in9]
     ny, nx = np.repeat([-1, 0, 1], 5), np.tile(np.arange(-2, 3), 3)
     todo = np.flatnonzero(tested & ~wide & ((count < min_neighbours) | ~first))
+    # Candidates are first screened by range alone: a neighbour q within SR of p has |‖q‖ − ‖p‖| ≤ ‖q − p‖ ≤ SR
+    # (triangle inequality), so the screen drops no neighbour, and one gather of the range image rejects most
+    # window cells (a snow particle has few surfaces at its own range); the 3-D distance is computed only for
+    # the cells that pass.
+    r3 = np.sqrt(np.einsum("ni,ni->n", xyz, xyz))
+    range_image = np.where(image >= 0, r3[np.maximum(image, 0)], np.nan)
     still = []
     for start in range(0, todo.size, chunk):
         p = todo[start:start + chunk]
         r0, c0 = ring_idx[p, None] + pr, col[p, None] + dc
-        parts = [image[0][r0 + ry[None, :], c0 + rx[None, :]]]
+        cells = [(0, r0 + ry[None, :], c0 + rx[None, :])]
         if layers > 1:
-            rest = image[1:][:, r0 + oy[None, :], c0 + ox[None, :]]  # (L - 1, P, O)
-            parts.append(rest.transpose(1, 0, 2).reshape(p.size, -1))
-            nine = image[0][r0 + ny[None, :], c0 + nx[None, :]]
-            parts.append(np.where(first[p, None], -1, nine))
-        cand = np.concatenate(parts, axis=1)
-        valid = (cand >= 0) & (cand != p[:, None])
-        diff = xyz[np.where(valid, cand, 0)] - xyz[p, None, :]
-        close = valid & (np.einsum("pki,pki->pk", diff, diff) <= r2[p, None])
-        count[p] += close.sum(axis=1)
+            cells += [(layer_i, r0 + oy[None, :], c0 + ox[None, :]) for layer_i in range(1, layers)]
+            cells.append((0, r0 + ny[None, :], c0 + nx[None, :]))  # first-layer 3 × 5, for further-layer p
+        for k, (layer_i, rows, cols) in enumerate(cells):
+            rows, cols = np.broadcast_arrays(rows, cols)
+            near_range = np.abs(range_image[layer_i][rows, cols] - r3[p, None]) <= radius[p, None]  # NaN: False
+            if layers > 1 and k == len(cells) - 1:
+                near_range &= ~first[p, None]  # a first-layer p counted these in stage 1
+            pi, ki = np.nonzero(near_range)
+            q = image[layer_i][rows[pi, ki], cols[pi, ki]]
+            own = q != p[pi]
+            pi, q = pi[own], q[own]
+            diff = xyz[q] - xyz[p[pi]]
+            close = np.einsum("ki,ki->k", diff, diff) <= r2[p[pi]]
+            count[p] += np.bincount(pi[close], minlength=p.size)
         still.append(p[count[p] < min_neighbours])
     todo = np.concatenate(still) if still else todo[:0]
     out[todo] = True
