@@ -165,15 +165,16 @@ def dror_outliers_organised(xyz: np.ndarray, ring: np.ndarray, *, azimuth_resolu
     for start in range(0, todo.size, chunk):
         p = todo[start:start + chunk]
         r0, c0 = ring_idx[p, None] + pr, col[p, None] + dc
-        cells = [(0, r0 + ry[None, :], c0 + rx[None, :])]
+        # (layer, rows, columns, only for further-layer p: a first-layer p counted these cells in stage 1)
+        cells = [(0, r0 + ry[None, :], c0 + rx[None, :], False)]
         if layers > 1:
-            cells += [(layer_i, r0 + oy[None, :], c0 + ox[None, :]) for layer_i in range(1, layers)]
-            cells.append((0, r0 + ny[None, :], c0 + nx[None, :]))  # first-layer 3 × 5, for further-layer p
-        for k, (layer_i, rows, cols) in enumerate(cells):
+            cells += [(layer_i, r0 + oy[None, :], c0 + ox[None, :], False) for layer_i in range(1, layers)]
+            cells.append((0, r0 + ny[None, :], c0 + nx[None, :], True))
+        for layer_i, rows, cols, further_only in cells:
             rows, cols = np.broadcast_arrays(rows, cols)
             near_range = np.abs(range_image[layer_i][rows, cols] - r3[p, None]) <= radius[p, None]  # NaN: False
-            if layers > 1 and k == len(cells) - 1:
-                near_range &= ~first[p, None]  # a first-layer p counted these in stage 1
+            if further_only:
+                near_range &= ~first[p, None]
             pi, ki = np.nonzero(near_range)
             q = image[layer_i][rows[pi, ki], cols[pi, ki]]
             own = q != p[pi]

@@ -36,7 +36,6 @@ def lidar_odometry_poses(gt_config, data: Path, sequences: list[str], folder: Pa
     ``folder/<seq>.npz`` (``lidar_index``, ``poses``: LiDAR → world) unless already there."""
     from denserradar.gt.pipeline import GTPipeline
     from denserradar.io.atomic import save_npz
-    from denserradar.io.axes import find_grid
     from denserradar.io.kradar import open_dataset
 
     pipe = GTPipeline(gt_config)
