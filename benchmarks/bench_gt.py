@@ -14,6 +14,7 @@ pipeline (every frame recomputes its 21 scans).
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -137,7 +138,14 @@ def main(argv=None) -> None:
     ap.add_argument("--workers", type=int, default=1, help="also time run_gt with 1 and this many processes")
     ap.add_argument("--weather", default="clear", choices=["clear", "heavysnow", "rain"],
                     help="heavysnow / rain: the simulator's particle model on the same street (data in DATA_<weather>)")
+    ap.add_argument("--blas-threads", type=int, default=1,
+                    help="numpy BLAS threads (1: as the CLI and its workers run; 0: the library default, which spin-waits)")
     args = ap.parse_args(argv)
+    if args.blas_threads > 0:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=args.blas_threads, user_api="blas")
+    print(f"BLAS threads {args.blas_threads or 'default'}, load average {os.getloadavg()}")
 
     from denserradar.geometry.grid import RadarGrid
     from denserradar.gt.config import GTConfig

@@ -91,6 +91,8 @@ def main():
     ap.add_argument("--threads", type=int, default=2, help="torch threads (the machine has 2 cores)")
     ap.add_argument("--no-baseline", action="store_true", help="skip the direct rank-1 sum baseline")
     ap.add_argument("--baseline-src", default=None, help="src folder of an older simulator to time side by side")
+    ap.add_argument("--blas-threads", type=int, default=1,
+                    help="numpy BLAS threads (1: as the CLI runs; 0: the library default, which spin-waits)")
     ap.add_argument("--only-frames", action="store_true", help=argparse.SUPPRESS)  # used for the baseline run
     ap.add_argument("--only-write", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -99,7 +101,12 @@ def main():
     import torch
 
     torch.set_num_threads(args.threads)
-    print(f"torch threads {args.threads}, cpu count {os.cpu_count()}, load average {os.getloadavg()}")
+    if args.blas_threads > 0:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=args.blas_threads, user_api="blas")
+    print(f"torch threads {args.threads}, BLAS threads {args.blas_threads or 'default'}, cpu count {os.cpu_count()}, "
+          f"load average {os.getloadavg()}")
     presets = ["mini", "kradar"] if args.preset == "both" else [args.preset]
     target = {"mini": 0.2, "kradar": 5.0}
     label = "baseline" if args.only_frames else "this"
@@ -120,7 +127,8 @@ def main():
 
                 env = dict(os.environ, PYTHONPATH=args.baseline_src)
                 out = subprocess.run([sys.executable, __file__, "--preset", p, "--frames", str(args.frames),
-                                      "--threads", str(args.threads), "--only-frames", "--only-write", str(write)],
+                                      "--threads", str(args.threads), "--only-frames", "--only-write", str(write),
+                                      "--blas-threads", str(args.blas_threads)],
                                      env=env, capture_output=True, text=True, check=True).stdout
                 print(out.strip().splitlines()[-1], flush=True)
     if args.only_frames:

@@ -5,7 +5,7 @@ is still an arrow), so the test needs no import of the package and names the lin
 Layers, bottom to top (a module may import its own package and any lower layer; packages that share a
 layer are independent of each other):
 
-    errors      denserradar (the package), errors, optional, console
+    errors      denserradar (the package), errors, optional, console, threads
     config      the config base (StrictModel, YAML, overrides, hashing)
     geometry    axes, units, conventions, point budgets
     io          readers and writers of every format
@@ -30,7 +30,7 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "denserradar"
 
 LAYERS: list[tuple[str, set[str]]] = [
-    ("errors", {"", "errors", "optional", "console"}),  # optional, console: no project imports
+    ("errors", {"", "errors", "optional", "console", "threads"}),  # optional, console, threads: no project imports
     ("config", {"config"}),
     ("geometry", {"geometry"}),
     ("io", {"io"}),

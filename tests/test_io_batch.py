@@ -129,3 +129,24 @@ def test_map_frames_parallel_matches_serial_with_per_process_state():
         map_frames(_square, list(range(8)), workers=2, strict=True, progress=False)
     with pytest.raises(ConfigError, match="workers"):
         map_frames(_square, [1], workers=0)
+
+
+def test_limit_blas_threads_caps_the_pool_unless_the_user_chose_a_size():
+    """The CLI and batch workers run numpy's BLAS on one thread (its idle threads spin on the other cores);
+    an explicit OPENBLAS_NUM_THREADS is the user's choice and stays."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import numpy, threadpoolctl\n"
+            "from denserradar.threads import limit_blas_threads\n"
+            "applied = limit_blas_threads(1)\n"
+            "n = [i['num_threads'] for i in threadpoolctl.threadpool_info() if i['user_api'] == 'blas']\n"
+            "print(applied, max(n))")
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                                                            "OMP_NUM_THREADS")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["True", "1"]
+    out = subprocess.run([sys.executable, "-c", code], env=dict(env, OPENBLAS_NUM_THREADS="2"), capture_output=True,
+                         text=True, check=True)
+    assert out.stdout.split() == ["False", "2"]

@@ -13,6 +13,7 @@ from denserradar.synth.radar import (
     array_factor,
     backscatter_coefficient,
     dirichlet,
+    dirichlet_rows,
     footprint_spread,
     highpass_gain,
     noise_floor,
@@ -166,6 +167,55 @@ def naive_render(sc, grid, resp, phases):
         he, ha = (r[:, 0] for r in resp.beam_response(sc.elevation_deg[k:k + 1], sc.azimuth_deg[k:k + 1]))
         Y += np.sqrt(sc.power[k]) * np.exp(1j * phases[k]) * np.einsum("d,r,e,a->drea", hd, hr, he, ha)
     return np.abs(Y) ** 2
+
+
+def test_dirichlet_rows_hand_case_and_reference():
+    # ρ = 0 on an integer column: 1 there, 0 at the other integers; ρ = 0.5: |sin(π/2) / (8 sin(π/16))| at c = 0, 1
+    got = dirichlet_rows(np.array([0, 1, 2]), np.array([0.0, 0.5]), 8)
+    np.testing.assert_allclose(np.abs(got[0]), [1.0, 0.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(np.abs(got[1, :2]), 1 / (8 * np.sin(np.pi / 16)), rtol=1e-6)
+    # the separable form equals the direct one (and the DFT sum) anywhere, near-integer rows included
+    rng = np.random.default_rng(0)
+    rho = np.r_[rng.uniform(-30.0, 90.0, 300), 3.0, 7.00002, -2.0, 64.0]
+    cols = np.arange(-5, 60)
+    ref = naive_dirichlet(cols[None, :] - rho[:, None], 128)
+    np.testing.assert_allclose(dirichlet_rows(cols, rho, 128), ref, atol=2e-6)
+
+
+def test_render_sums_tracks_like_the_naive_reference():
+    """Scatterers sharing elevation sub-cell, azimuth and velocity (a patch's range sub-scatterers) are rendered
+    as one track: the result is still the naive per-scatterer sum."""
+    grid = tiny_grid()
+    resp = tiny_response(grid)
+    rng = np.random.default_rng(8)
+    K = 18
+    sc = Scatterers(rng.uniform(0.5, 19.0, K), np.repeat(rng.uniform(-3, 3, 6), 3),
+                    np.repeat(rng.uniform(-10, 10, 6), 3), np.repeat(rng.uniform(-16, 16, 6), 3),
+                    rng.uniform(0.5, 2.0, K), np.zeros(K, np.int8))
+    sc.radial_velocity_mps[-1] += 0.3  # same angles, other Doppler: its own track
+    phases = rng.uniform(0, 2 * np.pi, K)
+    got = render_power(sc, grid, resp, noise_power=0.0, rng=rng, range_half_width_bins=40, range_chunk_bins=5,
+                       phases=phases)
+    np.testing.assert_allclose(got, naive_render(sc, grid, resp, phases), rtol=2e-4, atol=2e-5 * got.max())
+
+
+def test_render_is_the_same_on_one_and_two_threads():
+    """Chunks render in parallel on torch's thread count; each chunk's noise has its own seeded generator."""
+    grid = tiny_grid()
+    resp = tiny_response(grid)
+    rng = np.random.default_rng(2)
+    sc = Scatterers(rng.uniform(0.5, 19.0, 30), rng.uniform(-3, 3, 30), rng.uniform(-10, 10, 30),
+                    rng.uniform(-16, 16, 30), rng.uniform(5.0, 20.0, 30), np.zeros(30, np.int8))
+    out = []
+    for threads in (1, 2, 1):
+        torch.set_num_threads(threads)
+        try:
+            out.append(render_power(sc, grid, resp, noise_power=1.0, rng=np.random.default_rng(4), range_chunk_bins=6))
+        finally:
+            torch.set_num_threads(1)
+    np.testing.assert_array_equal(out[0], out[1])
+    np.testing.assert_array_equal(out[0], out[2])
+    assert torch.get_num_threads() == 1
 
 
 def test_render_matches_naive_reference():

@@ -78,6 +78,23 @@ def test_nearest_surface_wins_occlusion():
     assert hits.t[0] == pytest.approx(9.85)
 
 
+def test_ties_go_to_the_lower_primitive_and_boxes_across_the_azimuth_seam_are_hit():
+    # two identical boxes: the first one in the list wins, whichever material it has
+    a = ([10.0, 0, 0], [2.0, 2.0, 2.0], 0.0, METAL)
+    b = ([10.0, 0, 0], [2.0, 2.0, 2.0], 0.0, CONCRETE)
+    d = unit([[1.0, 0, 0], [1.0, 0.02, 0.01]])
+    for first, second in ((a, b), (b, a)):
+        hits = cast_rays(np.zeros(3), d, ground=None, prims=prims(boxes=[first, second]))
+        assert np.all(hits.prim == 0) and np.all(hits.material == first[3])
+    # a box straight behind the sensor spans azimuth ±180°: rays on both sides of the seam hit it
+    behind = prims(boxes=[([-10.0, 0, 0], [2.0, 4.0, 2.0], 0.0, METAL)])
+    az = np.deg2rad([179.0, -179.0, 180.0, 160.0])
+    d = np.stack([np.cos(az), np.sin(az), np.zeros(4)], 1)
+    hits = cast_rays(np.zeros(3), d, ground=None, prims=behind)
+    np.testing.assert_allclose(hits.t[:3], 9.0 / np.abs(np.cos(az[:3])))
+    assert not np.isfinite(hits.t[3])  # |y| ≥ 3.3 at x = −9 … −11: beside the 4 m wide box
+
+
 # ---------------------------------------------------------------------------------- naive reference
 def naive_box_t(o, d, center, size, yaw):
     """Ray-box entry distance: intersect the six face planes one by one, keep points on the face."""

@@ -160,6 +160,9 @@ _register_commands()
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the console script: our errors and usage mistakes become one line on stderr
     (exit code 2), never a traceback."""
+    from denserradar.threads import limit_blas_threads
+
+    limit_blas_threads(1)
     try:
         code = app(args=argv, standalone_mode=False)  # a command's `raise typer.Exit(n)` returns n here
     except DenserRadarError as exc:

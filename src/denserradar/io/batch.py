@@ -186,6 +186,9 @@ def _run_item(work: Callable, state, item, tick: Callable[[int], None], catch: t
 
 
 def _init_worker(setup: Callable | None, setup_args: tuple, queue) -> None:
+    from denserradar.threads import limit_blas_threads
+
+    limit_blas_threads(1)
     _STATE.clear()
     _STATE.update(state=setup(*setup_args) if setup is not None else None, queue=queue)
 

@@ -28,8 +28,11 @@ spectrum for the whole view.
 
 Power is ``P_k = K · σ_k / R_k⁴ · attenuation`` with ``K`` fixed by the anchor target of
 :class:`~denserradar.synth.config.RadarConfig`. The cube is rendered in range chunks: per chunk the
-range/Doppler responses are projected on the azimuth channels per occupied elevation sub-cell, then on
-the elevation channels; noise is added there and the whole chunk is beamformed with two real products.
+scatterers that share elevation sub-cell, exact azimuth and Doppler (the range sub-scatterers of one
+patch) form one *track* whose range profile is the sum of theirs; the tracks' range/Doppler responses are
+projected on the azimuth channels per occupied elevation sub-cell, then on the elevation channels; noise
+is added there and the whole chunk is beamformed with two real products. Chunks are independent and
+render in parallel on torch's thread count (each chunk's noise has its own seeded generator).
 """
 
 from __future__ import annotations
@@ -57,6 +60,32 @@ def dirichlet(x: np.ndarray, n: int) -> np.ndarray:
     if near.any():  # at multiples of n the limit is ±1
         mag = np.where(near, np.cos(np.pi * x) / np.cos(x * (np.pi / n)), mag)
     return mag * np.exp((-1j * np.pi * (n - 1) / n) * x)
+
+
+def dirichlet_rows(columns: np.ndarray, rho: np.ndarray, n: int) -> np.ndarray:
+    """``dirichlet(columns[None, :] − rho[:, None], n)`` as complex64 ``(K, C)``, for integer ``columns``.
+
+    Same values, fewer transcendentals: with ``x = c − ρ`` and integer ``c``, ``sin(πx) = −(−1)^c sin(πρ)``
+    and the phase ``e^{−jπ(n−1)x/n}`` splits into a column and a row factor, so only ``sin(πx/n)`` is
+    evaluated per element. Rows with ``ρ`` within 1e-4 of an integer (where ``x`` can hit a multiple of
+    ``n``) are evaluated directly.
+    """
+    c = np.asarray(columns, dtype=np.int64)
+    rho = np.asarray(rho, dtype=np.float64)
+    x = (c[None, :] - rho[:, None]).astype(np.float32)
+    den = np.sin(x * np.float32(np.pi / n))
+    den *= np.float32(n)
+    a = np.pi * (n - 1) / n
+    row = (-np.sin(np.pi * rho) * np.exp(1j * a * rho)).astype(np.complex64)  # (K,)
+    col = (np.where(c % 2 == 0, 1.0, -1.0) * np.exp(-1j * a * c)).astype(np.complex64)  # (C,)
+    with np.errstate(divide="ignore", invalid="ignore"):  # inf only in the rows redone below
+        out = (1.0 / den).astype(np.complex64)
+        out *= row[:, None]
+        out *= col[None, :]
+    near = np.flatnonzero(np.abs(rho - np.round(rho)) < 1e-4)
+    if near.size:
+        out[near] = dirichlet(x[near], n)
+    return out
 
 
 def taylor_weights(n_elements: int, sidelobe_db: float) -> np.ndarray:
@@ -191,23 +220,16 @@ def _channel_wave(u: np.ndarray, p: np.ndarray, is_sin: np.ndarray) -> np.ndarra
 def _grouped_outer_sums(steer, resp, starts: np.ndarray, bounds: np.ndarray):
     """``V[j] = steer[s_j:e_j]ᵀ @ resp[s_j:e_j]`` for the contiguous row groups ``j`` (``(G, Q, F)``).
 
-    Groups are bucketed by size (next power of two) and each bucket is one batched product over rows
-    padded with zeros, instead of one small product per group.
+    One matrix product per group on views of the rows (no copies): measured faster than batching
+    zero-padded groups, whose gather copies cost more than the products (benchmarks/synth.md).
     """
     import torch
 
-    sizes = np.diff(bounds)
     G, Q, F = len(starts), steer.shape[1], resp.shape[1]
     V = torch.empty((G, Q, F), dtype=torch.float32)
-    zero_row = len(resp)
-    resp_pad = torch.cat([resp, torch.zeros((1, F), dtype=resp.dtype)])
-    steer_pad = torch.cat([steer, torch.zeros((1, Q), dtype=steer.dtype)])
-    bucket = 2 ** np.ceil(np.log2(np.maximum(sizes, 1))).astype(np.int64)
-    for nb in np.unique(bucket):
-        gs = np.flatnonzero(bucket == nb)
-        cols = np.arange(nb)[None, :]
-        rows = torch.from_numpy(np.where(cols < sizes[gs][:, None], starts[gs][:, None] + cols, zero_row))
-        V[torch.from_numpy(gs)] = torch.bmm(steer_pad[rows].transpose(1, 2), resp_pad[rows])
+    steer_t = steer.T
+    for j, (s, e) in enumerate(zip(starts.tolist(), bounds[1:].tolist())):
+        torch.mm(steer_t[:, s:e], resp[s:e], out=V[j])
     return V
 
 
@@ -291,7 +313,6 @@ def noise_floor(range_m: np.ndarray, *, noise_power: float, highpass_corner_m: f
 
 
 # ------------------------------------------------------------------------------- rendering
-SINGLE_THREAD_CELLS = 4_000_000  # cubes smaller than this render on one torch thread
 
 
 @dataclass
@@ -376,16 +397,22 @@ def render_power(scatterers: Scatterers, grid: RadarGrid, response: ArrayRespons
         phases = rng.uniform(0, 2 * np.pi, K)
     sc = scatterers.select(ok)
     rho, phases = rho[ok], np.asarray(phases)[ok]
-    # sort by elevation sub-cell once (stable: ties keep their order), so every chunk is grouped
     e_cell = response.elevation_cell(sc.elevation_deg)
-    order = np.argsort(e_cell, kind="stable")
-    sc, rho, phases, e_cell = sc.select(order), rho[order], phases[order], e_cell[order]
     delta = grid.doppler_index(grid.wrap_doppler(sc.radial_velocity_mps))
-    amp = np.sqrt(sc.power) * np.exp(1j * phases)
-    # Doppler response of every scatterer: (K, D), periodic → wrap-around is built in.
-    hd = (dirichlet((np.arange(D)[None, :] - delta[:, None]).astype(np.float32), D) *
-          amp[:, None].astype(np.complex64))
-    steer_a = response.azimuth.excitation(sc.azimuth_deg, response.azimuth.latent()[0])  # (K, La), exact azimuth
+    # Scatterers that share elevation sub-cell, exact azimuth and Doppler (the range sub-scatterers of one
+    # patch) share their angle and Doppler responses: they form one *track*, rendered as one row whose
+    # range profile is the sum of theirs. Sorted by (sub-cell, azimuth, Doppler) so that every chunk's
+    # tracks are contiguous and grouped by sub-cell.
+    order = np.lexsort((delta, sc.azimuth_deg, e_cell))
+    sc, rho, phases, e_cell, delta = sc.select(order), rho[order], phases[order], e_cell[order], delta[order]
+    new_track = np.r_[True, (e_cell[1:] != e_cell[:-1]) | (sc.azimuth_deg[1:] != sc.azimuth_deg[:-1]) |
+                      (delta[1:] != delta[:-1])] if len(sc) else np.zeros(0, bool)
+    track = np.cumsum(new_track) - 1  # (K,) track of each scatterer
+    first = np.flatnonzero(new_track)
+    amp = (np.sqrt(sc.power) * np.exp(1j * phases)).astype(np.complex64)
+    # Doppler response of every track: (T, D), periodic → wrap-around is built in.
+    hd = dirichlet((np.arange(D)[None, :] - delta[first, None]).astype(np.float32), D)
+    steer_a = response.azimuth.excitation(sc.azimuth_deg[first], response.azimuth.latent()[0])  # (T, La), exact
     # Range sinc truncation per scatterer: at least ``range_half_width_bins``, and wide enough that
     # the cut-off sidelobe is 10 dB under the local noise floor (|Dir(W)|² ≈ 1/(πW)²).
     W_k = np.full(len(rho), float(range_half_width_bins))
@@ -393,31 +420,57 @@ def render_power(scatterers: Scatterers, grid: RadarGrid, response: ArrayRespons
         local = floor[np.clip(np.round(rho).astype(np.int64), 0, R - 1)]
         W_k = np.clip(np.ceil(np.sqrt(10.0 * sc.power / np.maximum(local, floor.max() * 1e-3)) / np.pi),
                       range_half_width_bins, 2 * R)
+    tracks = _Tracks(track, amp, rho, W_k, hd, steer_a, e_cell[first])
 
-    threads = torch.get_num_threads()
-    if D * R * E * A < SINGLE_THREAD_CELLS and threads > 1:
-        torch.set_num_threads(1)
+    # The chunks' products are small: torch's threads become parallel chunk workers, each op on one thread
+    # (kradar frame 2.7 s → 2.0 s on 2 cores against two-thread ops; benchmarks/synth.md).
+    threads = workers = torch.get_num_threads()
+    torch.set_num_threads(1)
     try:
-        return _render_chunks(hd, rho, W_k, e_cell, steer_a, grid, response, floor, volume, rng, range_chunk_bins)
+        return _render_chunks(tracks, grid, response, floor, volume, rng, range_chunk_bins, workers=workers)
     finally:
         torch.set_num_threads(threads)
 
 
-def _render_chunks(hd, rho, W_k, e_cell, steer_a, grid, response, floor, volume, rng, range_chunk_bins) -> np.ndarray:
+@dataclass
+class _Tracks:
+    """Scatterers grouped into tracks (shared elevation sub-cell, azimuth and Doppler), sorted by track.
+
+    Per scatterer (``K``): ``track`` (non-decreasing track index), ``amp`` complex amplitude, ``rho``
+    fractional range index, ``W`` range truncation (bins). Per track (``T``, sorted by ``e_cell``): ``hd``
+    ``(T, D)`` Doppler response, ``steer_a`` ``(T, La)`` azimuth excitation, ``e_cell`` elevation sub-cell.
+    """
+
+    track: np.ndarray
+    amp: np.ndarray
+    rho: np.ndarray
+    W: np.ndarray
+    hd: np.ndarray
+    steer_a: np.ndarray
+    e_cell: np.ndarray
+
+
+def _render_chunks(tracks: _Tracks, grid, response, floor, volume, rng, range_chunk_bins,
+                   workers: int = 1) -> np.ndarray:
     """Range-chunked render in real-channel space, then one beamforming of signal + noise (module docstring).
 
-    ``hd`` (K, D) Doppler responses × amplitude, ``rho`` (K,) range indices, ``W_k`` (K,) range
-    truncation, ``e_cell`` (K,) sorted elevation sub-cells, ``steer_a`` (K, Qa) azimuth channel excitation.
+    Per chunk, each track's range profile is the sum of its scatterers' truncated range responses; the
+    track's Doppler response times that profile is one row of the azimuth products. Chunks are
+    independent (each draws its noise from its own generator, seeded from ``rng`` in chunk order), so
+    ``workers`` threads render them in parallel with the same result.
     """
     import torch
 
     D, R, E, A = grid.shape
+    track, amp, rho, W_k = tracks.track, tracks.amp, tracks.rho, tracks.W
+    hd, steer_a, e_cell = tracks.hd, tracks.steer_a, tracks.e_cell
     ax_e, ax_a = response.elevation, response.azimuth
     kind_e, out_e, mix_e = ax_e.latent()
     _, out_a, mix_a = ax_a.latent()
     Qe = E if out_e is None else out_e.shape[1]  # latent sizes
     Qa = A if out_a is None else out_a.shape[1]
-    noise_gen = torch.Generator().manual_seed(int(rng.integers(0, 2 ** 62)))
+    chunks = [(r0, min(R, r0 + range_chunk_bins)) for r0 in range(0, R, range_chunk_bins)]
+    seeds = np.random.SeedSequence(int(rng.integers(0, 2 ** 62))).generate_state(len(chunks), dtype=np.uint64)
     out_e = None if out_e is None else torch.from_numpy(out_e)  # (E, Qe)
     out_a = None if out_a is None else torch.from_numpy(out_a)  # (A, Qa)
     mix_e, mix_a = torch.from_numpy(mix_e), torch.from_numpy(mix_a)
@@ -435,31 +488,34 @@ def _render_chunks(hd, rho, W_k, e_cell, steer_a, grid, response, floor, volume,
     if mix_a.ndim == 1:
         diag = diag * mix_a[None, :]
     diag = diag[:, :, None, None, None]
-    steer_e_all = {}
+    # elevation excitation of every occupied sub-cell, (Qe, n_cells), and each track's column in it
+    cells_all, track_col = np.unique(e_cell, return_inverse=True)
+    steer_e = ax_e.excitation(cells_all * response.elevation_subgrid_deg, kind_e).T.copy()
     if out_e is not None and out_a is not None:  # beamform both axes: cheaper order first
         az_first = Qe * Qa * A + E * Qe * A <= E * Qe * Qa + E * Qa * A
     out = np.empty((D, R, E, A), dtype=np.float32)
-    for r0 in range(0, R, range_chunk_bins):
-        r1 = min(R, r0 + range_chunk_bins)
+
+    def render_chunk(i: int) -> None:
+        r0, r1 = chunks[i]
         C = r1 - r0
         F = 2 * D * C
-        idx = np.flatnonzero((rho > r0 - W_k - 0.5) & (rho < r1 - 1 + W_k + 0.5))  # sorted by e_cell
+        idx = np.flatnonzero((rho > r0 - W_k - 0.5) & (rho < r1 - 1 + W_k + 0.5))  # sorted by track
         if idx.size:
-            x = (np.arange(r0, r1)[None, :] - rho[idx][:, None]).astype(np.float32)  # (Kc, C)
-            hr = dirichlet(x, 2 * R)
-            hr[np.abs(x) > W_k[idx, None] + 0.5] = 0
-            resp = torch.from_numpy(hd[idx])[:, :, None] * torch.from_numpy(hr)[:, None, :]  # (Kc, D, C)
-            resp = torch.view_as_real(resp).reshape(len(idx), F)  # re/im interleaved: (d·C + c)·2 + ri
-            cells = e_cell[idx]
+            cols = np.arange(r0, r1)
+            hr = dirichlet_rows(cols, rho[idx], 2 * R)  # (Kc, C)
+            hr[np.abs(cols[None, :] - rho[idx][:, None]) > W_k[idx, None] + 0.5] = 0
+            hr *= amp[idx, None]
+            tr = track[idx]
+            t_start = np.flatnonzero(np.r_[True, tr[1:] != tr[:-1]])
+            profile = np.add.reduceat(hr, t_start, axis=0) if len(t_start) < len(idx) else hr  # (Tc, C)
+            tr = tr[t_start]
+            resp = torch.from_numpy(hd[tr])[:, :, None] * torch.from_numpy(profile)[:, None, :]  # (Tc, D, C)
+            resp = torch.view_as_real(resp).reshape(len(tr), F)  # re/im interleaved: (d·C + c)·2 + ri
+            cells = e_cell[tr]
             starts = np.flatnonzero(np.r_[True, cells[1:] != cells[:-1]])
             bounds = np.r_[starts, len(cells)]
-            V = _grouped_outer_sums(torch.from_numpy(steer_a[idx]), resp, starts, bounds)  # (n_e, Qa, F)
-            occ = cells[starts]
-            missing = [c for c in occ.tolist() if c not in steer_e_all]
-            if missing:
-                st = ax_e.excitation(np.array(missing) * response.elevation_subgrid_deg, kind_e)
-                steer_e_all.update({c: st[i] for i, c in enumerate(missing)})
-            se = torch.from_numpy(np.stack([steer_e_all[c] for c in occ.tolist()], 1))  # (Qe, n_e)
+            V = _grouped_outer_sums(torch.from_numpy(steer_a[tr]), resp, starts, bounds)  # (n_e, Qa, F)
+            se = torch.from_numpy(steer_e[:, track_col[tr[starts]]])  # (Qe, n_e)
             X = (se @ V.reshape(len(starts), Qa * F)).reshape(Qe, Qa, F)
         else:
             X = torch.zeros((Qe, Qa, F), dtype=torch.float32)
@@ -468,7 +524,8 @@ def _render_chunks(hd, rho, W_k, e_cell, steer_a, grid, response, floor, volume,
             if vol is not None:
                 p_dc = p_dc + vol[None, r0:r1] * dop_share[:, None]
             scale = torch.from_numpy(np.sqrt(p_dc / 2.0).astype(np.float32))[None, None, :, :, None]
-            noise = torch.randn((Qe, Qa, D, C, 2), generator=noise_gen, dtype=torch.float32)
+            gen = torch.Generator().manual_seed(int(seeds[i] >> np.uint64(1)))
+            noise = torch.randn((Qe, Qa, D, C, 2), generator=gen, dtype=torch.float32)
             noise.mul_(diag * scale)
             noise = noise.reshape(Qe, Qa, F)
             if mix_a.ndim == 2:  # correlate across azimuth bins
@@ -491,6 +548,17 @@ def _render_chunks(hd, rho, W_k, e_cell, steer_a, grid, response, floor, volume,
             Y = X.reshape(E, A, D * C, 2)
         P = torch.addcmul(Y[..., 0] * Y[..., 0], Y[..., 1], Y[..., 1]).reshape(E, A, D, C)
         out[:, r0:r1] = P.permute(2, 3, 0, 1).numpy()
+
+    if workers > 1 and len(chunks) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        # OpenMP's thread count is per thread: each worker sets its own, or its ops would fan out again
+        with ThreadPoolExecutor(max_workers=min(workers, len(chunks)), initializer=torch.set_num_threads,
+                                initargs=(1,)) as pool:
+            list(pool.map(render_chunk, range(len(chunks))))  # list(): re-raises a chunk's error
+    else:
+        for i in range(len(chunks)):
+            render_chunk(i)
     return out
 
 

@@ -73,72 +73,139 @@ def _intersect_ground(ground: Ground, origin: np.ndarray, dirs: np.ndarray,
 
 
 def _box_hits(center, size, yaw, origin, dirs):
-    """Entry distance (``inf`` if missed or the origin is inside) and normals of one box."""
+    """Entry distance (``inf`` if missed or the origin is inside) and normals of one box for rays ``dirs``."""
+    n = len(dirs)
+    return _box_pair_hits(np.broadcast_to(center, (n, 3)), np.broadcast_to(size, (n, 3)), np.full(n, float(yaw)),
+                          np.asarray(origin, dtype=np.float64), np.asarray(dirs, dtype=np.float64))
+
+
+def _box_pair_hits(center, size, yaw, origin, dirs):
+    """Slab test of ray ``i`` against box ``i``: ``center`` ``(P, 3)``, ``size`` ``(P, 3)``, ``yaw`` ``(P,)``, one
+    ``origin`` ``(3,)``, ``dirs`` ``(P, 3)``. Returns entry distances ``(P,)`` (``inf``: missed or the origin
+    is inside) and world normals ``(P, 3)`` (zero where missed)."""
     c, s = np.cos(yaw), np.sin(yaw)
-    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    o = R.T @ (origin - center)
-    d = dirs @ R  # rows: R^T d
-    half = 0.5 * size
+    rx, ry, rz = origin[0] - center[:, 0], origin[1] - center[:, 1], origin[2] - center[:, 2]
+    # box frame (R = yaw rotation about z): o = Rᵀ (origin − center), d = Rᵀ dir; one column per axis
+    o = (c * rx + s * ry, -s * rx + c * ry, rz)
+    d = (c * dirs[:, 0] + s * dirs[:, 1], -s * dirs[:, 0] + c * dirs[:, 1], dirs[:, 2])
+    tmin = np.full(len(dirs), -np.inf)
+    tmax = np.full(len(dirs), np.inf)
+    axis = np.zeros(len(dirs), np.int8)
     with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / d
-        t1 = (-half - o) * inv
-        t2 = (half - o) * inv
-    tmin_axes = np.minimum(t1, t2)
-    tmax_axes = np.maximum(t1, t2)
-    # Rays parallel to a slab: inside the slab → unbounded, outside → miss.
-    par = d == 0
-    if par.any():
-        inside = np.abs(o)[None, :].repeat(len(d), 0) <= half
-        tmin_axes = np.where(par, np.where(inside, -np.inf, np.inf), tmin_axes)
-        tmax_axes = np.where(par, np.where(inside, np.inf, -np.inf), tmax_axes)
-    axis = np.argmax(tmin_axes, axis=1)
-    tmin = tmin_axes[np.arange(len(d)), axis]
-    tmax = tmax_axes.min(axis=1)
+        for k in range(3):
+            half = 0.5 * size[:, k]
+            inv = 1.0 / d[k]
+            t1 = (-half - o[k]) * inv
+            t2 = (half - o[k]) * inv
+            lo, hi = np.minimum(t1, t2), np.maximum(t1, t2)
+            par = d[k] == 0  # parallel to the slab: inside it → unbounded, outside → miss
+            if par.any():
+                inside = np.abs(o[k]) <= half
+                lo = np.where(par, np.where(inside, -np.inf, np.inf), lo)
+                hi = np.where(par, np.where(inside, np.inf, -np.inf), hi)
+            later = lo > tmin  # entry axis: the latest entry (first axis on ties)
+            axis[later] = k
+            tmin = np.where(later, lo, tmin)
+            np.minimum(tmax, hi, out=tmax)
     hit = (tmax >= tmin) & (tmin > EPS_T)
     t = np.where(hit, tmin, np.inf)
-    n_local = np.zeros_like(d)
-    n_local[np.arange(len(d)), axis] = -np.sign(d[np.arange(len(d)), axis])
-    return t, n_local @ R.T
+    normal = np.zeros((len(dirs), 3))
+    h = np.flatnonzero(hit)
+    if h.size:
+        ax = axis[h]
+        sign = -np.sign(np.choose(ax, [d[0][h], d[1][h], d[2][h]]))
+        nx, ny = np.where(ax == 0, sign, 0.0), np.where(ax == 1, sign, 0.0)
+        normal[h, 0] = c[h] * nx - s[h] * ny
+        normal[h, 1] = s[h] * nx + c[h] * ny
+        normal[h, 2] = np.where(ax == 2, sign, 0.0)
+    return t, normal
 
 
 def _cylinder_hits(base, radius, height, origin, dirs):
-    """Entry distance and normals of a vertical finite cylinder (side wall and both caps)."""
-    o = origin - base
+    """Entry distance and normals of one vertical finite cylinder (side wall and both caps) for rays ``dirs``."""
+    n = len(dirs)
+    return _cylinder_pair_hits(np.broadcast_to(base, (n, 3)), np.full(n, float(radius)), np.full(n, float(height)),
+                               np.asarray(origin, dtype=np.float64), np.asarray(dirs, dtype=np.float64))
+
+
+def _cylinder_pair_hits(base, radius, height, origin, dirs):
+    """Ray ``i`` against vertical cylinder ``i`` (``base`` ``(P, 3)`` bottom-disc centre, ``radius``, ``height``
+    ``(P,)``): entry distances ``(P,)`` and normals ``(P, 3)``."""
+    o = origin[None, :] - base
     dx, dy, dz = dirs[:, 0], dirs[:, 1], dirs[:, 2]
+    ox, oy, oz = o[:, 0], o[:, 1], o[:, 2]
+    r2 = radius ** 2
     a = dx * dx + dy * dy
-    b = 2 * (o[0] * dx + o[1] * dy)
-    c = o[0] ** 2 + o[1] ** 2 - radius ** 2
+    b = 2 * (ox * dx + oy * dy)
+    c = ox ** 2 + oy ** 2 - r2
     disc = b * b - 4 * a * c
     t_side = np.full(len(dirs), np.inf)
     ok = (disc >= 0) & (a > 1e-12)
     if ok.any():
         ts = (-b[ok] - np.sqrt(disc[ok])) / (2 * a[ok])
-        z = o[2] + ts * dz[ok]
-        good = (ts > EPS_T) & (z >= 0) & (z <= height)
+        z = oz[ok] + ts * dz[ok]
+        good = (ts > EPS_T) & (z >= 0) & (z <= height[ok])
         t_side[ok] = np.where(good, ts, np.inf)
     t_cap = np.full(len(dirs), np.inf)
     cap_sign = np.zeros(len(dirs))
     with np.errstate(divide="ignore", invalid="ignore"):
         for zc, sign in ((0.0, -1.0), (height, 1.0)):
-            tc = (zc - o[2]) / dz
-            px, py = o[0] + tc * dx, o[1] + tc * dy
-            good = (tc > EPS_T) & (px * px + py * py <= radius ** 2) & (tc < t_cap)
+            tc = (zc - oz) / dz
+            px, py = ox + tc * dx, oy + tc * dy
+            good = (tc > EPS_T) & (px * px + py * py <= r2) & (tc < t_cap)
             t_cap = np.where(good, tc, t_cap)
             cap_sign = np.where(good, sign, cap_sign)
     t = np.minimum(t_side, t_cap)
     normal = np.zeros_like(dirs)
     side = np.isfinite(t_side) & (t_side <= t_cap)
     if side.any():
-        p = o + dirs[side] * t_side[side, None]
-        normal[side, :2] = p[:, :2] / radius
+        p = o[side] + dirs[side] * t_side[side, None]
+        normal[side, :2] = p[:, :2] / radius[side, None]
     cap = np.isfinite(t_cap) & ~side
     normal[cap, 2] = cap_sign[cap]
     return t, normal
 
 
+def _candidate_pairs(az_sorted, order, el, lo, hi, el_lo, el_hi, everywhere):
+    """``(prim (M,), ray (M,))``: rays with azimuth in ``[lo_p, hi_p)`` (also shifted by ±2π; all rays where
+    ``everywhere_p``) and elevation in ``[el_lo_p, el_hi_p]`` (± 1e-7), for every primitive ``p``."""
+    N = len(az_sorted)
+    shifts = np.array([0.0, -2 * np.pi, 2 * np.pi])
+    i0 = np.searchsorted(az_sorted, (lo[:, None] + shifts).ravel()).reshape(-1, 3)
+    i1 = np.searchsorted(az_sorted, (hi[:, None] + shifts).ravel()).reshape(-1, 3)
+    i0[everywhere] = [0, 0, 0]
+    i1[everywhere] = [N, 0, 0]
+    counts = np.maximum(i1 - i0, 0).ravel()
+    total = int(counts.sum())
+    if total == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    seg = np.repeat(np.arange(len(counts)), counts)
+    first = np.cumsum(counts) - counts
+    pos = i0.ravel()[seg] + (np.arange(total) - first[seg])
+    prim, ray = seg // 3, order[pos]
+    e = el[ray]
+    keep = (e >= el_lo[prim] - 1e-7) & (e <= el_hi[prim] + 1e-7)
+    return prim[keep], ray[keep]
+
+
+def _elevation_bounds(oz, d_min, d_max, z_lo, z_hi):
+    """Elevation interval (rad) of a vertical prism seen from height ``oz`` (footprint distances
+    ``d_min``..``d_max``; straight up/down included when the sensor is above/below the footprint)."""
+    dlo = np.maximum(d_min, 1e-9)
+    el_hi = np.arctan2(z_hi - oz, np.where(z_hi > oz, dlo, d_max))
+    el_lo = np.arctan2(z_lo - oz, np.where(z_lo < oz, dlo, d_max))
+    above = d_min <= 0.0
+    el_hi = np.where(above & (z_hi > oz), np.pi / 2, el_hi)
+    el_lo = np.where(above & (z_lo < oz), -np.pi / 2, el_lo)
+    return el_lo, el_hi
+
+
 def cast_rays(origin: np.ndarray, dirs: np.ndarray, *, ground: Ground | None, prims: Primitives,
               max_range_m: float = np.inf) -> Hits:
     """First hit of each ray ``origin + t · dirs[i]`` (world frame).
+
+    Rays are tested only against the primitives whose angular bounds contain them (all pairs at once,
+    vectorised); the nearest hit wins, ties go to the ground, then to the lower primitive id.
 
     Args:
         origin: ``(3,)`` sensor position (m).
@@ -166,70 +233,59 @@ def cast_rays(origin: np.ndarray, dirs: np.ndarray, *, ground: Ground | None, pr
     el = np.arcsin(np.clip(dirs[:, 2], -1, 1))
     order = np.argsort(az, kind="stable")
     az_sorted = az[order]
-
     oz = origin[2]
-
-    def candidates(az_lo: float, az_hi: float, d_min: float, d_max: float, z_lo: float,
-                   z_hi: float) -> np.ndarray:
-        """Rays inside the angular bounds of a vertical prism (footprint distances d_min..d_max)."""
-        if d_min > max_range_m:
-            return np.zeros(0, np.int64)
-        dlo = max(d_min, 1e-9)
-        el_hi = np.arctan2(z_hi - oz, dlo if z_hi > oz else d_max)
-        el_lo = np.arctan2(z_lo - oz, dlo if z_lo < oz else d_max)
-        if d_min <= 0.0:  # the sensor is above / below the footprint: straight up or down is inside
-            el_hi = np.pi / 2 if z_hi > oz else el_hi
-            el_lo = -np.pi / 2 if z_lo < oz else el_lo
-        if d_min <= 0.0:
-            sel = np.arange(N)
-        else:
-            idx = []
-            for shift in (0.0, -2 * np.pi, 2 * np.pi):
-                i0, i1 = np.searchsorted(az_sorted, [az_lo + shift, az_hi + shift])
-                if i1 > i0:
-                    idx.append(order[i0:i1])
-            if not idx:
-                return np.zeros(0, np.int64)
-            sel = np.concatenate(idx) if len(idx) > 1 else idx[0]
-        e = el[sel]
-        return sel[(e >= el_lo - 1e-7) & (e <= el_hi + 1e-7)]
-
-    def update(sel, tt, nn, mat, ob, pid):
-        better = tt < t[sel]
-        if better.any():
-            s = sel[better]
-            t[s], normal[s], material[s], obj[s], prim[s] = tt[better], nn[better], mat, ob, pid
-
-    B = prims.num_boxes
-    for b in range(B):
-        c, sz, yaw = prims.box_center[b], prims.box_size[b], float(prims.box_yaw[b])
+    B, C = prims.num_boxes, prims.num_cylinders
+    pair_t, pair_n, pair_p, pair_r = [], [], [], []
+    if B:
+        ctr, sz, yaw = prims.box_center, prims.box_size, prims.box_yaw
         cy, sy = np.cos(yaw), np.sin(yaw)
-        hl, hw = 0.5 * sz[0], 0.5 * sz[1]
-        corners = c[:2] + np.array([[cy, sy]]) * np.array([[hl], [hl], [-hl], [-hl]]) + \
-            np.array([[-sy, cy]]) * np.array([[hw], [-hw], [hw], [-hw]])
-        rel = corners - origin[:2]
-        # horizontal distance of the origin to the footprint rectangle (0 inside)
-        o_local = np.array([[cy, sy], [-sy, cy]]) @ (origin[:2] - c[:2])
-        gap = np.maximum(np.abs(o_local) - [hl, hw], 0.0)
-        d_min = float(np.hypot(*gap))
-        d_max = float(np.sqrt((rel ** 2).sum(1)).max())
-        az_c = np.arctan2(c[1] - origin[1], c[0] - origin[0])
-        daz = np.mod(np.arctan2(rel[:, 1], rel[:, 0]) - az_c + np.pi, 2 * np.pi) - np.pi
-        sel = candidates(az_c + daz.min() - 1e-6, az_c + daz.max() + 1e-6, d_min, d_max, c[2] - 0.5 * sz[2],
-                         c[2] + 0.5 * sz[2])
-        if sel.size:
-            tt, nn = _box_hits(c, sz, yaw, origin, dirs[sel])
-            update(sel, tt, nn, prims.box_material[b], prims.box_object[b], b)
-    for k in range(prims.num_cylinders):
-        h, r = float(prims.cyl_height[k]), float(prims.cyl_radius[k])
-        base = prims.cyl_base[k]
-        d = float(np.hypot(base[0] - origin[0], base[1] - origin[1]))
-        az_c = np.arctan2(base[1] - origin[1], base[0] - origin[0])
-        half = np.arcsin(min(1.0, r / d)) if d > r else np.pi
-        sel = candidates(az_c - half - 1e-6, az_c + half + 1e-6, max(d - r, 0.0), d + r, base[2], base[2] + h)
-        if sel.size:
-            tt, nn = _cylinder_hits(base, r, h, origin, dirs[sel])
-            update(sel, tt, nn, prims.cyl_material[k], prims.cyl_object[k], B + k)
+        hl, hw = 0.5 * sz[:, 0], 0.5 * sz[:, 1]
+        sl = np.array([1.0, 1.0, -1.0, -1.0])
+        sw = np.array([1.0, -1.0, 1.0, -1.0])
+        corner_x = ctr[:, 0, None] + cy[:, None] * hl[:, None] * sl - sy[:, None] * hw[:, None] * sw  # (B, 4)
+        corner_y = ctr[:, 1, None] + sy[:, None] * hl[:, None] * sl + cy[:, None] * hw[:, None] * sw
+        rel_x, rel_y = corner_x - origin[0], corner_y - origin[1]
+        ox, oy = origin[0] - ctr[:, 0], origin[1] - ctr[:, 1]
+        gap_l = np.maximum(np.abs(cy * ox + sy * oy) - hl, 0.0)
+        gap_w = np.maximum(np.abs(-sy * ox + cy * oy) - hw, 0.0)
+        d_min = np.hypot(gap_l, gap_w)  # horizontal distance of the origin to the footprint (0 inside)
+        d_max = np.sqrt(rel_x ** 2 + rel_y ** 2).max(1)
+        az_c = np.arctan2(ctr[:, 1] - origin[1], ctr[:, 0] - origin[0])
+        daz = np.mod(np.arctan2(rel_y, rel_x) - az_c[:, None] + np.pi, 2 * np.pi) - np.pi
+        el_lo, el_hi = _elevation_bounds(oz, d_min, d_max, ctr[:, 2] - 0.5 * sz[:, 2], ctr[:, 2] + 0.5 * sz[:, 2])
+        p_id, r_id = _candidate_pairs(az_sorted, order, el, az_c + daz.min(1) - 1e-6, az_c + daz.max(1) + 1e-6,
+                                      el_lo, el_hi, d_min <= 0.0)
+        near = d_min[p_id] <= max_range_m
+        p_id, r_id = p_id[near], r_id[near]
+        tt, nn = _box_pair_hits(ctr[p_id], sz[p_id], yaw[p_id], origin, dirs[r_id])
+        pair_t.append(tt), pair_n.append(nn), pair_p.append(p_id), pair_r.append(r_id)
+    if C:
+        base, rad, hgt = prims.cyl_base, prims.cyl_radius, prims.cyl_height
+        d = np.hypot(base[:, 0] - origin[0], base[:, 1] - origin[1])
+        az_c = np.arctan2(base[:, 1] - origin[1], base[:, 0] - origin[0])
+        half = np.where(d > rad, np.arcsin(np.minimum(1.0, rad / np.maximum(d, 1e-300))), np.pi)
+        d_min = np.maximum(d - rad, 0.0)
+        el_lo, el_hi = _elevation_bounds(oz, d_min, d + rad, base[:, 2], base[:, 2] + hgt)
+        p_id, r_id = _candidate_pairs(az_sorted, order, el, az_c - half - 1e-6, az_c + half + 1e-6, el_lo, el_hi,
+                                      d_min <= 0.0)
+        near = d_min[p_id] <= max_range_m
+        p_id, r_id = p_id[near], r_id[near]
+        tt, nn = _cylinder_pair_hits(base[p_id], rad[p_id], hgt[p_id], origin, dirs[r_id])
+        pair_t.append(tt), pair_n.append(nn), pair_p.append(B + p_id), pair_r.append(r_id)
+    if pair_t:
+        tt, nn, pp, rr = (np.concatenate(x) for x in (pair_t, pair_n, pair_p, pair_r))
+        f = np.flatnonzero(np.isfinite(tt))
+        if f.size:
+            srt = f[np.lexsort((pp[f], tt[f], rr[f]))]  # by ray, then distance, then primitive id
+            first = srt[np.r_[True, rr[srt][1:] != rr[srt][:-1]]]
+            win = first[tt[first] < t[rr[first]]]
+            r, pid = rr[win], pp[win]
+            is_box = pid < B
+            t[r], normal[r], prim[r] = tt[win], nn[win], pid
+            material[r] = np.where(is_box, prims.box_material[np.minimum(pid, max(B - 1, 0))] if B else -1,
+                                   prims.cyl_material[np.clip(pid - B, 0, max(C - 1, 0))] if C else -1)
+            obj[r] = np.where(is_box, prims.box_object[np.minimum(pid, max(B - 1, 0))] if B else -1,
+                              prims.cyl_object[np.clip(pid - B, 0, max(C - 1, 0))] if C else -1)
     t[t > max_range_m] = np.inf
     miss = ~np.isfinite(t)
     material[miss], obj[miss], prim[miss] = -1, -1, -2
