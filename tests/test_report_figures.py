@@ -38,3 +38,16 @@ def test_curve_and_band_figures(tmp_path):
     with pytest.raises(ValueError, match="different bands"):
         range_band_figure(bad, tmp_path / "bad.png")
     assert not (tmp_path / "bad.png").exists()
+
+
+def test_line_styles_one_colour_per_method_and_distinct_lines():
+    from denserradar.report.figures import PALETTE, line_styles
+
+    names = ["DenserRadar [seed 0]", "DenserRadar [seed 1]", "RPD-Net", "DenserRadar (coverage) [seed 0]",
+             "CA-CFAR", "OS-CFAR", "CA-CFAR (polar)", "OS-CFAR (polar)"]
+    st = line_styles(names)
+    assert st[0][0] == st[1][0] and st[0][1] != st[1][1]  # seeds: same colour, other dash
+    colours = [c for c, _ in st]
+    assert len(set(colours)) == 7  # 7 methods, 7 colours (the palette has 10)
+    many = line_styles([f"m{i}" for i in range(len(PALETTE) + 2)])
+    assert len(set(many)) == len(many)  # past the palette: the colour repeats, dashed

@@ -51,11 +51,10 @@ def curve_figure(curves: Mapping[str, tuple[Sequence[float], Sequence[float]]], 
     """
     fig = _new_figure(6.4, 4.8)
     ax = fig.add_subplot()
-    colors = _colors(len(curves))
-    for (name, (rpcd, rpca)), color in zip(curves.items(), colors):
+    for (name, (rpcd, rpca)), (color, dash) in zip(curves.items(), line_styles(list(curves))):
         x, y = np.asarray(rpcd, float), np.asarray(rpca, float)
         ok = ~(np.isnan(x) | np.isnan(y))  # points stay in the given (threshold) order
-        ax.plot(x[ok], y[ok], "-", color=color, lw=1.8, label=name)
+        ax.plot(x[ok], y[ok], dash, color=color, lw=1.8, label=name)
         # operating points that coincide (budgets beyond the candidates: all points kept) share one label
         grouped: dict[tuple[float, float], list[str]] = {}
         for label, (px, py) in (markers or {}).get(name, {}).items():
@@ -214,9 +213,9 @@ def trajectory_figure(tracks: Mapping[str, np.ndarray], path: str | Path, *, ref
         ref = np.asarray(reference, dtype=np.float64).reshape(-1, 3)
         ax.plot(ref[:, 0], ref[:, 1], "-", color="black", lw=2.6, alpha=0.6, label="reference")
         ax.plot(ref[:1, 0], ref[:1, 1], "o", color="black")
-    for (name, xyz), color in zip(tracks.items(), _colors(len(tracks))):
+    for (name, xyz), (color, dash) in zip(tracks.items(), line_styles(list(tracks))):
         p = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
-        ax.plot(p[:, 0], p[:, 1], "-", color=color, lw=1.4, label=name)
+        ax.plot(p[:, 0], p[:, 1], dash, color=color, lw=1.4, label=name)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -227,6 +226,23 @@ def trajectory_figure(tracks: Mapping[str, np.ndarray], path: str | Path, *, ref
     return _save(fig, path)
 
 
+PALETTE = ["#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
+           "#17becf"]
+DASHES = ["-", "--", ":", "-."]
+
+
 def _colors(n: int) -> list:
-    palette = ["#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f"]
-    return [palette[i % len(palette)] for i in range(n)]
+    return [PALETTE[i % len(PALETTE)] for i in range(n)]
+
+
+def line_styles(names: Sequence[str]) -> list[tuple[str, str]]:
+    """``(colour, line style)`` per line name: one colour per method (the name before `` [seed …]``), the
+    seeds of a method told apart by the line style; past the palette, methods repeat colours dashed."""
+    families = list(dict.fromkeys(n.split(" [", 1)[0] for n in names))
+    seen: dict[str, int] = {}
+    out = []
+    for n in names:
+        fam = families.index(n.split(" [", 1)[0])
+        k = seen[fam] = seen.get(fam, -1) + 1
+        out.append((PALETTE[fam % len(PALETTE)], DASHES[(k + fam // len(PALETTE)) % len(DASHES)]))
+    return out

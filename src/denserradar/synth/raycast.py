@@ -279,13 +279,10 @@ def cast_rays(origin: np.ndarray, dirs: np.ndarray, *, ground: Ground | None, pr
             srt = f[np.lexsort((pp[f], tt[f], rr[f]))]  # by ray, then distance, then primitive id
             first = srt[np.r_[True, rr[srt][1:] != rr[srt][:-1]]]
             win = first[tt[first] < t[rr[first]]]
-            r, pid = rr[win], pp[win]
-            is_box = pid < B
+            r, pid = rr[win], pp[win]  # primitive ids: boxes 0 … B−1, then cylinders
             t[r], normal[r], prim[r] = tt[win], nn[win], pid
-            material[r] = np.where(is_box, prims.box_material[np.minimum(pid, max(B - 1, 0))] if B else -1,
-                                   prims.cyl_material[np.clip(pid - B, 0, max(C - 1, 0))] if C else -1)
-            obj[r] = np.where(is_box, prims.box_object[np.minimum(pid, max(B - 1, 0))] if B else -1,
-                              prims.cyl_object[np.clip(pid - B, 0, max(C - 1, 0))] if C else -1)
+            material[r] = np.concatenate([prims.box_material, prims.cyl_material])[pid]
+            obj[r] = np.concatenate([prims.box_object, prims.cyl_object])[pid]
     t[t > max_range_m] = np.inf
     miss = ~np.isfinite(t)
     material[miss], obj[miss], prim[miss] = -1, -1, -2
