@@ -10,7 +10,7 @@ import typer
 
 def demo(
     out: Path = typer.Option(Path("demo_out"), "--out", "-o", help="Results folder (steps cached and reused)."),
-    quick: bool = typer.Option(False, "--quick", help="A ~2 minute smoke version (tiny world, few steps)."),
+    quick: bool = typer.Option(False, "--quick", help="A smoke version under 2 minutes (tiny world, few steps; 85 s on 2 cores)."),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML of partial overrides."),
 ):
     """Run the whole chain on a small simulated world and print a Table II-style comparison.
