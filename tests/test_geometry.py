@@ -201,3 +201,16 @@ def test_grid_axes_are_frozen_float64_copies():
                 getattr(grid, name)[0] = 1.0
     with pytest.raises(ValueError, match="y_m must be non-empty"):
         CubeGrid([0.0], [], [0.0], [0.0])
+
+
+def test_kd_tree_finds_the_brute_force_neighbours():
+    from denserradar.geometry.kdtree import kd_tree
+
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-20, 20, (3000, 3))
+    q = rng.uniform(-20, 20, (200, 3))
+    dist, idx = kd_tree(pts).query(q, k=3)
+    d_all = np.linalg.norm(q[:, None, :] - pts[None, :, :], axis=2)
+    np.testing.assert_allclose(dist, np.sort(d_all, axis=1)[:, :3], rtol=1e-12)
+    np.testing.assert_array_equal(idx[:, 0], d_all.argmin(axis=1))
+    assert kd_tree(np.array([[0.0, 0, 0], [1.0, 0, 0]])).query([0.9, 0, 0])[1] == 1  # hand case

@@ -520,7 +520,7 @@ class GTPipeline:
     def quality_signals(self, sequence) -> dict:
         """Per-sequence quality signals that need no truth (:class:`~denserradar.gt.config.QualityConfig`):
         registration inlier ratio / RMS residual, forward vs backward odometry, stitched-map thickness."""
-        from scipy.spatial import cKDTree
+        from denserradar.geometry.kdtree import kd_tree
 
         from denserradar.gt.quality import chain_consistency, scan_misfit, surface_thickness
 
@@ -562,7 +562,7 @@ class GTPipeline:
         # every scan against the surfaces of its neighbours (itself left out): the worst scan
         have_misfit = have if qc.misfit_window else []
         world = {p: transform_f32(st.poses[p], st.quality_clouds[p]) for p in have_misfit}
-        trees = {p: cKDTree(world[p]) for p in have_misfit}
+        trees = {p: kd_tree(world[p]) for p in have_misfit}
         misfit = {}
         for p in have_misfit:
             near = [trees[q] for q in have_misfit if 0 < abs(q - p) <= qc.misfit_window]

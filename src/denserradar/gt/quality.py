@@ -82,14 +82,14 @@ def surface_thickness(points: np.ndarray, *, samples: int = 2000, neighbours: in
     point-to-plane residual of the local surface. Misaligned scans smear surfaces into thick slabs (the mean,
     not the median: one misaligned scan among several thickens a minority of the neighbourhoods).
     Points with fewer neighbours in the radius are skipped; NaN when none qualifies."""
-    from scipy.spatial import cKDTree
+    from denserradar.geometry.kdtree import kd_tree
 
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if pts.shape[0] < neighbours:
         return float("nan")
     rng = np.random.default_rng(seed)
     query = pts[rng.choice(pts.shape[0], size=min(samples, pts.shape[0]), replace=False)]
-    dist, idx = cKDTree(pts).query(query, k=neighbours, distance_upper_bound=radius_m)
+    dist, idx = kd_tree(pts).query(query, k=neighbours, distance_upper_bound=radius_m)
     full = np.isfinite(dist[:, -1])
     if not full.any():
         return float("nan")
@@ -115,8 +115,10 @@ def scan_misfit(points: np.ndarray, others: list, *, samples: int = 1000, neighb
     instead of being diluted by the scans around it (benchmarks/gt.md)."""
     from scipy.spatial import cKDTree
 
+    from denserradar.geometry.kdtree import kd_tree
+
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    trees = [o if isinstance(o, cKDTree) else cKDTree(np.asarray(o, dtype=np.float64).reshape(-1, 3))
+    trees = [o if isinstance(o, cKDTree) else kd_tree(np.asarray(o, dtype=np.float64).reshape(-1, 3))
              for o in others]
     trees = [t for t in trees if t.n > 0]
     if pts.shape[0] == 0 or not trees:

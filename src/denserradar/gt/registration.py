@@ -18,7 +18,7 @@ One scan at a time (:class:`MapIcpOdometry`):
    ``degeneracy_ratio · λ_max`` are not updated, so the motion prior (the prediction) stays in charge
    along them (solution remapping, Zhang, Kaess & Singh 2016).
 
-Nearest neighbours come from ``scipy.spatial.cKDTree``; the arithmetic is vectorised numpy.
+Nearest neighbours come from ``scipy.spatial.cKDTree`` (built unbalanced: :func:`~denserradar.geometry.kdtree.kd_tree`); the arithmetic is vectorised numpy.
 Per-scan diagnostics (inlier ratio, RMS residual, degenerate directions, gate) are kept in
 ``diagnostics`` for the quality gates (:mod:`denserradar.gt.quality`).
 """
@@ -31,6 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
+
+from denserradar.geometry.kdtree import kd_tree
 
 from denserradar.geometry.se3 import invert, nearest_rigid
 
@@ -84,7 +86,7 @@ def plane_register(source: np.ndarray, target: np.ndarray, target_normals: np.nd
     src = np.asarray(source, dtype=np.float64)
     tgt = np.asarray(target, dtype=np.float64)
     nrm = np.asarray(target_normals, dtype=np.float64)
-    tree = target_tree if target_tree is not None else cKDTree(tgt)
+    tree = target_tree if target_tree is not None else kd_tree(tgt)
     T = np.array(init, dtype=np.float64)
     scale = np.array([1.0 / lever_arm_m] * 3 + [1.0] * 3)  # δ = scale · u, u in metres
     ratio, degenerate, min_ratio, it = 0.0, 0, 1.0, 0
@@ -139,7 +141,7 @@ def plane_normals(xyz: np.ndarray, neighbours: int = 10, *, radius_m: float = 1.
     if n == 0:
         return np.zeros((0, 3))
     k = min(neighbours, n)
-    dist, idx = cKDTree(xyz).query(xyz, k=k, distance_upper_bound=radius_m)
+    dist, idx = kd_tree(xyz).query(xyz, k=k, distance_upper_bound=radius_m)
     dense = np.isfinite(dist.reshape(n, k)[:, -1])
     idx = np.where(np.isfinite(dist), idx, 0).reshape(n, k)
     nb = xyz[idx]

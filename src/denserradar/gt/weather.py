@@ -21,7 +21,8 @@ or always / never (``on`` / ``off``). Its removals are scored against the simula
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
+
+from denserradar.geometry.kdtree import kd_tree
 
 WEATHER_WORDS = ("rain", "snow", "sleet", "fog", "drizzle", "mist")
 
@@ -47,7 +48,7 @@ def dror_outliers(xyz: np.ndarray, *, azimuth_resolution_deg: float, beta: float
     radius = np.maximum(min_radius_m, beta * r_xy[near] * np.deg2rad(azimuth_resolution_deg))
     # neighbours can lie beyond max_range_m: search among every point within reach of the tested ones
     reach = np.flatnonzero(r_xy <= max_range_m + float(radius.max()))
-    tree = cKDTree(xyz[reach])
+    tree = kd_tree(xyz[reach])
     k = min(min_neighbours + 1, reach.size)  # + the point itself
     dist, _ = tree.query(xyz[near], k=k, distance_upper_bound=float(radius.max()), workers=threads)
     dist = dist.reshape(near.size, k)
@@ -189,7 +190,7 @@ def dror_outliers_organised(xyz: np.ndarray, ring: np.ndarray, *, azimuth_resolu
         w = np.flatnonzero(wide)
         reach = np.flatnonzero(r_xy <= float(r_xy[w].max() + radius[w].max()))
         k = min(min_neighbours + 1, reach.size)
-        dist, _ = cKDTree(xyz[reach]).query(xyz[w], k=k, distance_upper_bound=float(radius[w].max()))
+        dist, _ = kd_tree(xyz[reach]).query(xyz[w], k=k, distance_upper_bound=float(radius[w].max()))
         dist = dist.reshape(w.size, k)
         kth = dist[:, -1] if k == min_neighbours + 1 else np.full(w.size, np.inf)
         out[w] = ~(kth <= radius[w])

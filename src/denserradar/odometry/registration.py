@@ -248,12 +248,12 @@ class RadarOdometry:
 
     def _register_doppler(self, target_world: np.ndarray, source: np.ndarray, pred: np.ndarray, ego, dt):
         """Rotation registered with the Doppler translation fixed; returns (delta, matched)."""
-        from scipy.spatial import cKDTree
+        from denserradar.geometry.kdtree import kd_tree
 
         r = self.registration
         # the target in frame k-1 coordinates, so the unknowns are the step's rotation only
         target = (target_world - self._pose[:3, 3]) @ self._pose[:3, :3]
-        tree = cKDTree(target)
+        tree = kd_tree(target)
         R = pred[:3, :3]
         matched = 0
         for _ in range(2):  # the Doppler translation depends on the step's rotation: refine once
