@@ -245,3 +245,18 @@ def test_crlf_tabs_trailing_blanks_and_blank_lines(tmp_path):
     )
     (tmp_path / "crlf.pcd").write_bytes((header + "1 2 3 4 \r\n5\t6 7 8\r\n\r\n").encode())
     np.testing.assert_array_equal(read_pcd(tmp_path / "crlf.pcd").points, [[1, 2, 3, 4], [5, 6, 7, 8]])
+
+
+def test_ascii_rows_are_savetxt_byte_for_byte():
+    """The block formatter writes exactly numpy's savetxt text (the naive reference), specials included."""
+    import io
+
+    from denserradar.io import pcd
+
+    rng = np.random.default_rng(0)
+    pts = (rng.normal(size=(2 * pcd.ASCII_BLOCK_ROWS + 5, 4)) * rng.choice([1e-3, 1.0, 1e6], (1, 4))).astype(np.float32)
+    pts[3, 1], pts[4, 2], pts[5, 0] = np.nan, np.inf, -0.0
+    ref = io.StringIO()
+    np.savetxt(ref, pts.astype(np.float64), fmt="%.9g", delimiter=" ")
+    assert pcd._ascii_rows(pts) == ref.getvalue()
+    assert pcd._ascii_rows(np.array([[1.5, -2.0, 0.1]], np.float32)) == "1.5 -2 0.100000001\n"  # hand case
