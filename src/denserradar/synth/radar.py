@@ -372,6 +372,9 @@ def render_power(scatterers: Scatterers, grid: RadarGrid, response: ArrayRespons
                  phases: np.ndarray | None = None, volume: VolumeReturn | None = None) -> np.ndarray:
     """The ``(D, R, E, A)`` float32 power cube of ``scatterers`` plus receiver noise (module docstring).
 
+    The range chunks render on ``torch.get_num_threads()`` worker threads, each op on one thread; the result
+    is the same for any thread count.
+
     Args:
         noise_power: mean receiver-noise power per cell, a scalar or ``(R,)`` per range bin (0: noise-free).
         rng: source of the scatterer phases and the noise.
