@@ -122,8 +122,8 @@ class QualityConfig(StrictModel):
 class GTConfig(StrictModel):
     window: int = Field(10, ge=0)  # t: frames stitched before and after frame k (0 = single frame)
     # loam-icp (the paper's; meets the targets on every reported world, benchmarks/gt.md) | map-icp (scan-to-map,
-    # degeneracy-aware; more accurate on every world measured since its SE(3) fix, ~2x the CPU: the candidate
-    # default, benchmarks/gt.md) | kiss-icp | truth | file:PATH
+    # degeneracy-aware; more accurate on every world measured since its SE(3) fix, but 4.5-5x loam-icp's odometry
+    # CPU, which takes the GT under 5 frames/s: not the default, benchmarks/gt.md) | kiss-icp | truth | file:PATH
     odometry: str = "loam-icp"
     gate: str = "top30"  # radar-intensity gate: top30 | topP | percentile:P | abs:LOG10 | none
     factor: int = Field(2, ge=1, le=4)  # GT grid = grid.upsampled(factor); 1 = the native grid

@@ -521,7 +521,6 @@ class GTPipeline:
         """Per-sequence quality signals that need no truth (:class:`~denserradar.gt.config.QualityConfig`):
         registration inlier ratio / RMS residual, forward vs backward odometry, stitched-map thickness."""
         from denserradar.geometry.kdtree import kd_tree
-
         from denserradar.gt.quality import chain_consistency, scan_misfit, surface_thickness
 
         st = self.state(sequence)

@@ -18,7 +18,8 @@ One scan at a time (:class:`MapIcpOdometry`):
    ``degeneracy_ratio · λ_max`` are not updated, so the motion prior (the prediction) stays in charge
    along them (solution remapping, Zhang, Kaess & Singh 2016).
 
-Nearest neighbours come from ``scipy.spatial.cKDTree`` (built unbalanced: :func:`~denserradar.geometry.kdtree.kd_tree`); the arithmetic is vectorised numpy.
+Nearest neighbours come from ``scipy.spatial.cKDTree`` (built unbalanced:
+:func:`~denserradar.geometry.kdtree.kd_tree`); the arithmetic is vectorised numpy.
 Per-scan diagnostics (inlier ratio, RMS residual, degenerate directions, gate) are kept in
 ``diagnostics`` for the quality gates (:mod:`denserradar.gt.quality`).
 """
@@ -33,7 +34,6 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from denserradar.geometry.kdtree import kd_tree
-
 from denserradar.geometry.se3 import invert, nearest_rigid
 
 

@@ -368,5 +368,5 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
     return EgoVelocity(v, cov, inliers, radial, float(np.sqrt(s2)), searched, True)
 
 
-__all__ = ["DopplerParams", "EgoVelocity", "MIN_RANGE_M", "collapse_cell_repeats", "estimate_ego_velocity", "search_velocity",
-           "unwrap_with_prior", "wrap"]
+__all__ = ["DopplerParams", "EgoVelocity", "MIN_RANGE_M", "collapse_cell_repeats", "estimate_ego_velocity",
+           "search_velocity", "unwrap_with_prior", "wrap"]

@@ -238,11 +238,12 @@ def _colors(n: int) -> list:
 def line_styles(names: Sequence[str]) -> list[tuple[str, str]]:
     """``(colour, line style)`` per line name: one colour per method (the name before `` [seed …]``), the
     seeds of a method told apart by the line style; past the palette, methods repeat colours dashed."""
-    families = list(dict.fromkeys(n.split(" [", 1)[0] for n in names))
+    family = [n.split(" [", 1)[0] for n in names]
+    index = {f: i for i, f in enumerate(dict.fromkeys(family))}
     seen: dict[str, int] = {}
     out = []
-    for n in names:
-        fam = families.index(n.split(" [", 1)[0])
-        k = seen[fam] = seen.get(fam, -1) + 1
-        out.append((PALETTE[fam % len(PALETTE)], DASHES[(k + fam // len(PALETTE)) % len(DASHES)]))
+    for f in family:
+        i, k = index[f], seen.get(f, 0)
+        seen[f] = k + 1
+        out.append((PALETTE[i % len(PALETTE)], DASHES[(k + i // len(PALETTE)) % len(DASHES)]))
     return out

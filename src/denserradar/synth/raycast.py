@@ -253,10 +253,10 @@ def cast_rays(origin: np.ndarray, dirs: np.ndarray, *, ground: Ground | None, pr
         az_c = np.arctan2(ctr[:, 1] - origin[1], ctr[:, 0] - origin[0])
         daz = np.mod(np.arctan2(rel_y, rel_x) - az_c[:, None] + np.pi, 2 * np.pi) - np.pi
         el_lo, el_hi = _elevation_bounds(oz, d_min, d_max, ctr[:, 2] - 0.5 * sz[:, 2], ctr[:, 2] + 0.5 * sz[:, 2])
-        p_id, r_id = _candidate_pairs(az_sorted, order, el, az_c + daz.min(1) - 1e-6, az_c + daz.max(1) + 1e-6,
-                                      el_lo, el_hi, d_min <= 0.0)
-        near = d_min[p_id] <= max_range_m
-        p_id, r_id = p_id[near], r_id[near]
+        near = np.flatnonzero(d_min <= max_range_m)  # boxes within range
+        p_id, r_id = _candidate_pairs(az_sorted, order, el, (az_c + daz.min(1) - 1e-6)[near],
+                                      (az_c + daz.max(1) + 1e-6)[near], el_lo[near], el_hi[near], d_min[near] <= 0.0)
+        p_id = near[p_id]
         tt, nn = _box_pair_hits(ctr[p_id], sz[p_id], yaw[p_id], origin, dirs[r_id])
         pair_t.append(tt), pair_n.append(nn), pair_p.append(p_id), pair_r.append(r_id)
     if C:
@@ -266,10 +266,10 @@ def cast_rays(origin: np.ndarray, dirs: np.ndarray, *, ground: Ground | None, pr
         half = np.where(d > rad, np.arcsin(np.minimum(1.0, rad / np.maximum(d, 1e-300))), np.pi)
         d_min = np.maximum(d - rad, 0.0)
         el_lo, el_hi = _elevation_bounds(oz, d_min, d + rad, base[:, 2], base[:, 2] + hgt)
-        p_id, r_id = _candidate_pairs(az_sorted, order, el, az_c - half - 1e-6, az_c + half + 1e-6, el_lo, el_hi,
-                                      d_min <= 0.0)
-        near = d_min[p_id] <= max_range_m
-        p_id, r_id = p_id[near], r_id[near]
+        near = np.flatnonzero(d_min <= max_range_m)  # cylinders within range
+        p_id, r_id = _candidate_pairs(az_sorted, order, el, (az_c - half - 1e-6)[near], (az_c + half + 1e-6)[near],
+                                      el_lo[near], el_hi[near], d_min[near] <= 0.0)
+        p_id = near[p_id]
         tt, nn = _cylinder_pair_hits(base[p_id], rad[p_id], hgt[p_id], origin, dirs[r_id])
         pair_t.append(tt), pair_n.append(nn), pair_p.append(B + p_id), pair_r.append(r_id)
     if pair_t:
