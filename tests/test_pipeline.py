@@ -71,6 +71,37 @@ def test_ablation_config_reuses_the_demos_runs():
     assert set(abl.experiment.runs) == {"denserradar", "no_attention", "focal_last", "single_frame_gt", "rpdnet"}
 
 
+def test_every_run_of_the_demo_trains_on_the_dense_runs_frames():
+    """A run on single-frame GT (D, RPD-Net) has GT window 0, so the blocks split alone would keep the training
+    frames that the dense runs drop near a validation block: the protocol gives it the dense GT's window as its
+    gap, and the split of the demo's 3 x 60 frames is then A's exactly (else D trains on more frames). A dense
+    run's config is untouched and an explicit gap is kept."""
+    from denserradar.io.types import FrameKey
+    from denserradar.train.split import split_frames
+
+    cfg = load_experiment_config(REPO / "configs" / "ablation_mini.yaml")
+    keys = [FrameKey(f"{s:02d}", i) for s in (1, 2, 3) for i in range(60)]
+
+    def split(run_name: str, gt_window: int) -> dict:
+        data = run_config(cfg, cfg.experiment.runs[run_name])["train"]["data"]
+        return split_frames(keys, method=data["split"], val_fraction=data["val_fraction"],
+                            block_frames=data["block_frames"], gap_frames=data["gap_frames"], gt_window=gt_window,
+                            seed=data["split_seed"])
+
+    a = split("denserradar", cfg.gt.window)
+    assert run_config(cfg, cfg.experiment.runs["denserradar"])["train"]["data"]["gap_frames"] is None
+    assert a["dropped"]  # the dense runs lose frames to the gap ...
+    for name in ("single_frame_gt", "rpdnet"):
+        assert run_config(cfg, cfg.experiment.runs[name])["train"]["data"]["gap_frames"] == cfg.gt.window == 10
+        assert split(name, 0)["train"] == a["train"], name  # ... and so do the single-frame-GT runs
+    explicit = cfg.experiment.runs["single_frame_gt"].model_copy(update={"train": {"data": {"gap_frames": 0}}})
+    assert run_config(cfg, explicit)["train"]["data"]["gap_frames"] == 0
+    ungapped = split_frames(keys, method="blocks", val_fraction=a["params"]["val_fraction"],
+                            block_frames=a["params"]["block_frames"], gap_frames=0, gt_window=0,
+                            seed=a["params"]["seed"])
+    assert ungapped["val"] == a["val"] and len(ungapped["train"]) > len(a["train"])  # what D trained on before
+
+
 def test_gate_check_config_is_the_demo_plus_the_ungated_column():
     """configs/gate_check.yaml pointed at a demo folder must reuse all of the demo (world, GT, checkpoints,
     detections, CFAR) and add only the GT without the radar gate and its Table II column."""

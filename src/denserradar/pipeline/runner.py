@@ -99,11 +99,20 @@ def gt_variants(cfg) -> dict[str, object]:
 
 
 def run_config(cfg, run) -> dict:
-    """The project config of one run: the base sections with the run's partial overrides."""
+    """The project config of one run: the base sections with the run's partial overrides.
+
+    Every run of an experiment trains on the same frames: the blocks split drops the training frames within
+    ``max(train.data.gap_frames, the GT's window)`` of a validation frame, so a run on single-frame GT
+    (window 0) would keep the frames that the dense-GT runs lose to their ±``gt.window`` gap (220 of 1,640 in
+    ``configs/scale.yaml``). Where such a run leaves ``gap_frames`` unset it gets ``gt.window``, the dense
+    runs' gap (their own config, and hash, stay as they were); an explicit ``gap_frames`` is kept.
+    """
     base = cfg.model_dump(mode="json")
     merged = {"model": deep_merge(base["model"], run.model), "train": deep_merge(base["train"], run.train)}
     if cfg.experiment.sequences is not None:
         merged["train"]["data"]["sequences"] = list(cfg.experiment.sequences)
+    if run.gt != "dense" and merged["train"]["data"].get("gap_frames") is None:
+        merged["train"]["data"]["gap_frames"] = int(cfg.gt.window)
     return merged
 
 
