@@ -161,6 +161,26 @@ def test_mixed_weather_covers_the_seven_conditions_reproducibly():
     assert set(drawn) == set(WEATHER_CONDITIONS)
 
 
+def test_a_weather_list_gives_each_sequence_its_entry_on_the_single_weather_worlds_streets():
+    """synth.weather "normal,rain,heavysnow": sequence i takes entry i mod 3 (the demo's weather mix), its streets
+    are those of the same seed in one weather, and a misspelt entry is refused naming it (CLI and experiment)."""
+    from denserradar.config import ConfigError
+    from denserradar.pipeline.config import load_experiment_config
+    from denserradar.synth.sequence import SequenceSimulator
+
+    listed = SynthConfig(preset="mini", frames=1, seed=3, weather="normal,rain,heavysnow")
+    names = [SequenceSimulator(listed, sequence_index=i).weather_name for i in range(4)]
+    assert names == ["normal", "rain", "heavysnow", "normal"]
+    single = SynthConfig(preset="mini", frames=1, seed=3, weather="rain")
+    a, b = SequenceSimulator(listed, sequence_index=1), SequenceSimulator(single, sequence_index=1)
+    assert a.weather == b.weather and np.array_equal(a.ego_poses()[1], b.ego_poses()[1])
+    with pytest.raises(ValueError, match="'snowy' in 'normal,snowy'"):
+        SynthConfig(weather="normal,snowy").check_weather()
+    with pytest.raises(ConfigError, match="test world 'w'.*'snowy'"):
+        load_experiment_config(overrides={"experiment": {"test_worlds": {
+            "w": {"label": "W", "synth": {"seed": 9, "weather": "normal,snowy"}}}}})
+
+
 # ------------------------------------------------------------------ the realism report's statistic
 def _frame(ranges, intensity, particle):
     pts = np.zeros((len(ranges) + 1, 9), np.float32)  # + one no-return row (all zero), left out

@@ -178,11 +178,10 @@ def check_worlds(cfg) -> None:
             merged = SynthConfig.model_validate(deep_merge(base, w.synth))
         except ValueError as exc:
             raise ConfigError(f"test world {name!r}: invalid synth overrides: {exc}") from exc
-        from denserradar.synth.config import WEATHER_CONDITIONS, WEATHER_MODES
-
-        if merged.weather not in (*WEATHER_CONDITIONS, *WEATHER_MODES):
-            raise ConfigError(f"test world {name!r}: weather {merged.weather!r} is not one of "
-                              f"{', '.join(WEATHER_CONDITIONS + WEATHER_MODES)}")
+        try:
+            merged.check_weather()
+        except ValueError as exc:
+            raise ConfigError(f"test world {name!r}: {exc}") from None
         if merged.model_dump(mode="json") == base:
             raise ConfigError(f"test world {name!r}: its synth overrides leave the training world unchanged")
         if merged.seed == cfg.synth.seed:

@@ -20,8 +20,9 @@ def synth(
     seed: int | None = typer.Option(None, "--seed", help="Random seed; same seed, same files "
                                     + config_default("synth.seed")),
     weather: str | None = typer.Option(None, "--weather", "-w", help="normal, overcast, fog, rain, sleet, lightsnow, "
-                                       "heavysnow, mixed (drawn per sequence) or cycle (sequence i: the i-th "
-                                       "condition, modulo 7) " + config_default("synth.weather")),
+                                       "heavysnow, mixed (drawn per sequence), cycle (sequence i: the i-th "
+                                       "condition, modulo 7) or a comma-separated list, one per sequence in turn "
+                                       "(normal,rain,heavysnow) " + config_default("synth.weather")),
     workers: int = typer.Option(1, "--workers", "-j", min=1, help="Worker processes."),
     config: Path | None = typer.Option(None, "--config", "-c", help="YAML with a `synth:` section of overrides "
                                        "(default: none, the built-in config)."),
@@ -56,7 +57,7 @@ def synth(
     from denserradar.cli_support import output_dir
     from denserradar.config import flag_overrides, load_section
     from denserradar.errors import ConfigError
-    from denserradar.synth.config import WEATHER_CONDITIONS, WEATHER_MODES, SynthConfig
+    from denserradar.synth.config import SynthConfig
     from denserradar.synth.sequence import synthesize_dataset
 
     refuse_renamed_sequences(renamed_sequences)
@@ -64,9 +65,10 @@ def synth(
     cfg = load_section(SynthConfig, "synth", config, flag_overrides({
         "synth.sequences": n_sequences, "synth.frames": frames, "synth.preset": preset, "synth.seed": seed,
         "synth.weather": weather}))
-    if cfg.weather not in WEATHER_MODES and cfg.weather not in cfg.weather_conditions:
-        raise ConfigError(f"--weather must be one of {list(WEATHER_CONDITIONS) + list(WEATHER_MODES)}, "
-                          f"got {cfg.weather!r}")
+    try:
+        cfg.check_weather()
+    except ValueError as exc:
+        raise ConfigError(f"--weather / synth.weather: {exc}") from None
     if realism:
         from denserradar.io.atomic import write_json
         from denserradar.synth.realism import format_report, realism_report

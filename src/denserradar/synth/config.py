@@ -19,7 +19,14 @@ WEATHER_CONDITIONS = ("normal", "overcast", "fog", "rain", "sleet", "lightsnow",
 # Per-sequence weather of a world: "mixed" draws one condition per sequence (default_rng([seed, sequence, 0]),
 # with replacement), "cycle" gives sequence i the condition WEATHER_CONDITIONS[i % 7] (every condition once in
 # each 7 sequences, and the same streets as a single-weather world of that seed: no draw).
+# A comma-separated list of conditions ("normal,rain,heavysnow") gives sequence i the i-th entry (modulo the
+# list's length): a chosen mix, with the same streets as a single-weather world of that seed.
 WEATHER_MODES = ("mixed", "cycle")
+
+
+def weather_list(weather: str) -> tuple[str, ...] | None:
+    """The entries of a comma-separated per-sequence weather list, or None for one condition or a mode."""
+    return tuple(w.strip() for w in weather.split(",")) if "," in weather else None
 
 
 def sequence_weather(weather: str, sequence_index: int, rng) -> str:
@@ -28,6 +35,9 @@ def sequence_weather(weather: str, sequence_index: int, rng) -> str:
         return str(rng.choice(WEATHER_CONDITIONS))
     if weather == "cycle":
         return WEATHER_CONDITIONS[sequence_index % len(WEATHER_CONDITIONS)]
+    listed = weather_list(weather)
+    if listed is not None:
+        return listed[sequence_index % len(listed)]
     return weather
 
 
@@ -429,7 +439,9 @@ class SynthConfig(StrictModel):
     sequences: int = Field(2, ge=1)
     frames: int = Field(40, ge=1)  # labelled frames per sequence (10 Hz)
     seed: int = 0
-    weather: str = "normal"  # one of WEATHER_CONDITIONS, or "mixed" (drawn per sequence) / "cycle" (WEATHER_MODES)
+    # one of WEATHER_CONDITIONS, "mixed" (drawn per sequence) / "cycle" (WEATHER_MODES), or a comma-separated
+    # list of conditions, one per sequence in turn ("normal,rain,heavysnow")
+    weather: str = "normal"
     road: str = "urban"  # description.txt road field
     time_of_day: str = "day"  # description.txt time field ("day" / "night": LiDAR ambient only)
     tensor_dtype: Literal["float32", "float64"] = "float32"  # K-Radar stores float64 of float32 values
@@ -444,6 +456,18 @@ class SynthConfig(StrictModel):
         if name not in self.weather_conditions:
             raise ValueError(f"unknown weather {name!r}; choose one of {sorted(self.weather_conditions)}")
         return self.weather_conditions[name]
+
+    def check_weather(self, weather: str | None = None) -> None:
+        """Raise ValueError naming the entry unless ``weather`` (default ``self.weather``) is a condition of
+        ``weather_conditions``, a mode of :data:`WEATHER_MODES` or a comma-separated list of conditions."""
+        weather = self.weather if weather is None else weather
+        if weather in WEATHER_MODES:
+            return
+        for name in weather_list(weather) or (weather,):
+            if name not in self.weather_conditions:
+                raise ValueError(f"unknown weather {name!r} in {weather!r}; choose one of "
+                                 f"{sorted(self.weather_conditions)}, {' or '.join(WEATHER_MODES)}, or a "
+                                 "comma-separated list of conditions (sequence i takes entry i)")
 
 
 # Radar keys added by issue 24 (the "fair world" effects). At their default (off) values the world is

@@ -35,7 +35,7 @@ from denserradar.io import sim_truth
 from denserradar.io.atomic import is_disk_error
 from denserradar.io.batch import FrameResult, map_frames
 from denserradar.io.types import Box3D, Labels, LidarScan, RadarFrame
-from denserradar.synth.config import WEATHER_MODES, SynthConfig, sequence_weather, world_hash_fields
+from denserradar.synth.config import SynthConfig, sequence_weather, world_hash_fields
 from denserradar.synth.foliage import canopy_path_length, select_primitives
 from denserradar.synth.lidar import simulate_lidar
 from denserradar.synth.radar import (
@@ -855,8 +855,7 @@ def synthesize_dataset(out: str | Path, *, sequences: int = 2, frames: int = 40,
     cfg = base.model_copy(update={"sequences": sequences, "frames": frames, "preset": preset, "seed": seed,
                                   "weather": weather})
     cfg = SynthConfig.model_validate(cfg.model_dump())  # re-validate the overrides
-    if weather not in WEATHER_MODES:
-        cfg.weather_for(weather)
+    cfg.check_weather(weather)
     prepare_dataset(out, cfg, overwrite=overwrite)
     chunk = max(1, min(10, frames // max(1, workers) or 1))
     tasks = [(s, list(range(f, min(frames, f + chunk))), strict) for s in range(sequences)
