@@ -231,6 +231,11 @@ def test_experiment_end_to_end_writes_both_tables(tmp_path, capsys):
     assert len(res.results[("unseen", "comparison")].frames) == 6
     assert len(res.results[("train", "comparison")].frames) < 28
     assert {p.name for p in (out / "runs").iterdir()} >= {"a__s0", "a__s1", "b"}
+    # the odometry block scores every method's points against the GT voxels' radial velocity (issue 25)
+    odo = json.loads((out / "results" / "unseen" / "odometry" / "summary.json").read_text())["methods"]
+    assert {"A [seed 0]", "A [seed 1]", "CA-CFAR"} <= set(odo)
+    assert all("point_velocity_rmse_mps" in odo[m] for m in ("A [seed 0]", "CA-CFAR"))
+    assert "point_velocity_rmse_mps" not in odo[next(m for m in odo if m.startswith("LiDAR odometry"))]
     # A changed run config never reuses the old checkpoint silently.
     cfg.experiment.runs["b"] = cfg.experiment.runs["b"].model_copy(update={"train": {"lr": 0.5}})
     with pytest.raises(ConfigError, match="another config"):

@@ -60,9 +60,11 @@ def lidar_odometry_poses(gt_config, data: Path, sequences: list[str], folder: Pa
 
 
 def odometry_block(cfg, results: Path, data: Path, clouds: dict[str, Path], test_frames: list[str], *,
-                   quiet: bool = False):
+                   gt: Path | None = None, quiet: bool = False):
     """Run the block on one world (``clouds``: table row → PRED_DIR) into ``results/odometry``; returns
-    the :class:`~denserradar.odometry.runner.OdometryResult`."""
+    the :class:`~denserradar.odometry.runner.OdometryResult`. ``gt``: the world's dense GT folder; when its
+    config stores the voxels' radial velocity (``gt.velocity``), every method's points are scored against it
+    (per-point radial-velocity error, ``odometry --gt``)."""
     from denserradar.io.axes import find_grid
     from denserradar.io.dataset import open_dataset
     from denserradar.io.sim_truth import ego_poses_path
@@ -77,7 +79,8 @@ def odometry_block(cfg, results: Path, data: Path, clouds: dict[str, Path], test
     simulated = all(ego_poses_path(s.root).is_file() for s in seqs)
     return run_odometry(data, folder, dict(clouds), config=ocfg, given=given,
                         reference="truth" if simulated else f"file:{lidar}", frames=test_frames,
-                        sequences=sequences, progress=not quiet, overwrite=True)
+                        sequences=sequences, progress=not quiet, overwrite=True,
+                        gt=gt if gt is not None and cfg.gt.velocity else None)
 
 
 __all__ = ["ODOMETRY_BUDGET_KRADAR", "TITLE", "lidar_odometry_poses", "odometry_block", "odometry_config",

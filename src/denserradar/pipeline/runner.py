@@ -404,7 +404,8 @@ class Protocol:
         for w in self.worlds:
             with self._step(f"radar odometry ({w.name})"):
                 block = odometry_block(self.cfg, self.out / "results" / w.name, w.data, self._row_methods(w, rows),
-                                       self.test_frames(w), quiet=not self.bars)  # its bars only
+                                       self.test_frames(w), gt=w.gt.get("dense"),
+                                       quiet=not self.bars)  # its bars only
                 self.result.tables[f"{TITLE} — {self.world_label(w)}"] = block.table
 
     def summary(self) -> ProtocolResult:
