@@ -2,6 +2,7 @@
 
     python benchmarks/bench_generative.py                   # mini grid: train step, latency per frame (~3 min)
     python benchmarks/bench_generative.py --reps 10 --json out.json
+    python benchmarks/bench_generative.py --grid paper --infer-only --reps 2   # paper-scale latency (~2 min)
     python benchmarks/bench_generative.py --toy             # planted-cell toy: DenserRadar vs flowmatch, both losses
     python benchmarks/bench_generative.py --quality RUN --data DATA --gt GT_DIR --out OUT --steps 1,2,4
         # a trained flowmatch run: detect at each number of sampling steps and score every cloud with
@@ -29,9 +30,12 @@ from pathlib import Path
 
 MINI_CROPPED = (16, 128, 12, 48)  # RadarGrid.mini() with train.data.elevation_rows [2, 14]
 MODEL = {"loss": {"focal_weight": 20.0}}  # configs/generative.yaml's model section
+# configs/paper.yaml: the kradar grid (64 Doppler x 256 range x 37 elevation x 107 azimuth) after its crop to
+# elevation rows [8, 28], and its widths (the paper's)
+GRIDS = {"mini": (MINI_CROPPED, {}), "paper": ((64, 256, 20, 107), {"widths": [64, 128, 256, 512]})}
 
 
-def build(name: str, shape, *, flowmatch: dict | None = None):
+def build(name: str, shape, *, flowmatch: dict | None = None, model: dict | None = None):
     import torch
 
     from denserradar.models.config import ModelConfig
@@ -40,7 +44,8 @@ def build(name: str, shape, *, flowmatch: dict | None = None):
     from denserradar.train.config import TrainConfig
 
     torch.manual_seed(0)
-    model = ModelConfig.model_validate({**MODEL, "name": name, **({"flowmatch": flowmatch} if flowmatch else {})})
+    model = ModelConfig.model_validate({**MODEL, **(model or {}), "name": name,
+                                        **({"flowmatch": flowmatch} if flowmatch else {})})
     train = TrainConfig(lr=2e-3)
     task = build_task(name, model, train, doppler_bins=shape[0])
     task.configure(amp_dtype=amp_dtype_for(train.amp, torch.device("cpu")), channels_last=train.channels_last)
@@ -74,13 +79,18 @@ def worker(spec: dict) -> dict:
 
     torch.set_num_threads(spec.get("threads", 2))
     shape, reps, steps = tuple(spec["shape"]), spec["reps"], spec["steps"]
-    tasks = {"denserradar": build("denserradar", shape), "flowmatch": build("flowmatch", shape)}
-    train_batch, infer_batch = fake_batch(shape, spec["batch"]), fake_batch(shape, 1)
+    model = spec.get("model") or {}
+    tasks = {"denserradar": build("denserradar", shape, model=model), "flowmatch": build("flowmatch", shape, model=model)}
+    train = not spec.get("infer_only", False)
+    train_batch = fake_batch(shape, spec["batch"]) if train else None
+    infer_batch = fake_batch(shape, 1)
     rows = [("denserradar", None)] + [("flowmatch", k) for k in steps]
     train_t = {name: [] for name in tasks}
     infer_t = {row: [] for row in rows}
     for r in range(reps + 1):
         for name, task in tasks.items():
+            if not train:
+                break
             task.train_mode()
             train_t[name].append(timed(lambda task=task, r=r: task.training_step(train_batch, r)))
         for name, k in rows:
@@ -91,7 +101,7 @@ def worker(spec: dict) -> dict:
             infer_t[(name, k)].append(timed(run))
 
     def median(pairs, i):
-        return statistics.median(p[i] for p in pairs[1:])  # round 0 is the warm-up
+        return statistics.median(p[i] for p in pairs[1:]) if pairs else float("nan")  # round 0 is the warm-up
 
     return {"rows": [{"model": name, "sampling_steps": k, "params": tasks[name].num_parameters(),
                       "amp": str(tasks[name].amp_dtype),
@@ -110,20 +120,23 @@ def run(spec: dict) -> dict:
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def cost_table(reps: int, batch: int, steps: list[int]) -> list[dict]:
-    """Train step (batch ``batch``) and latency per frame of DenserRadar and flowmatch at each K."""
+def cost_table(reps: int, batch: int, steps: list[int], *, grid: str = "mini", infer_only: bool = False) -> list[dict]:
+    """Train step (batch ``batch``) and latency per frame of DenserRadar and flowmatch at each K on ``grid``."""
+    shape, model = GRIDS[grid]
     load = os.getloadavg()
-    rows = run({"shape": list(MINI_CROPPED), "reps": reps, "batch": batch, "steps": steps})["rows"]
+    rows = run({"shape": list(shape), "reps": reps, "batch": batch, "steps": steps, "model": model,
+                "infer_only": infer_only})["rows"]
     load_end = os.getloadavg()
     for r in rows:
         r["load_average_1min"] = [load[0], load_end[0]]
+        r["shape"] = list(shape)
     return rows
 
 
 def print_cost(rows: list[dict], batch: int) -> None:
     ref = rows[0]
     a, b = ref["load_average_1min"]
-    print(f"mini grid {MINI_CROPPED} (D, R, E, A), 2 threads, train batch {batch}, amp {ref['amp']}; 1-min load "
+    print(f"grid {tuple(ref['shape'])} (D, R, E, A), 2 threads, train batch {batch}, amp {ref['amp']}; 1-min load "
           f"average {a:.2f} at start, {b:.2f} at end, on {os.cpu_count()} cores (wall times inflate with load; "
           f"process CPU time less so)")
     print("| model | K | params | train wall s/step | train CPU s/step | × (CPU) | infer wall s/frame | "
@@ -280,6 +293,9 @@ def main() -> None:
     ap.add_argument("--pred", action="append", default=[], metavar="NAME=DIR", help="other clouds to score beside")
     ap.add_argument("--toy", action="store_true", help="the planted-cell toy comparison (seeds 0, 1; ~1 min idle)")
     ap.add_argument("--toy-steps", type=int, default=80, help="training steps of the toy comparison")
+    ap.add_argument("--grid", choices=sorted(GRIDS), default="mini",
+                    help="cost on the mini grid (the experiment's) or at paper scale (configs/paper.yaml's grid, widths)")
+    ap.add_argument("--infer-only", action="store_true", help="time inference only (no training step)")
     args = ap.parse_args()
     if args.worker:
         print(json.dumps(worker(json.loads(args.worker))))
@@ -294,7 +310,7 @@ def main() -> None:
         quality_vs_steps(args.quality, args.data, args.gt, args.out, steps, [a for p in args.pred for a in ("--pred", p)],
                          cache=args.cache)
         return
-    rows = cost_table(args.reps, args.batch, steps)
+    rows = cost_table(args.reps, args.batch, steps, grid=args.grid, infer_only=args.infer_only)
     print_cost(rows, args.batch)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
