@@ -9,17 +9,18 @@ synth:
   sequences: 3
   frames: 60
   seed: 7                       # the development world (recipes were chosen on it)
+  weather: "normal,rain,heavysnow"   # one sequence each (the demo's mix, issue 24)
 gt:
   window: 10
 model:
   loss:
     focal_weight: 20.0          # λ_F: the paper's 700 loses RPCD at small budgets on this grid (benchmarks/model.md)
 train:
-  steps: 120
+  steps: 300
   batch_size: 2
   lr: 0.002
   val_every: 0
-  checkpoint_every: 60
+  checkpoint_every: 100
   log_every: 20
   tensorboard: false
   data:
@@ -30,6 +31,7 @@ experiment:
   workers: 2
   seeds: [0, 1, 2]
   cfar_domains: [cube, polar]
+  cfar_skip: [os/cube]          # the demo's rows (pipeline/demo.py: its costliest step bought training steps)
   native_gt_column: true
   runs:
     denserradar: {label: "DenserRadar (A)", table: both, coverage_row: true}
@@ -37,11 +39,14 @@ experiment:
     focal_last: {label: "C: focal at the end only", model: {loss: {kind: focal_last}}}
     single_frame_gt: {label: "D: single-frame GT", gt: single}
     rpdnet: {label: "RPD-Net", model: {name: rpdnet}, gt: single_native, table: comparison,
-             train: {steps: 60}, seeds: [0]}
-  test_worlds:
+             train: {steps: 150}, seeds: [0]}
+  test_worlds:                  # reporting worlds (pipeline/demo.py): no recipe was chosen on them
     unseen_clear:
-      label: "unseen streets (seed 101), clear"
-      synth: {seed: 101, sequences: 1, frames: 30}
+      label: "unseen streets (seed 303), clear"
+      synth: {seed: 303, sequences: 1, frames: 30, weather: normal}
+    unseen_rain:
+      label: "unseen streets (seed 313), rain"
+      synth: {seed: 313, sequences: 1, frames: 30, weather: rain}
     unseen_snow:
-      label: "unseen streets (seed 202), heavy snow"
-      synth: {seed: 202, sequences: 1, frames: 30, weather: heavysnow}
+      label: "unseen streets (seed 404), heavy snow"
+      synth: {seed: 404, sequences: 1, frames: 30, weather: heavysnow}

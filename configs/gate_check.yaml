@@ -12,17 +12,18 @@ synth:
   sequences: 3
   frames: 60
   seed: 7                       # the development world (recipes were chosen on it)
+  weather: "normal,rain,heavysnow"   # one sequence each (the demo's mix, issue 24)
 gt:
   window: 10                    # gate: top30 (the default) for the demo's GT; the extra column uses none
 model:
   loss:
     focal_weight: 20.0          # λ_F: the paper's 700 loses RPCD at small budgets on this grid (benchmarks/model.md)
 train:
-  steps: 120
+  steps: 300
   batch_size: 2
   lr: 0.002
   val_every: 0
-  checkpoint_every: 60
+  checkpoint_every: 100
   log_every: 20
   tensorboard: false
   data:
@@ -33,16 +34,20 @@ experiment:
   workers: 2
   seeds: [0, 1, 2]
   cfar_domains: [cube, polar]
+  cfar_skip: [os/cube]          # the demo's rows (pipeline/demo.py: its costliest step bought training steps)
   native_gt_column: true
   ungated_gt_column: true       # the column this config adds: results/<world>/comparison_ungated
   runs:                         # the demo's two runs, with its labels
     denserradar: {label: DenserRadar, table: both, coverage_row: true}
     rpdnet: {label: RPD-Net, model: {name: rpdnet}, gt: single_native, table: comparison,
-             train: {steps: 60}, seeds: [0]}
-  test_worlds:
+             train: {steps: 150}, seeds: [0]}
+  test_worlds:                  # reporting worlds (pipeline/demo.py): no recipe was chosen on them
     unseen_clear:
-      label: "unseen streets (seed 101), clear"
-      synth: {seed: 101, sequences: 1, frames: 30}
+      label: "unseen streets (seed 303), clear"
+      synth: {seed: 303, sequences: 1, frames: 30, weather: normal}
+    unseen_rain:
+      label: "unseen streets (seed 313), rain"
+      synth: {seed: 313, sequences: 1, frames: 30, weather: rain}
     unseen_snow:
-      label: "unseen streets (seed 202), heavy snow"
-      synth: {seed: 202, sequences: 1, frames: 30, weather: heavysnow}
+      label: "unseen streets (seed 404), heavy snow"
+      synth: {seed: 404, sequences: 1, frames: 30, weather: heavysnow}

@@ -7,10 +7,10 @@ model:
 train:
   data:
     elevation_rows: [2, 14]   # the rows inside the simulated OS2-64's +-11.25 deg (pipeline/demo.py)
-  steps: 120            # the demo trains three seeds at 120 steps instead of one at 240 (issue 12)
+  steps: 300            # the demo's three seeds at 300 steps (issue 23: training length first; pipeline/demo.py)
   batch_size: 2
   lr: 0.002
   val_every: 0
-  checkpoint_every: 60
+  checkpoint_every: 100
   log_every: 20
   tensorboard: false

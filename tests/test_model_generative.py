@@ -360,33 +360,41 @@ def test_tiny_overfit_puts_the_planted_voxels_on_top():
 # ---------------------------------------------------------------------------------------------- configs/generative.yaml
 
 
-def test_generative_config_is_the_demos_world_with_denserradar_and_flowmatch():
-    """configs/generative.yaml pointed at a demo folder reuses the demo's world, GT and DenserRadar checkpoints:
-    every section but the experiment equals the demo's, DenserRadar trains with the demo's exact config (and
-    hash), the test worlds are the demo's, and the flowmatch run is the registered generative model."""
+def test_generative_and_velocity_configs_are_step_matched_on_one_folder():
+    """configs/generative.yaml trains DenserRadar and flowmatch with one recipe (the same train overrides, the
+    same loss weights): a step-matched comparison. configs/velocity.yaml, pointed at the same folder, reuses its
+    world, GT, test worlds and DenserRadar runs (identical run config, so the same hash) and adds the
+    velocity-head run, step-matched too."""
     from pathlib import Path
 
     from denserradar.config import config_hash
     from denserradar.pipeline.config import load_experiment_config
-    from denserradar.pipeline.demo import demo_config
     from denserradar.pipeline.runner import run_config
 
-    demo = demo_config()
-    gen = load_experiment_config(Path(__file__).resolve().parents[1] / "configs" / "generative.yaml")
-    d, g = demo.model_dump(mode="json"), gen.model_dump(mode="json")
-    for section in d:
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    gen = load_experiment_config(configs / "generative.yaml")
+    vel = load_experiment_config(configs / "velocity.yaml")
+    g, v = gen.model_dump(mode="json"), vel.model_dump(mode="json")
+    for section in g:
         if section != "experiment":
-            assert d[section] == g[section], section
-    assert g["experiment"]["test_worlds"] == d["experiment"]["test_worlds"]
-    assert g["experiment"]["seeds"] == d["experiment"]["seeds"] == [0, 1, 2]
+            assert g[section] == v[section], section
+    assert g["experiment"]["test_worlds"] == v["experiment"]["test_worlds"]
+    assert g["experiment"]["seeds"] == v["experiment"]["seeds"] == [0, 1, 2]
     assert set(gen.experiment.runs) == {"denserradar", "flowmatch"}
-    dr_demo = run_config(demo, demo.experiment.runs["denserradar"])
-    assert run_config(gen, gen.experiment.runs["denserradar"]) == dr_demo
-    assert "flowmatch" not in dr_demo["model"]  # DenserRadar's dump (and hash) has no flowmatch section
+    assert set(vel.experiment.runs) == {"denserradar", "velocity_head"}
+    dr = run_config(gen, gen.experiment.runs["denserradar"])
+    assert run_config(vel, vel.experiment.runs["denserradar"]) == dr
+    assert "flowmatch" not in dr["model"]  # DenserRadar's dump (and hash) has no flowmatch section
     fm = run_config(gen, gen.experiment.runs["flowmatch"])
+    head = run_config(vel, vel.experiment.runs["velocity_head"])
+    assert fm["train"] == dr["train"] == head["train"] and dr["train"]["steps"] == 480
     assert fm["model"]["name"] == "flowmatch" and fm["model"]["flowmatch"]["sampling_steps"] == 2
-    assert fm["model"]["loss"] == dr_demo["model"]["loss"]  # the same loss weights, on the endpoint
-    assert config_hash(ModelConfig.model_validate(fm["model"])) != config_hash(ModelConfig.model_validate(dr_demo["model"]))
+    assert fm["model"]["loss"] == dr["model"]["loss"]  # the same loss weights, on the endpoint
+    assert head["model"]["velocity_head"] and not dr["model"]["velocity_head"]
+    assert config_hash(ModelConfig.model_validate(fm["model"])) != config_hash(ModelConfig.model_validate(dr["model"]))
+    # development worlds (the scale study's 101 / 202) and report worlds (505 / 606) in clear and heavy snow
+    seeds = {w.synth["seed"]: w.synth.get("weather", "normal") for w in gen.experiment.test_worlds.values()}
+    assert seeds == {101: "normal", 202: "heavysnow", 505: "normal", 606: "heavysnow"}
 
 
 @pytest.mark.parametrize("override, word", [({"name": "flowmatc"}, "unknown model"),

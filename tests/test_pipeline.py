@@ -102,6 +102,20 @@ def test_every_run_of_the_demo_trains_on_the_dense_runs_frames():
     assert ungapped["val"] == a["val"] and len(ungapped["train"]) > len(a["train"])  # what D trained on before
 
 
+def test_cfar_skip_leaves_out_one_row_of_the_method_domain_product():
+    """The demo leaves out the cube OS-CFAR (its costliest step) and keeps the cube CA-CFAR and both polar rows;
+    an entry that names no row of the product is refused at load, naming it."""
+    from denserradar.pipeline.runner import scored_tables
+
+    demo = demo_config()
+    assert demo.experiment.cfar_rows() == [("ca", "cube"), ("ca", "polar"), ("os", "polar")]
+    rows = scored_tables(demo)[0].rows
+    assert "CA-CFAR" in rows and "CA-CFAR (polar)" in rows and "OS-CFAR (polar)" in rows and "OS-CFAR" not in rows
+    assert demo_config(quick=True).experiment.cfar_rows() == [("ca", "cube"), ("os", "cube")]
+    with pytest.raises(ConfigError, match="os/radial"):
+        load_experiment_config(overrides={"experiment": {"cfar_skip": ["os/radial"]}})
+
+
 def test_gate_check_config_is_the_demo_plus_the_ungated_column():
     """configs/gate_check.yaml pointed at a demo folder must reuse all of the demo (world, GT, checkpoints,
     detections, CFAR) and add only the GT without the radar gate and its Table II column."""
@@ -167,9 +181,9 @@ def test_demo_quick_end_to_end(tmp_path):
     summary = (out / "summary.md").read_text()
     assert "Table II" in summary and "Step timings" in summary
     assert set(res.comparison.methods) == {"DenserRadar", "DenserRadar (coverage)", "RPD-Net", "CA-CFAR", "OS-CFAR"}
-    # scored on the training world's held-out frames and on both unseen worlds
-    assert {w for w, _ in res.results} == {"train", "unseen_clear", "unseen_snow"}
-    assert "heavy snow" in summary and "held-out frames" in summary
+    # scored on the training world's held-out frames and on the three unseen worlds
+    assert {w for w, _ in res.results} == {"train", "unseen_clear", "unseen_rain", "unseen_snow"}
+    assert "heavy snow" in summary and "rain" in summary and "held-out frames" in summary
     # the odometry block per world: the compared methods plus the LiDAR odometry reference, on the truth
     for world in ("train", "unseen_clear"):
         odo = json.loads((out / "results" / world / "odometry" / "summary.json").read_text())["methods"]

@@ -88,7 +88,8 @@ def experiment(
             f"{k} ({w.label}: {w.data if w.data is not None else 'simulated ' + str(w.synth)})"
             for k, w in exp.test_worlds.items()]
         typer.echo("scored on: " + "; ".join(worlds))
-        typer.echo(f"CFAR: {exp.cfar_methods} ({', '.join(exp.cfar_domains)}); budgets: {cfg.budgets.points}")
+        rows = ", ".join(f"{m.upper()}-CFAR ({d})" for m, d in exp.cfar_rows())
+        typer.echo(f"CFAR: {rows or 'none'}; budgets: {cfg.budgets.points}")
         typer.echo("tables: " + "; ".join(f"{t.folder} (against GT {t.gt})" for t in scored_tables(cfg)))
         return
     _print_result(run_protocol(cfg, out=out, progress=wants_progress(progress)))

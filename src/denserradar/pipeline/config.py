@@ -97,6 +97,9 @@ class ExperimentSection(StrictModel):
     # "cube" = the K-Radar devkit's Cartesian-cube CA-/OS-CFAR, the paper's baselines (rows "CA-CFAR",
     # "OS-CFAR"); "polar" = CFAR on the polar tensor, extra rows ("CA-CFAR (polar)", ...)
     cfar_domains: list[Literal["cube", "polar"]] = ["cube", "polar"]
+    # CFAR rows of the method x domain product left out, as "method/domain" (e.g. ["os/cube"]: the demo
+    # leaves out the cube OS-CFAR, its costliest step, and keeps the polar one)
+    cfar_skip: list[str] = Field(default_factory=list)
     seeds: list[int] = [0]  # training seeds of every learned run (mean ± std over them)
     # also score Table II against the dense GT on the radar's native grid (factor 1): how much of each
     # method's RPCD is grid geometry (a native-grid point lies within δd of up to 8 fine GT voxels)
@@ -111,12 +114,21 @@ class ExperimentSection(StrictModel):
     workers: int = Field(2, ge=1)  # processes for synth / GT / CFAR
     figure_frames: int = Field(2, ge=0)
 
+    def cfar_rows(self) -> list[tuple[str, str]]:
+        """``(method, domain)`` of every CFAR row, domain-major, without ``cfar_skip``."""
+        return [(m, d) for d in self.cfar_domains for m in self.cfar_methods if f"{m}/{d}" not in self.cfar_skip]
+
     @model_validator(mode="after")
     def _runs(self):
         if not self.runs:
             raise ValueError("experiment.runs must name at least one run")
         if len(set(self.cfar_domains)) != len(self.cfar_domains):
             raise ValueError(f"experiment.cfar_domains repeats a domain: {self.cfar_domains}")
+        product = {f"{m}/{d}" for d in self.cfar_domains for m in self.cfar_methods}
+        unknown = [s for s in self.cfar_skip if s not in product]
+        if unknown:
+            raise ValueError(f"experiment.cfar_skip: {unknown} not among the CFAR rows {sorted(product)} "
+                             "(\"method/domain\" of cfar_methods x cfar_domains)")
         for name, seeds in [("experiment", self.seeds)] + [(f"run {k}", r.seeds) for k, r in self.runs.items()
                                                              if r.seeds is not None]:
             if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:

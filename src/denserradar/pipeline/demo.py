@@ -1,10 +1,10 @@
 """``denserradar demo``: the whole method on a small built-in simulated world, on a laptop CPU.
 
-Simulate a few ``mini`` sequences → dense (t = 10) and single-frame GT → train a small DenserRadar (three
-training seeds) and RPD-Net → the devkit's cube CA-/OS-CFAR (the paper's baselines) and polar CFAR (extra
-rows) → evaluate everything at point budgets scaled to the mini grid, on the training world's held-out
-frames *and* on two worlds the models never saw (other streets in clear weather, other streets in heavy
-snow) → Table II-style comparisons (mean ± std over seeds), RPCD–RPCA curves and BEV figures in
+Simulate a few ``mini`` sequences (clear, rain, heavy snow) → dense (t = 10) and single-frame GT → train a
+small DenserRadar (three training seeds) and RPD-Net → the devkit's cube CA-CFAR (the paper's baseline) and
+polar CA-/OS-CFAR (extra rows) → evaluate everything at point budgets scaled to the mini grid, on the training
+world's held-out frames *and* on three worlds the models never saw (other streets in clear weather, rain and
+heavy snow) → Table II-style comparisons (mean ± std over seeds), RPCD–RPCA curves and BEV figures in
 ``OUT/results/<world>/comparison``. Every step is cached in ``OUT`` and reused on rerun.
 """
 
@@ -15,27 +15,33 @@ from pathlib import Path
 from denserradar.config import deep_merge
 from denserradar.pipeline.config import RunSpec, load_experiment_config
 
-# Sized for a 2-core CPU (the full demo meant to stay within ~10 minutes, --quick under 2): three
-# DenserRadar seeds at 120 steps each instead of one at 240 (seeds are what tell a lead from noise, and
-# 4x longer training raised RPCA but lowered RPCD, issue 12), RPD-Net one seed at half the steps; the
-# unseen worlds are one sequence of 30 frames each. The unseen worlds' seeds (101, 202) are reporting
-# worlds: never used to choose a recipe (development worlds: the training world, seed 7).
+# Sized for a 2-core CPU (the full demo within 12 minutes, --quick under 2). Three DenserRadar seeds (seeds tell
+# a lead from noise) at 300 steps each: training length is the first lever at this size (issue 23, on the
+# development worlds 101 / 202: 120 -> 480 -> 960 steps raise A's RPCD at every budget, benchmarks/scale.md and
+# benchmarks/generative.md), and 300 is what fits the time; RPD-Net one seed at half the steps. The devkit's
+# cube OS-CFAR is left out (its 0.8 s per frame bought the steps; it is the weakest row of every table, and
+# every experiment config keeps it); cube CA-CFAR and both polar CFARs stay.
+# The training world mixes clear, rain and heavy snow (one 60-frame sequence each, issue 24), and the three
+# unseen worlds (seeds 303, 313, 404, one sequence of 30 frames each) are reporting worlds: no recipe was chosen
+# on them (development worlds: the training world, seed 7, and the scale study's 101 / 202).
 # λ_F = 20 instead of the paper's 700: on this small grid the focal term at 700 outweighs the Dice term
 # by 2-10x and DenserRadar loses RPCD at the smallest budgets; 20 was the best of 700/100/20/5
 # (benchmarks/model.md, "Loss balance"). configs/mini.yaml holds the same settings for the CLI.
 DEMO = {
-    "synth": {"preset": "mini", "sequences": 3, "frames": 60, "seed": 7},
+    "synth": {"preset": "mini", "sequences": 3, "frames": 60, "seed": 7, "weather": "normal,rain,heavysnow"},
     "gt": {"window": 10},
     "model": {"loss": {"focal_weight": 20.0}},
-    "train": {"steps": 120, "batch_size": 2, "lr": 2e-3, "val_every": 0, "checkpoint_every": 60,
+    "train": {"steps": 300, "batch_size": 2, "lr": 2e-3, "val_every": 0, "checkpoint_every": 100,
               "log_every": 20, "tensorboard": False},
     "experiment": {"figure_frames": 2, "workers": 2, "seeds": [0, 1, 2], "cfar_domains": ["cube", "polar"],
-                   "native_gt_column": True,
+                   "cfar_skip": ["os/cube"], "native_gt_column": True,
                    "test_worlds": {
-                       "unseen_clear": {"label": "unseen streets (seed 101), clear",
-                                        "synth": {"seed": 101, "sequences": 1, "frames": 30}},
-                       "unseen_snow": {"label": "unseen streets (seed 202), heavy snow",
-                                       "synth": {"seed": 202, "sequences": 1, "frames": 30,
+                       "unseen_clear": {"label": "unseen streets (seed 303), clear",
+                                        "synth": {"seed": 303, "sequences": 1, "frames": 30, "weather": "normal"}},
+                       "unseen_rain": {"label": "unseen streets (seed 313), rain",
+                                       "synth": {"seed": 313, "sequences": 1, "frames": 30, "weather": "rain"}},
+                       "unseen_snow": {"label": "unseen streets (seed 404), heavy snow",
+                                       "synth": {"seed": 404, "sequences": 1, "frames": 30,
                                                  "weather": "heavysnow"}}}},
 }
 QUICK = {
@@ -45,9 +51,10 @@ QUICK = {
     # the smoke version keeps both unseen worlds but only the paper's (cube) CFAR rows and no native-GT
     # table: the cube OS-CFAR (~2 s per frame) and the extra GT dominated its time; one process, because
     # starting worker processes costs more than they save on worlds of a few frames (148 s -> 124 s wall)
-    "experiment": {"figure_frames": 1, "seeds": [0], "cfar_domains": ["cube"], "native_gt_column": False,
-                   "workers": 1,
-                   "test_worlds": {"unseen_clear": {"synth": {"frames": 4}}, "unseen_snow": {"synth": {"frames": 4}}}},
+    "experiment": {"figure_frames": 1, "seeds": [0], "cfar_domains": ["cube"], "cfar_skip": [],
+                   "native_gt_column": False, "workers": 1,
+                   "test_worlds": {"unseen_clear": {"synth": {"frames": 4}}, "unseen_rain": {"synth": {"frames": 4}},
+                                   "unseen_snow": {"synth": {"frames": 4}}}},
 }
 
 

@@ -160,7 +160,7 @@ def scored_tables(cfg) -> list[ScoredTable]:
     comparison = [r.label for r in exp.runs.values() if r.table in ("comparison", "both")]
     comparison += [f"{r.label} (coverage)" for r in exp.runs.values()
                    if r.coverage_row and r.table in ("comparison", "both")]
-    comparison += [cfar_label(m, d) for d in exp.cfar_domains for m in exp.cfar_methods]
+    comparison += [cfar_label(m, d) for m, d in exp.cfar_rows()]
     ablation = [r.label for r in exp.runs.values() if r.table in ("ablation", "both")]
     comparison = list(dict.fromkeys(comparison))  # runs sharing a label are one row
     ablation = list(dict.fromkeys(ablation))
@@ -234,11 +234,10 @@ class Protocol:
                     self.methods_of[f"{run.label} (coverage)"].append(coverage)
         from denserradar.pipeline.config import cfar_label, cfar_method_name
 
-        self.cfar_names = [cfar_method_name(m, d) for d in exp.cfar_domains for m in exp.cfar_methods]
-        self.cfar_labels = {cfar_label(m, d) for d in exp.cfar_domains for m in exp.cfar_methods}  # deterministic rows
-        for domain in exp.cfar_domains:
-            for method in exp.cfar_methods:
-                self.methods_of[cfar_label(method, domain)] = [cfar_method_name(method, domain)]
+        self.cfar_names = [cfar_method_name(m, d) for m, d in exp.cfar_rows()]
+        self.cfar_labels = {cfar_label(m, d) for m, d in exp.cfar_rows()}  # deterministic rows
+        for method, domain in exp.cfar_rows():
+            self.methods_of[cfar_label(method, domain)] = [cfar_method_name(method, domain)]
         self.tables = scored_tables(cfg)
 
         # the worlds scored, with the folders of their GT and of every method's clouds
@@ -352,13 +351,12 @@ class Protocol:
             # Candidates down to the score that yields the largest budget, so every budget can be evaluated
             # (resolved on the world's native grid, that of its radar files, as evaluate and detect resolve it).
             largest = resolve_budgets(self.cfg.budgets, find_grid(w.data)).largest
-            for domain in self.exp.cfar_domains:
-                for method in self.exp.cfar_methods:
-                    name = cfar_method_name(method, domain)
-                    with self._step(f"{method.upper()}-CFAR ({domain}) on {w.name}"):
-                        run_cfar(w.data, w.preds[name], method=method, domain=domain, config=self.cfg.cfar,
-                                 points=largest, workers=self.exp.workers, frame_keys=test_frames,
-                                 progress=self.bars, overwrite=True)
+            for method, domain in self.exp.cfar_rows():
+                name = cfar_method_name(method, domain)
+                with self._step(f"{method.upper()}-CFAR ({domain}) on {w.name}"):
+                    run_cfar(w.data, w.preds[name], method=method, domain=domain, config=self.cfg.cfar,
+                             points=largest, workers=self.exp.workers, frame_keys=test_frames,
+                             progress=self.bars, overwrite=True)
 
     def evaluate(self) -> None:
         """Score every table's rows on every world (``results/<world>/<table>``), with ``table_seeds.md``."""
