@@ -221,7 +221,7 @@ def toy_comparison(seeds: list[int], steps: int, k_values: list[int]) -> None:
 
 
 def quality_vs_steps(run_dir: Path, data: Path, gt: Path, out: Path, steps: list[int], preds: list[str],
-                     cache: Path | None = None) -> None:
+                     cache: Path | None = None, eval_config: Path | None = None) -> None:
     """Detect with a trained flowmatch checkpoint at each K (a copy of the checkpoint whose config says K) and
     score every cloud together with ``evaluate``; prints evaluate's table."""
     import torch
@@ -248,7 +248,8 @@ def quality_vs_steps(run_dir: Path, data: Path, gt: Path, out: Path, steps: list
                     str(cache or run_dir / "cache"), "--device", "cpu", "--no-progress"])
         print(f"K={k}: detect {time.perf_counter() - t0:.1f} s", flush=True)
         pred_args += ["--pred", f"flowmatch_K{k}={kdir / 'det'}"]
-    _cli(main, ["evaluate", "--gt", str(gt), *pred_args, str(out / "evaluate")])
+    conf = ["--config", str(eval_config)] if eval_config is not None else []
+    _cli(main, ["evaluate", "--gt", str(gt), *pred_args, *conf, "--overwrite", str(out / "evaluate")])
     print_quality(json.loads((out / "evaluate" / "summary.json").read_text()))
 
 
@@ -291,6 +292,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path)
     ap.add_argument("--cache", type=Path, help="radar cache root (default RUN/cache; an experiment's: OUT/cache)")
     ap.add_argument("--pred", action="append", default=[], metavar="NAME=DIR", help="other clouds to score beside")
+    ap.add_argument("--eval-config", type=Path, help="YAML for evaluate (e.g. the experiment's eval.region: "
+                    "`eval: {region: {elevation_deg: [LO, HI]}}`, as the protocol scores inside the model's rows)")
     ap.add_argument("--toy", action="store_true", help="the planted-cell toy comparison (seeds 0, 1; ~1 min idle)")
     ap.add_argument("--toy-steps", type=int, default=80, help="training steps of the toy comparison")
     ap.add_argument("--grid", choices=sorted(GRIDS), default="mini",
@@ -308,7 +311,7 @@ def main() -> None:
         if not (args.data and args.gt and args.out):
             raise SystemExit("error: --quality needs --data, --gt and --out")
         quality_vs_steps(args.quality, args.data, args.gt, args.out, steps, [a for p in args.pred for a in ("--pred", p)],
-                         cache=args.cache)
+                         cache=args.cache, eval_config=args.eval_config)
         return
     rows = cost_table(args.reps, args.batch, steps, grid=args.grid, infer_only=args.infer_only)
     print_cost(rows, args.batch)

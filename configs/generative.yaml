@@ -1,23 +1,16 @@
 # A generative detector under the same protocol (issue 26): DenserRadar (A) and conditional flow matching
-# (models/flowmatch.py, registry name flowmatch) trained on the same world, scored on its held-out frames and
-# on two unseen worlds (clear seed 101, heavy snow seed 202) at the fixed point budgets, 3 training seeds:
+# (models/flowmatch.py, registry name flowmatch) trained on the same world with the same recipe and the same
+# number of steps (480, batch 2, lr 0.002: a step-matched comparison), 3 training seeds, scored on the training
+# world's held-out frames and on four unseen worlds at the fixed point budgets:
 #   denserradar experiment --config configs/generative.yaml --out generative_out
-# World, GT, DenserRadar recipe and test worlds are configs/ablation_mini.yaml's (the demo's), so pointed at a
-# finished `denserradar demo` folder it reuses the world, the GT, DenserRadar's three checkpoints and the cube
-# CFAR clouds (same configs, same hashes) and trains only flowmatch. Every step resumes after a kill.
+# World: 3 mini sequences x 60 frames, seed 7, clear (the demo's world until 2026-12-24), the demo's model and
+# loss. Test worlds: 101 (clear) and 202 (heavy snow), 1 x 30 frames, the scale study's development worlds;
+# 505 (clear) and 606 (heavy snow), 2 x 30 frames, report worlds no setting was chosen on.
+# configs/velocity.yaml, pointed at the same folder, adds the velocity-head runs and reuses everything else.
+# Every step resumes after a kill.
 #
-# Both learned runs train with the same recipe and the same number of steps (120, batch 2, lr 0.002), so
-# the comparison is step-matched; a longer comparison sets `train: {steps: N}` on *both* runs (then
-# DenserRadar's demo checkpoints are not reused) and costs ≈ 3 × 0.6 s × N more (idle).
-#
-# Time (2-core machine, idle; benchmarks/generative.md, "Time of this config"): ≈ 18 min estimated, not run
-#   (the CPU was shared with a long study). From the demo's measured idle steps (benchmarks/README.md,
-#   2026-12-17: simulate 63 s, GT 70 s, DenserRadar 3 × 93-98 s for 120 steps, detect 40 s, cube CFAR 133 s,
-#   evaluate 37 s, odometry 24 s), less what this config leaves out (polar CFAR, RPD-Net, native GT),
-#   + flowmatch 3 seeds × (63 s start-up and validation + 120 steps × 0.27 s × 1.2) ≈ 305 s, its step being
-#   1.2 × DenserRadar's 0.27 s (process CPU time measured interleaved under load, bench_generative.py;
-#   0.99 × in multiply-accumulates), + its detection at K = 2 (2 network calls per frame) ≈ +60 s.
-#   Total ≈ 63 + 70 + 290 + 305 + 100 + 133 + 85 ≈ 1050 s (17.5 min); × 1.5 margin ≈ 26 min ≤ 60 min.
+# Measured 2026-12-24 (2-core CPU, nothing else running): 25 min 8 s wall from an empty folder (DenserRadar
+# 3 x 144 s, flowmatch 3 x 177 s for 480 steps; cube OS-CFAR 178 s; benchmarks/generative.md) <= 60 min.
 synth:
   preset: mini
   sequences: 3
@@ -45,11 +38,11 @@ experiment:
   seeds: [0, 1, 2]
   cfar_domains: [cube]          # the paper's CFAR baselines only (polar CFAR: configs/ablation_mini.yaml)
   runs:
-    denserradar: {label: "DenserRadar (A)", table: comparison, coverage_row: true}
+    denserradar: {label: "DenserRadar (A)", table: comparison, coverage_row: true, train: {steps: 480}}
     # model.flowmatch (models/config.py, FlowMatchConfig) in the run's overrides, so DenserRadar's config and
     # hash stay the demo's: sampling_steps K Euler steps, samples S draws averaged per voxel, sampling_seed
     # seeds every frame's noise with its key (detections are reproducible)
-    flowmatch: {label: "Flow matching (K = 2)", table: comparison, train: {steps: 120},
+    flowmatch: {label: "Flow matching (K = 2)", table: comparison, train: {steps: 480},
                 model: {name: flowmatch, flowmatch: {sampling_steps: 2, samples: 1, sampling_seed: 0}}}
   test_worlds:
     unseen_clear:
@@ -58,3 +51,9 @@ experiment:
     unseen_snow:
       label: "unseen streets (seed 202), heavy snow"
       synth: {seed: 202, sequences: 1, frames: 30, weather: heavysnow}
+    report_clear:
+      label: "report streets (seed 505), clear"
+      synth: {seed: 505, sequences: 2, frames: 30}
+    report_snow:
+      label: "report streets (seed 606), heavy snow"
+      synth: {seed: 606, sequences: 2, frames: 30, weather: heavysnow}
