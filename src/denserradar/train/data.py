@@ -20,7 +20,10 @@ def doppler_phasor_channels(grid: RadarGrid, log_power_db: np.ndarray) -> np.nda
     """``(2, R, E, A)`` float32 ``R̄ (sin φ, cos φ)`` of each cell's measured Doppler: φ = the phase of
     ``Σ_d P_d exp(2πi v_d / span)`` (:meth:`RadarGrid.doppler_phasor`, the circular mean's direction) and
     ``R̄ = |Σ_d P_d exp(...)| / Σ_d P_d`` ∈ [0, 1] (1: all power in one bin). ``log_power_db`` (D, R, E, A) dB."""
-    power = np.power(10.0, np.asarray(log_power_db, dtype=np.float64) / 10.0)
+    # contiguous float32 exp first (the cache hands out the elevation crop as a strided view): 37 -> 17 ms a
+    # mini frame, interleaved on the loaded 2-core CPU, 2026-12-24; the channels agree to 1e-6
+    db = np.ascontiguousarray(log_power_db, dtype=np.float32)
+    power = np.exp(db * np.float32(np.log(10.0) / 10.0)).astype(np.float64)
     phasor = grid.doppler_phasor(power)
     total = power.sum(axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -98,7 +101,7 @@ class RadarGTDataset:
                 item["doppler_phasor"] = torch.from_numpy(doppler_phasor_channels(self.cache.grid, db))
             self._add_gt(item, key)
             return item
-        x = self.cache.read(key).astype(np.float32)  # (D, R, E, A) dB
+        x = np.ascontiguousarray(self.cache.read(key), dtype=np.float32)  # (D, R, E, A) dB (the crop: a view)
         phasor = doppler_phasor_channels(self.cache.grid, x) if self.doppler_phasor else None
         log_power_max = x.max(axis=0)
         if self._floor_percentile is not None:  # "noise_floor" reference: the frame's floor per range bin
@@ -121,7 +124,11 @@ class RadarGTDataset:
             item["mask"] = torch.from_numpy(observed)
             if self.radial_velocity:
                 velocity = self._radial_velocity_or_raise(key)
-                phase = self.cache.grid.doppler_phase(velocity).astype(np.float32)  # NaN stays NaN
+                # NaN (no GT velocity) stays NaN; the phase is taken of the finite few only (np.mod on the
+                # ~99 % NaN voxels cost 20 ms a frame)
+                phase = np.full(velocity.shape, np.nan, np.float32)
+                known = np.isfinite(velocity)
+                phase[known] = self.cache.grid.doppler_phase(velocity[known])
                 item["radial_velocity_phase"] = torch.from_numpy(phase)
 
 
