@@ -13,8 +13,8 @@
 # would, plus the fair-world radar effects of configs/fair_world.yaml. Recipes are chosen on the training world
 # (seed 7, the development seed) only; the five test worlds have seeds no recipe was chosen on.
 # Training length: the demo's 120 steps under-train (issue 24: 8x the steps changes the heavy-snow ratios);
-# 1000 steps here, ~6 epochs of the ~330 training frames; 9 trainings at the 0.27 s mini step (issue 23, idle)
-# ≈ 45 min plus simulation, GT, CFAR and scoring — an estimate: not run yet.
+# 1000 steps here, ~6 epochs of the ~330 training frames; 7 trainings (gain_aug one seed) at ~0.4 s a step on
+# this world (idle) ≈ 50 min plus simulation, GT, CFAR and scoring (benchmarks/synth.md has the measured run).
 synth:
   preset: mini
   sequences: 14                 # two of each condition (weather: cycle): 420 frames
@@ -60,8 +60,8 @@ experiment:
     default: {label: "DenserRadar, default recipe", table: both}
     allweather: {label: "DenserRadar, all-weather (noise-floor input)", table: both,
                  train: {data: {input_reference: noise_floor}}}
-    gain_aug: {label: "DenserRadar, gain augmentation ±6 dB", table: ablation,
-               train: {data: {gain_augment_db: 6.0}}}
+    gain_aug: {label: "DenserRadar, gain augmentation ±6 dB", table: ablation, seeds: [0],
+               train: {data: {gain_augment_db: 6.0}}}   # the ablation: one seed (the two recipes have three)
   test_worlds:
     clear:
       label: "unseen streets (seed 707), clear"
