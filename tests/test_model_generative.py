@@ -397,6 +397,23 @@ def test_generative_and_velocity_configs_are_step_matched_on_one_folder():
     assert seeds == {101: "normal", 202: "heavysnow", 505: "normal", 606: "heavysnow"}
 
 
+def test_demo_generative_adds_flowmatch_and_keeps_the_demos_runs():
+    """`denserradar demo --generative` trains the flow-matching detector beside the demo's runs: the same world
+    and recipe, one seed, a Table II row; DenserRadar's and RPD-Net's run configs are the demo's (a finished demo
+    folder is reused and only flowmatch trains)."""
+    from denserradar.pipeline.demo import demo_config
+    from denserradar.pipeline.runner import run_config, scored_tables
+
+    plain, gen = demo_config(), demo_config(generative=True)
+    assert set(gen.experiment.runs) == {"denserradar", "rpdnet", "flowmatch"}
+    for name in ("denserradar", "rpdnet"):
+        assert run_config(gen, gen.experiment.runs[name]) == run_config(plain, plain.experiment.runs[name])
+    fm = run_config(gen, gen.experiment.runs["flowmatch"])
+    assert fm["model"]["name"] == "flowmatch" and fm["train"] == run_config(plain, plain.experiment.runs["denserradar"])["train"]
+    assert gen.experiment.runs["flowmatch"].seeds == [0]
+    assert "Flow matching (K = 2)" in scored_tables(gen)[0].rows and "Flow matching (K = 2)" not in scored_tables(plain)[0].rows
+
+
 @pytest.mark.parametrize("override, word", [({"name": "flowmatc"}, "unknown model"),
                                             ({"name": "flowmatch", "flowmatch": {"sampling_stepz": 2}}, "sampling_stepz")])
 def test_experiment_refuses_a_bad_run_override_at_load(tmp_path, override, word):

@@ -15,19 +15,24 @@ def demo(
     quick: bool = typer.Option(False, "--quick", help="A smoke version under 2 minutes (tiny world, few steps; 85 s on 2 cores)."),
     config: Optional[Path] = typer.Option(None, "--config", "-c",
                                           help="YAML of partial overrides (default: none, the demo's config)."),
+    generative: bool = typer.Option(False, "--generative", help="Also train and score the flow-matching "
+                                    "detector (one seed; about 2 more minutes)."),
     progress: Optional[bool] = progress_option(),
 ):
     """Run the whole chain on a small simulated world and print a Table II-style comparison.
 
-    Simulates 3 `mini` sequences, builds dense (t = 10) and single-frame GT, trains a small DenserRadar
-    (3 seeds) and RPD-Net on the CPU, runs the devkit's cube CA-/OS-CFAR and polar CFAR, and evaluates all
-    at point budgets scaled to the grid on the held-out frames and on two unseen worlds (clear, snow).
+    Simulates 3 `mini` sequences (clear, rain, heavy snow), builds dense (t = 10) and single-frame GT, trains
+    a small DenserRadar (3 seeds x 300 steps) and RPD-Net on the CPU, runs the devkit's cube CA-CFAR and polar
+    CA-/OS-CFAR, and evaluates all at point budgets scaled to the grid on the held-out frames and on three
+    unseen worlds (clear, rain, heavy snow).
 
     Examples:
 
-        denserradar demo            # 3 DenserRadar seeds, scored on 3 worlds
+        denserradar demo                 # 3 DenserRadar seeds, scored on 4 worlds
 
-        denserradar demo --quick    # smoke test
+        denserradar demo --generative    # + the flow-matching detector
+
+        denserradar demo --quick         # smoke test
     """
     from denserradar.cli_options import wants_progress
     from denserradar.cli_support import output_dir
@@ -37,7 +42,7 @@ def demo(
     output_dir(out, "--out")
 
     res = run_demo(out, quick=quick, overrides=read_yaml(config) if config else None,
-                   progress=wants_progress(progress))
+                   progress=wants_progress(progress), generative=generative)
     _print_result(res)
 
 

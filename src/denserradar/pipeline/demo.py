@@ -72,12 +72,13 @@ def lidar_elevation_rows(cfg) -> tuple[int, int]:
     return RadarGrid.preset(cfg.synth.preset).elevation_rows_within(-half, half)
 
 
-def demo_config(*, quick: bool = False, overrides: dict | None = None):
+def demo_config(*, quick: bool = False, overrides: dict | None = None, generative: bool = False):
     """The demo's experiment config: DenserRadar (A) and RPD-Net, CA- and OS-CFAR, on simulated data.
 
     Models train (and every method is scored, through ``eval.region``) on the elevation rows the
     simulated LiDAR sees (:func:`lidar_elevation_rows`) unless the overrides set
-    ``train.data.elevation_rows``."""
+    ``train.data.elevation_rows``. ``generative``: also the flow-matching detector (``models/flowmatch.py``,
+    K = 2 Euler steps, one seed at DenserRadar's steps; ``configs/generative.yaml`` compares them at 3 seeds)."""
     data = deep_merge(DEMO, QUICK) if quick else dict(DEMO)
     if overrides:
         data = deep_merge(data, overrides)
@@ -90,13 +91,17 @@ def demo_config(*, quick: bool = False, overrides: dict | None = None):
         "rpdnet": RunSpec(label="RPD-Net", model={"name": "rpdnet"}, gt="single_native", table="comparison",
                           train={"steps": max(1, cfg.train.steps // 2)}, seeds=cfg.experiment.seeds[:1]),
     }
+    if generative:
+        cfg.experiment.runs["flowmatch"] = RunSpec(
+            label="Flow matching (K = 2)", table="comparison", seeds=cfg.experiment.seeds[:1],
+            model={"name": "flowmatch", "flowmatch": {"sampling_steps": 2, "samples": 1, "sampling_seed": 0}})
     return cfg
 
 
 def run_demo(out: str | Path = "demo_out", *, quick: bool = False, overrides: dict | None = None,
-             progress: bool | None = None):
+             progress: bool | None = None, generative: bool = False):
     from denserradar.pipeline.runner import run_protocol
 
-    cfg = demo_config(quick=quick, overrides=overrides)
+    cfg = demo_config(quick=quick, overrides=overrides, generative=generative)
     cfg.experiment.out = Path(out)
     return run_protocol(cfg, out=Path(out), progress=progress)
