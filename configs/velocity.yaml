@@ -8,6 +8,8 @@
 # step-matched comparison) and reuses everything else. 3 training seeds; every step resumes after a kill.
 # Worlds: 101 (clear) and 202 (heavy snow) are the scale study's development worlds; 505 and 606 (2 x 30 frames
 # each) are report worlds no setting was chosen on.
+# Measured 2026-12-24 on the finished generative folder (2-core CPU, idle): 23 min 44 s (the head's runs 3 x 333-382 s;
+# results in benchmarks/odometry.md, "Velocity head at 480 steps, 3 seeds").
 synth:
   preset: mini
   sequences: 3
