@@ -32,7 +32,7 @@ experiment:
   seeds: [0, 1, 2]
   cfar_domains: [cube, polar]
   cfar_skip: [os/cube]          # the demo's rows (pipeline/demo.py: its costliest step bought training steps)
-  native_gt_column: true
+  native_gt_column: true        # beyond the demo (which leaves it out for time): the native-resolution GT column
   runs:
     denserradar: {label: "DenserRadar (A)", table: both, coverage_row: true}
     no_attention: {label: "B: no attention", model: {attention: none}}

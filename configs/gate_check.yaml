@@ -3,8 +3,9 @@
 # (gt.gate: none) as well as against the gated GT of the demo:
 #   denserradar experiment --config configs/gate_check.yaml --out demo_out
 # Pointed at a finished `denserradar demo` folder it reuses its world, GT, checkpoints, detections and CFAR
-# clouds (same configs, same hashes) and builds only each world's ungated GT, then writes
-# results/<world>/comparison_ungated/ beside comparison/ and lists both in summary.md.
+# clouds (same configs, same hashes) and builds only each world's ungated GT (and the native-resolution GT of
+# the native column, which the demo leaves out for time), then writes results/<world>/comparison_ungated/ beside
+# comparison/ and lists them in summary.md.
 # The gate ranks GT cells by the radar tensor the detectors see; this column shows what that does to the
 # scores. tests/test_pipeline.py checks that these sections equal the demo's.
 synth:
@@ -35,7 +36,7 @@ experiment:
   seeds: [0, 1, 2]
   cfar_domains: [cube, polar]
   cfar_skip: [os/cube]          # the demo's rows (pipeline/demo.py: its costliest step bought training steps)
-  native_gt_column: true
+  native_gt_column: true        # beyond the demo (which leaves it out for time): the native-resolution GT column
   ungated_gt_column: true       # the column this config adds: results/<world>/comparison_ungated
   runs:                         # the demo's two runs, with its labels
     denserradar: {label: DenserRadar, table: both, coverage_row: true}

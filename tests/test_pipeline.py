@@ -64,8 +64,10 @@ def test_ablation_config_reuses_the_demos_runs():
         if section != "experiment":
             assert d[section] == a[section], section
     de, ae = d["experiment"], a["experiment"]
-    assert {k: v for k, v in de.items() if k not in ("runs", "out")} == \
-        {k: v for k, v in ae.items() if k not in ("runs", "out")}
+    # the native-resolution GT column is the ablation's extra (the demo leaves it out for time)
+    assert {k: v for k, v in de.items() if k not in ("runs", "out", "native_gt_column")} == \
+        {k: v for k, v in ae.items() if k not in ("runs", "out", "native_gt_column")}
+    assert not de["native_gt_column"] and ae["native_gt_column"]
     for name in ("denserradar", "rpdnet"):
         assert run_config(demo, demo.experiment.runs[name]) == run_config(abl, abl.experiment.runs[name])
     assert set(abl.experiment.runs) == {"denserradar", "no_attention", "focal_last", "single_frame_gt", "rpdnet"}
@@ -118,7 +120,7 @@ def test_cfar_skip_leaves_out_one_row_of_the_method_domain_product():
 
 def test_gate_check_config_is_the_demo_plus_the_ungated_column():
     """configs/gate_check.yaml pointed at a demo folder must reuse all of the demo (world, GT, checkpoints,
-    detections, CFAR) and add only the GT without the radar gate and its Table II column."""
+    detections, CFAR) and add only the GT without the radar gate, the native-resolution GT and their columns."""
     from denserradar.pipeline.runner import scored_tables
 
     demo = demo_config()
@@ -127,16 +129,17 @@ def test_gate_check_config_is_the_demo_plus_the_ungated_column():
     for section in d:
         if section != "experiment":
             assert d[section] == c[section], section
-    assert {k: v for k, v in d["experiment"].items() if k not in ("out", "ungated_gt_column")} == \
-        {k: v for k, v in c["experiment"].items() if k not in ("out", "ungated_gt_column")}  # runs and labels too
+    extra = ("out", "ungated_gt_column", "native_gt_column")  # the check's columns beyond the demo's
+    assert {k: v for k, v in d["experiment"].items() if k not in extra} == \
+        {k: v for k, v in c["experiment"].items() if k not in extra}  # runs and labels too
     assert not demo.experiment.ungated_gt_column and check.experiment.ungated_gt_column
     for name in demo.experiment.runs:
         assert run_config(demo, demo.experiment.runs[name]) == run_config(check, check.experiment.runs[name])
     demo_gt, check_gt = gt_variants(demo), gt_variants(check)
-    assert set(check_gt) - set(demo_gt) == {"dense_ungated"}
+    assert set(check_gt) - set(demo_gt) == {"dense_ungated", "dense_native"}
     assert all(check_gt[v] == g for v, g in demo_gt.items())
     assert check_gt["dense_ungated"] == demo_gt["dense"].model_copy(update={"gate": "none"})
-    assert [t.folder for t in scored_tables(demo)] == ["comparison", "comparison_native"]
+    assert [t.folder for t in scored_tables(demo)] == ["comparison"]
     assert [t.folder for t in scored_tables(check)] == ["comparison", "comparison_native", "comparison_ungated"]
 
 

@@ -20,7 +20,9 @@ from denserradar.pipeline.config import RunSpec, load_experiment_config
 # development worlds 101 / 202: 120 -> 480 -> 960 steps raise A's RPCD at every budget, benchmarks/scale.md and
 # benchmarks/generative.md), and 300 is what fits the time; RPD-Net one seed at half the steps. The devkit's
 # cube OS-CFAR is left out (its 0.8 s per frame bought the steps; it is the weakest row of every table, and
-# every experiment config keeps it); cube CA-CFAR and both polar CFARs stay.
+# every experiment config keeps it); cube CA-CFAR and both polar CFARs stay. The Table II column against the
+# native-resolution GT is left to configs/ablation_mini.yaml and gate_check.yaml (it cost the demo 51 s: 12 min 30 s
+# with it, 2026-12-25); `experiment.native_gt_column: true` in a --config adds it back.
 # The training world mixes clear, rain and heavy snow (one 60-frame sequence each, issue 24), and the three
 # unseen worlds (seeds 303, 313, 404, one sequence of 30 frames each) are reporting worlds: no recipe was chosen
 # on them (development worlds: the training world, seed 7, and the scale study's 101 / 202).
@@ -34,7 +36,7 @@ DEMO = {
     "train": {"steps": 300, "batch_size": 2, "lr": 2e-3, "val_every": 0, "checkpoint_every": 100,
               "log_every": 20, "tensorboard": False},
     "experiment": {"figure_frames": 2, "workers": 2, "seeds": [0, 1, 2], "cfar_domains": ["cube", "polar"],
-                   "cfar_skip": ["os/cube"], "native_gt_column": True,
+                   "cfar_skip": ["os/cube"], "native_gt_column": False,
                    "test_worlds": {
                        "unseen_clear": {"label": "unseen streets (seed 303), clear",
                                         "synth": {"seed": 303, "sequences": 1, "frames": 30, "weather": "normal"}},
