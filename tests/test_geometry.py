@@ -97,6 +97,12 @@ def test_crop_elevation_and_wrap_doppler():
     v = g.doppler_max_mps
     np.testing.assert_allclose(g.wrap_doppler([0.0, v + 0.1, -v - 0.1, 10.0]),
                                [0.0, -v + 0.1, v - 0.1, 10.0 - 2 * v * np.round(10.0 / (2 * v))], atol=1e-9)
+    # unknown velocities (NaN, as in the GT's empty voxels) and infinities stay NaN, the rest wrap as np.mod does
+    mixed = np.array([[np.nan, v + 0.1, np.inf], [-np.inf, 10.0, np.nan]])
+    with np.errstate(invalid="ignore"):  # np.mod warns on inf
+        naive = np.mod(mixed + v, 2 * v) - v
+    np.testing.assert_array_equal(g.wrap_doppler(mixed), naive)
+    assert np.isnan(g.wrap_doppler(np.nan)) and g.wrap_doppler(v + 0.1) == np.mod(2 * v + 0.1, 2 * v) - v
 
 
 def test_elevation_rows_within_a_lidar_field_of_view():

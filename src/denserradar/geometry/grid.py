@@ -270,9 +270,16 @@ class RadarGrid:
             *self.spatial_shape, 3)
 
     def wrap_doppler(self, radial_velocity_mps):
-        """Alias a radial velocity into the unambiguous interval ``[-v_max, v_max)``."""
+        """Alias a radial velocity into the unambiguous interval ``[-v_max, v_max)``; NaN and ±inf give NaN."""
         vmax = self.doppler_max_mps
-        return np.mod(np.asarray(radial_velocity_mps, dtype=np.float64) + vmax, 2 * vmax) - vmax
+        v = np.asarray(radial_velocity_mps, dtype=np.float64)
+        finite = np.isfinite(v)
+        if v.ndim == 0 or finite.all():
+            return np.mod(v + vmax, 2 * vmax) - vmax
+        # np.mod on NaN takes a slow path (a mini GT frame is ~99 % unknown voxels: its phase 9.7 -> 5.6 ms, idle)
+        out = np.full(v.shape, np.nan)
+        out[finite] = np.mod(v[finite] + vmax, 2 * vmax) - vmax
+        return out
 
     @property
     def doppler_span_mps(self) -> float:

@@ -50,7 +50,7 @@ QUICK = {
     "synth": {"sequences": 2, "frames": 24},
     "gt": {"window": 3},
     "train": {"steps": 12, "batch_size": 2, "checkpoint_every": 12, "val_every": 0, "log_every": 4},
-    # the smoke version keeps both unseen worlds but only the paper's (cube) CFAR rows and no native-GT
+    # the smoke version keeps the three unseen worlds but only the paper's (cube) CFAR rows and no native-GT
     # table: the cube OS-CFAR (~2 s per frame) and the extra GT dominated its time; one process, because
     # starting worker processes costs more than they save on worlds of a few frames (148 s -> 124 s wall)
     "experiment": {"figure_frames": 1, "seeds": [0], "cfar_domains": ["cube"], "cfar_skip": [],

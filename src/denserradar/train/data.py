@@ -124,11 +124,7 @@ class RadarGTDataset:
             item["mask"] = torch.from_numpy(observed)
             if self.radial_velocity:
                 velocity = self._radial_velocity_or_raise(key)
-                # NaN (no GT velocity) stays NaN; the phase is taken of the finite few only (np.mod on the
-                # ~99 % NaN voxels cost 20 ms a frame)
-                phase = np.full(velocity.shape, np.nan, np.float32)
-                known = np.isfinite(velocity)
-                phase[known] = self.cache.grid.doppler_phase(velocity[known])
+                phase = self.cache.grid.doppler_phase(velocity).astype(np.float32)  # NaN stays NaN
                 item["radial_velocity_phase"] = torch.from_numpy(phase)
 
 
