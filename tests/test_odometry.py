@@ -15,6 +15,7 @@ from denserradar.odometry.doppler import (
     search_velocity,
     unwrap_with_prior,
     wrap,
+    wrapped_cost,
 )
 from denserradar.odometry.registration import RadarOdometry, RegistrationParams, align_rotation
 from denserradar.odometry.trajectory import (
@@ -124,6 +125,102 @@ def test_unwrap_and_search_hand_cases():
                                wrap(radial(xyz, [9.0, 1.0, 0]), SPAN), SPAN)
     np.testing.assert_allclose(g[:2], [9.0, 1.0], atol=0.06)
     assert count == 300
+
+
+def test_wrapped_cost_hand_case():
+    u = np.array([[1.0, 0, 0], [0, 1.0, 0], [1.0, 0, 0]])
+    # v = (2, 0, 0): residuals wrap(m + u·v) over a 4 m/s span: wrap(-1.9 + 2) = 0.1, wrap(0.3) = 0.3 -> capped
+    # at the 0.25 threshold, wrap(1.9 + 2) = wrap(3.9) = -0.1
+    m = np.array([-1.9, 0.3, 1.9])
+    assert wrapped_cost(u, m, np.array([2.0, 0, 0]), 4.0) == pytest.approx(0.1 + 0.25 + 0.1)
+
+
+def band_directions(n, rng, az_deg=(-46.0, 0.0), el_deg=5.0):
+    az = np.deg2rad(rng.uniform(*az_deg, n))
+    el = np.deg2rad(rng.uniform(-el_deg, el_deg, n))
+    return np.c_[np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
+
+
+def test_search_prefers_the_tight_fit_to_a_loose_alias_with_more_points_within_the_threshold():
+    # A cloud concentrated in a 46 deg azimuth band (DenserRadar's on the demo's snow world): the alias
+    # v + delta with |delta| ~ one span fits every static point of the band to within ~0.24 m/s, loosely; a
+    # group of movers beside the band whose Doppler happens to match the alias adds points that only it fits.
+    rng = np.random.default_rng(11)
+    v = np.array([2.12, 0.0, 0.0])
+    alias = np.array([5.75, -1.65, 0.0])
+    u_static, u_movers = band_directions(500, rng), band_directions(100, rng, az_deg=(5.0, 15.0))
+    u = np.r_[u_static, u_movers]
+    m = wrap(np.r_[-u_static @ v, -u_movers @ alias] + rng.normal(0, 0.04, 600), SPAN)
+    within = lambda w: int((np.abs(wrap(m + u @ w, SPAN)) <= 0.25).sum())  # noqa: E731
+    assert within(alias) > within(v) + 50  # the premise: counted within one bin, the alias wins
+    assert wrapped_cost(u, m, v, SPAN) < 0.9 * wrapped_cost(u, m, alias, SPAN)  # and by cost, the truth
+    g, _ = search_velocity(u, m, SPAN, DopplerParams(search_points=600))
+    np.testing.assert_allclose(g[:2], v[:2], atol=0.06)
+    # the estimator before (points counted within the threshold) takes the alias
+    g_count, _ = search_velocity(u, m, SPAN, DopplerParams(search_points=600, search_score="count"))
+    assert np.hypot(*(g_count[:2] - alias[:2])) < 0.2
+    e = estimate_ego_velocity(u * 20.0, m, span_mps=SPAN)
+    assert e.ok and e.searched
+    np.testing.assert_allclose(e.velocity_mps[:2], v[:2], atol=0.05)
+
+
+def test_a_hard_frame_does_not_hand_the_track_to_an_alias_but_a_clearly_better_fit_does():
+    # Every point within 15 deg of boresight and a noisy column: v and its copy v - span·x̂ fit almost equally
+    # (truncated costs 32.3 and 33.4 m/s). A track on the copy that explains fewer points than expected (forcing
+    # the search) keeps its alias: the search's (true) fit is better, but not by the switch margin; with no
+    # margin it takes over. With the points spread in azimuth the truth fits far better and replaces the copy.
+    rng = np.random.default_rng(12)
+    v = np.array([3.0, 0.0, 0.0])
+    copy = v - [SPAN, 0, 0]
+    u = band_directions(400, rng, az_deg=(-15.0, 15.0), el_deg=2.0)
+    m = wrap(-u @ v + rng.normal(0, 0.1, 400), SPAN)
+    kept = estimate_ego_velocity(u * 20.0, m, span_mps=SPAN, prior_mps=copy, expected_inliers=4000)
+    assert kept.searched and kept.velocity_mps[0] == pytest.approx(copy[0], abs=0.1)
+    switched = estimate_ego_velocity(u * 20.0, m, span_mps=SPAN, prior_mps=copy, expected_inliers=4000,
+                                     params=DopplerParams(switch_margin=0.0))
+    assert switched.searched and switched.velocity_mps[0] == pytest.approx(3.0, abs=0.05)
+    u_wide = band_directions(400, rng, az_deg=(-40.0, 40.0))
+    m_wide = wrap(-u_wide @ v + rng.normal(0, 0.02, 400), SPAN)
+    moved = estimate_ego_velocity(u_wide * 20.0, m_wide, span_mps=SPAN, prior_mps=copy, expected_inliers=4000)
+    assert moved.searched and moved.velocity_mps[0] == pytest.approx(3.0, abs=0.05)
+    # without hysteresis (the estimator before) the search's answer always replaces the track's
+    replaced = estimate_ego_velocity(u * 20.0, m, span_mps=SPAN, prior_mps=copy, expected_inliers=4000,
+                                     params=DopplerParams(switch_margin=None))
+    assert replaced.velocity_mps[0] == pytest.approx(3.0, abs=0.05)
+    with pytest.raises(ValueError, match="switch_margin"):
+        DopplerParams(switch_margin=1.0)
+    with pytest.raises(ValueError, match="search_score"):
+        DopplerParams(search_score="votes")
+
+
+def test_motion_gate_keeps_a_tracked_frame_off_a_large_movers_consensus():
+    # Slow ego (0.65 m/s, nothing aliased) and a frame where one big mover's points outnumber the static ones:
+    # without a gate RANSAC's largest consensus is the mover's "ego velocity" 1.5 m/s away; with the previous
+    # frame's estimate as prior and a gate of 1 m/s (8 m/s² · 0.1 s + 0.2), the static solution is kept.
+    rng = np.random.default_rng(13)
+    v = np.array([0.65, 0.0, 0.0])
+    mover_apparent = np.array([0.2, -1.4, 0.0])  # |Δ| ≈ 1.5 m/s
+    u_static, u_mover = band_directions(300, rng, az_deg=(-45, 45)), band_directions(500, rng, az_deg=(-45, 45))
+    u = np.r_[u_static, u_mover]
+    m = np.r_[-u_static @ v, -u_mover @ mover_apparent] + rng.normal(0, 0.03, 800)
+    free = estimate_ego_velocity(u * 20.0, wrap(m, SPAN), span_mps=SPAN, prior_mps=v, expected_inliers=300)
+    np.testing.assert_allclose(free.velocity_mps[:2], mover_apparent[:2], atol=0.05)
+    gated = estimate_ego_velocity(u * 20.0, wrap(m, SPAN), span_mps=SPAN, prior_mps=v, expected_inliers=300,
+                                  max_change_mps=1.0)
+    np.testing.assert_allclose(gated.velocity_mps[:2], v[:2], atol=0.03)  # vz: ±5° elevation observes it weakly
+    assert gated.inliers[:300].mean() > 0.95 and gated.inliers[300:].mean() < 0.3  # movers seen along Δ
+
+    # unaliased measurements (no span) take the same gate
+    plain = estimate_ego_velocity(u * 20.0, m, prior_mps=v, max_change_mps=1.0)
+    np.testing.assert_allclose(plain.velocity_mps[:2], v[:2], atol=0.03)
+    # the odometry opens the gate with the time step: 8 m/s² over 0.1 s (+0.2) holds, over 1 s (8.2 m/s) not
+    for dt, expect in ((0.1, v), (1.0, mover_apparent)):
+        odo = RadarOdometry(span_mps=SPAN, registration=RegistrationParams(min_points=10 ** 6))
+        odo.process(u_static * 20.0, wrap(-u_static @ v, SPAN), 0.0)
+        fr = odo.process(u * 20.0, wrap(m, SPAN), dt)
+        np.testing.assert_allclose(fr.ego.velocity_mps[:2], expect[:2], atol=0.05)
+    with pytest.raises(ValueError, match="max_accel_mps2"):
+        DopplerParams(max_accel_mps2=0.0)
 
 
 def test_ego_velocity_bad_inputs():

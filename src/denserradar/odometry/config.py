@@ -34,6 +34,12 @@ class OdometryConfig(StrictModel):
     min_doppler_inliers: int = Field(8, ge=3)
     max_speed_mps: float = Field(30.0, gt=0)
     max_lateral_mps: float = Field(3.0, ge=0)
+    # the aliasing search's score and the track's hysteresis (odometry.doppler.DopplerParams): "count" and None
+    # are the estimator before 2026-12-25, which took a wrong alias on the demo's snow world (benchmarks/odometry.md)
+    alias_search: Literal["cost", "count"] = "cost"
+    alias_switch_margin: Optional[float] = Field(0.5, ge=0, lt=1)
+    # motion gate of a tracked frame (DopplerParams.max_accel_mps2, ~0.8 g); None: none (before 2026-12-25)
+    max_accel_mps2: Optional[float] = Field(8.0, gt=0)
     # registration
     translation: Literal["doppler", "free"] = "doppler"
     dof: Literal["yaw", "rotation"] = "yaw"
@@ -70,7 +76,8 @@ class OdometryConfig(StrictModel):
     def doppler_params(self) -> DopplerParams:
         return DopplerParams(inlier_threshold_mps=self.inlier_threshold_mps, ransac_iterations=self.ransac_iterations,
                              min_inliers=self.min_doppler_inliers, max_speed_mps=self.max_speed_mps,
-                             max_lateral_mps=self.max_lateral_mps)
+                             max_lateral_mps=self.max_lateral_mps, search_score=self.alias_search,
+                             switch_margin=self.alias_switch_margin, max_accel_mps2=self.max_accel_mps2)
 
     def registration_params(self) -> RegistrationParams:
         return RegistrationParams(translation=self.translation, dof=self.dof, target=self.target,

@@ -14,11 +14,14 @@ velocity prior ``v0``: ``d_i = m_i + k_i span`` with ``k_i = round((-u_i · v0 -
 exact while the prior's radial error ``|u_i · (v - v0)|`` stays below half a span (1.9 m/s: the previous
 frame's estimate 0.1 s earlier is far closer than that). Without a prior (first frame, or when the prior
 explains fewer points than it should), a global search finds one: a grid over forward and lateral speed
-(``|vx| <= max_speed_mps``, ``|vy| <= max_lateral_mps``, ``vz = 0``) scored by the number of points whose
-*wrapped* residual ``wrap(m_i + u_i · v)`` is within the inlier threshold, refined on a finer grid. The
+(``|vx| <= max_speed_mps``, ``|vy| <= max_lateral_mps``, ``vz = 0``) scored by the truncated cost of the
+*wrapped* residuals ``wrap(m_i + u_i · v)`` (each point counts at most the inlier threshold; MSAC, not the
+inlier count, see :func:`search_velocity`), the best few basins refined on a finer grid. The
 wrapped residual is periodic only per direction, so points spread in azimuth make the true velocity the
 unique best grid cell; with all points near boresight the span-periodic copies ``v + k span`` tie and the
-search keeps the one of smallest speed (documented limitation: such a frame needs a prior).
+search keeps the one of smallest speed (documented limitation: such a frame needs a prior). When the search
+runs because a prior explained too few points, its answer replaces the prior's fit only when it is clearly
+better (``switch_margin``): a frame that nothing fits well must not move the track to another alias.
 Without ``span_mps`` the measurements are taken as unaliased (a radar with enough span, or tests).
 
 Repeated measurements. A network that outputs sub-cells of the native radar cells (DenserRadar: 2 × 2 × 2
@@ -64,6 +67,27 @@ class DopplerParams:
             frame's estimate explained triggers the global search too (see :func:`estimate_ego_velocity`).
             An alias ``v + Δ`` with ``u · Δ ≈ span`` over part of the field of view can explain about half
             the static points, so the share must stay well above 0.5.
+        search_score: ``"cost"`` (the truncated residual cost, :func:`search_velocity`) or ``"count"`` (the
+            points within the threshold, one coarse basin: the estimator before 2026-12-25, kept to reproduce
+            ``benchmarks/odometry.md``'s comparison).
+        switch_margin: when that search runs with a prior, its velocity replaces the prior's fit only if its
+            truncated wrapped cost (:func:`wrapped_cost`) is lower by this share; else the track keeps its
+            alias (``None``: the search's answer always replaces it, the estimator before 2026-12-25). An
+            alias one span away is ~40 m/s² of acceleration between two 10 Hz frames, so the track should
+            rarely move: on a frame where few points fit anything (a burst of movers) an alias can fit about
+            as loosely (measured: cost 296.1 against the truth's 298.3) or, with a large mover in view, up to
+            ~half better; 0.5 was chosen on a development world (seed 3131) where 0.1 handed one track to an
+            alias for its last 13 frames. A prior a whole span off on a spread-out cloud costs several times
+            the truth and is still replaced.
+        max_accel_mps2, accel_slack_mps: the motion gate of a tracked frame (``max_change_mps`` of
+            :func:`estimate_ego_velocity`, applied by :class:`~denserradar.odometry.registration.RadarOdometry`):
+            the velocity may change by at most ``max_accel_mps2 · Δt + accel_slack_mps`` from the previous
+            frame's. 8 m/s² ≈ 0.8 g, a passenger car's full braking on dry asphalt (tyre-road friction
+            μ ≈ 0.8-1, e.g. Bosch Automotive Handbook), and at least its centripetal acceleration in a turn;
+            0.2 m/s covers the previous estimate's own error (≤ 0.1 m/s RMS on the development worlds). Why:
+            at low speed a large mover's points can outnumber the static ones in a frame, and RANSAC's
+            largest consensus is then the mover's (measured on a development world at 0.65 m/s: jumps of
+            1.2-2.7 m/s for three frames, ``benchmarks/odometry.md``). ``None``: no gate.
         seed: RNG seed of RANSAC and the subsets (results are deterministic).
     """
 
@@ -76,11 +100,21 @@ class DopplerParams:
     search_points: int = 800
     ransac_points: int = 2000
     prior_min_inlier_share: float = 0.75
+    search_score: str = "cost"
+    switch_margin: float | None = 0.5
+    max_accel_mps2: float | None = 8.0
+    accel_slack_mps: float = 0.2
     seed: int = 0
 
     def __post_init__(self):
         if self.inlier_threshold_mps <= 0 or self.ransac_iterations < 1 or self.min_inliers < 3:
             raise ValueError("inlier_threshold_mps > 0, ransac_iterations >= 1 and min_inliers >= 3 required")
+        if self.switch_margin is not None and not 0 <= self.switch_margin < 1:
+            raise ValueError("switch_margin must be in [0, 1) or None")
+        if self.max_accel_mps2 is not None and not self.max_accel_mps2 > 0 or self.accel_slack_mps < 0:
+            raise ValueError("max_accel_mps2 > 0 (or None) and accel_slack_mps >= 0 required")
+        if self.search_score not in ("cost", "count"):
+            raise ValueError(f"search_score must be 'cost' or 'count', got {self.search_score!r}")
         if self.max_speed_mps <= 0 or self.max_lateral_mps < 0 or self.search_points < 3 or self.ransac_points < 3:
             raise ValueError("max_speed_mps > 0, max_lateral_mps >= 0, search_points and ransac_points >= 3 required")
 
@@ -123,6 +157,13 @@ def wrap(values, span_mps: float) -> np.ndarray:
     return np.mod(np.asarray(values, dtype=np.float64) + span_mps / 2, span_mps) - span_mps / 2
 
 
+def wrapped_cost(directions: np.ndarray, measured_mps: np.ndarray, velocity_mps: np.ndarray, span_mps: float,
+                 params: DopplerParams = DopplerParams()) -> float:
+    """Truncated cost ``Σ_i min(|wrap(m_i + u_i · v)|, thr)`` (m/s) of a velocity on wrapped measurements."""
+    r = np.abs(wrap(np.asarray(measured_mps) + np.asarray(directions) @ np.asarray(velocity_mps), span_mps))
+    return float(np.minimum(r, params.inlier_threshold_mps).sum())
+
+
 def unwrap_with_prior(directions: np.ndarray, measured_mps: np.ndarray, prior_mps: np.ndarray,
                       span_mps: float) -> np.ndarray:
     """``(N,)`` radial velocities ``m_i + k_i span`` closest to the prior's prediction ``-u_i · v0``."""
@@ -147,15 +188,25 @@ def _fit(u: np.ndarray, d: np.ndarray, w: np.ndarray | None = None) -> np.ndarra
     return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
-def _ransac(u: np.ndarray, d: np.ndarray, p: DopplerParams, rng: np.random.Generator) -> np.ndarray:
+def _ransac(u: np.ndarray, d: np.ndarray, p: DopplerParams, rng: np.random.Generator, *,
+            center: np.ndarray | None = None, radius: float | None = None) -> np.ndarray:
     """Inlier mask (over all points) of the best 3-point hypothesis (most inliers on a subset of
-    ``ransac_points``, then smallest truncated squared residual)."""
+    ``ransac_points``, then smallest truncated squared residual). With ``center`` and ``radius`` (a motion
+    gate: the prior and the largest plausible change from it) only hypotheses within ``radius`` of
+    ``center`` compete, the prior itself among them (with fewer than 3 points it explains and no other
+    hypothesis inside, every hypothesis competes)."""
     u_all, d_all = u, d
     if len(d) > p.ransac_points:
         pick = rng.choice(len(d), p.ransac_points, replace=False)
         u, d = u[pick], d[pick]
     n = len(d)
+    gated = center is not None and radius is not None
     best, best_key = None, (-1, np.inf)
+    near, near_key = None, (-1, np.inf)
+    if gated:  # the prior itself is the first hypothesis inside the gate
+        r = np.abs(d + u @ center)
+        near = r <= p.inlier_threshold_mps
+        near_key = (int(near.sum()), float(np.sum(np.minimum(r, p.inlier_threshold_mps) ** 2)))
     for _ in range(p.ransac_iterations):
         idx = rng.choice(n, 3, replace=False)
         A = -u[idx]
@@ -167,6 +218,11 @@ def _ransac(u: np.ndarray, d: np.ndarray, p: DopplerParams, rng: np.random.Gener
         key = (int(inl.sum()), float(np.sum(np.minimum(r, p.inlier_threshold_mps) ** 2)))
         if key[0] > best_key[0] or (key[0] == best_key[0] and key[1] < best_key[1]):
             best, best_key = inl, key
+        if gated and np.linalg.norm(v - center) <= radius and (
+                key[0] > near_key[0] or (key[0] == near_key[0] and key[1] < near_key[1])):
+            near, near_key = inl, key
+    if near is not None and near_key[0] >= 3:
+        best, best_key = near, near_key
     if best is None or best_key[0] < 3:  # every sample degenerate (e.g. one direction): plain LSQ
         v = _fit(u, d)
     else:
@@ -191,9 +247,20 @@ def _irls(u: np.ndarray, d: np.ndarray, inl: np.ndarray, p: DopplerParams, itera
 
 
 def search_velocity(directions: np.ndarray, measured_mps: np.ndarray, span_mps: float,
-                    params: DopplerParams = DopplerParams(), *, rng: np.random.Generator | None = None
-                    ) -> tuple[np.ndarray, int]:
-    """Global search for ``(vx, vy, 0)`` explaining most *wrapped* measurements (see module docstring).
+                    params: DopplerParams = DopplerParams(), *, rng: np.random.Generator | None = None,
+                    basins: int = 6) -> tuple[np.ndarray, int]:
+    """Global search for ``(vx, vy, 0)`` explaining the *wrapped* measurements best (see module docstring).
+
+    Each candidate ``v`` is scored by the truncated residual cost ``Σ_i min(|wrap(m_i + u_i · v)|, thr)``
+    (MSAC: Torr & Zisserman 2000), lowest best; ties go to more points within ``thr``, then to the smaller
+    speed. Not the inlier count: an alias ``v + Δ`` with ``|Δ|`` near one span fits every point of a
+    ~50° azimuth band to within a Doppler bin, loosely, and a count with a one-bin threshold can rank that
+    loose fit above the true velocity's tight one (measured on a DenserRadar cloud concentrated in such a
+    band: 1,447 points within 0.25 m/s for the alias against 1,262 for the truth, median |residual| 0.135
+    against 0.061 m/s; truncated cost 276 against 232, ``benchmarks/odometry.md``). The coarse grid (step =
+    ``search_step_mps``) keeps its ``basins`` best separated cells; each is refined on a 5× finer grid and
+    the best refined cell wins (a coarse cell half a step off the truth costs every point up to a quarter
+    step, which can hide the true basin behind an alias's at the coarse level only).
 
     Returns ``(velocity (3,), number of points within the threshold on the scored subset)``."""
     rng = rng or np.random.default_rng(params.seed)
@@ -203,28 +270,49 @@ def search_velocity(directions: np.ndarray, measured_mps: np.ndarray, span_mps: 
         u, m = u[pick], m[pick]
     thr = params.inlier_threshold_mps
     step = params.search_step_mps or thr
+    u2, m32 = u[:, :2].T.astype(np.float32), m.astype(np.float32)
+    by_count = params.search_score == "count"
+    if by_count:
+        basins = 1
 
-    def best_of(vx: np.ndarray, vy: np.ndarray) -> tuple[np.ndarray, int]:
+    def scored(vx: np.ndarray, vy: np.ndarray):
         gx, gy = np.meshgrid(vx, vy, indexing="ij")
         cand = np.stack([gx.ravel(), gy.ravel()], 1)  # (C, 2)
         counts = np.zeros(len(cand), dtype=np.int64)
         cost = np.zeros(len(cand))
-        u2, m32 = u[:, :2].T.astype(np.float32), m.astype(np.float32)
         for s in range(0, len(cand), 256):  # chunks of candidates × all points, float32
             r = m32[None, :] + cand[s:s + 256].astype(np.float32) @ u2
             r = np.abs(r - np.float32(span_mps) * np.rint(r * np.float32(1.0 / span_mps)))
             counts[s:s + 256] = (r <= thr).sum(1)
             cost[s:s + 256] = np.minimum(r, thr).sum(1)
-        # most points within the threshold; ties: smaller truncated cost, then smaller speed
-        order = np.lexsort((np.hypot(cand[:, 0], cand[:, 1]), cost, -counts))
-        return np.array([*cand[order[0]], 0.0]), int(counts[order[0]])
+        speed = np.hypot(cand[:, 0], cand[:, 1])
+        if by_count:  # most points within the threshold, then smaller truncated cost, then smaller speed
+            return cand, counts, cost, np.lexsort((speed, cost, -counts))
+        # lowest truncated cost (rounded so that float32 sums of exact ties stay ties), then more points
+        # within the threshold, then the smaller speed
+        return cand, counts, cost, np.lexsort((speed, -counts, np.round(cost, 3)))
 
+    lateral = params.max_lateral_mps > 0
     vx = np.arange(-params.max_speed_mps, params.max_speed_mps + step / 2, step)
-    vy = np.arange(-params.max_lateral_mps, params.max_lateral_mps + step / 2, step) if params.max_lateral_mps else np.zeros(1)
-    coarse, _ = best_of(vx, vy)
+    vy = np.arange(-params.max_lateral_mps, params.max_lateral_mps + step / 2, step) if lateral else np.zeros(1)
+    cand, _, _, order = scored(vx, vy)
+    seeds: list[np.ndarray] = []
+    for i in order:  # the best coarse cells at least two steps apart
+        if all(np.max(np.abs(cand[i] - c)) > 2 * step - 1e-9 for c in seeds):
+            seeds.append(cand[i])
+            if len(seeds) == basins:
+                break
     fine = step / 5
-    return best_of(coarse[0] + np.arange(-step, step + fine / 2, fine),
-                   coarse[1] + np.arange(-step, step + fine / 2, fine) if params.max_lateral_mps else np.zeros(1))
+    offsets = np.arange(-step, step + fine / 2, fine)
+    best = None
+    for c in seeds:
+        fc, fcount, fcost, forder = scored(c[0] + offsets, c[1] + offsets if lateral else np.zeros(1))
+        j = forder[0]
+        key = ((-int(fcount[j]), float(fcost[j])) if by_count else (round(float(fcost[j]), 3), -int(fcount[j]))) \
+            + (float(np.hypot(*fc[j])),)
+        if best is None or key < best[0]:
+            best = (key, fc[j], int(fcount[j]))
+    return np.array([*best[1], 0.0]), best[2]
 
 
 def collapse_cell_repeats(xyz: np.ndarray, doppler_mps: np.ndarray, grid) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -272,7 +360,7 @@ def collapse_cell_repeats(xyz: np.ndarray, doppler_mps: np.ndarray, grid) -> tup
 def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps: float | None = None,
                           prior_mps: np.ndarray | None = None, params: DopplerParams = DopplerParams(),
                           expected_inliers: int | None = None, source: str | None = None,
-                          grid=None) -> EgoVelocity:
+                          grid=None, max_change_mps: float | None = None) -> EgoVelocity:
     """Radar ego-velocity of one frame from its points' Doppler (see the module docstring).
 
     Args:
@@ -287,6 +375,10 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
         source: file or frame named in errors.
         grid: the native radar grid: repeated per-cell measurements are collapsed first
             (:func:`collapse_cell_repeats`); the returned masks and radial velocities are per point again.
+        max_change_mps: with ``prior_mps``, the largest plausible change of the velocity since the prior (m/s;
+            :class:`~denserradar.odometry.registration.RadarOdometry` passes ``max_accel_mps2 · Δt +
+            accel_slack_mps``): the robust fit considers only hypotheses that close to the prior (a motion
+            gate), unless none is. ``None``: no gate.
 
     Raises:
         DataFormatError: shapes differ, or no point has a finite Doppler value.
@@ -303,7 +395,8 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
         if collapsed is not None:
             cxyz, cdop, inverse = collapsed
             e = estimate_ego_velocity(cxyz, cdop, span_mps=span_mps, prior_mps=prior_mps, params=params,
-                                      expected_inliers=expected_inliers, source=source)
+                                      expected_inliers=expected_inliers, source=source,
+                                      max_change_mps=max_change_mps)
             return EgoVelocity(e.velocity_mps, e.covariance, e.inliers[inverse], e.radial_mps[inverse],
                                e.residual_std_mps, e.searched, e.ok, independent_inliers=e.num_inliers)
 
@@ -323,8 +416,12 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
     u, m = u_all[idx], dop[idx]
     rng = np.random.default_rng(params.seed)
 
-    def solve(d):
-        inl = _ransac(u, d, params, rng)
+    has_prior = prior_mps is not None and np.all(np.isfinite(prior_mps))
+    gate = dict(center=np.asarray(prior_mps, dtype=np.float64), radius=float(max_change_mps)) \
+        if has_prior and max_change_mps is not None else {}
+
+    def solve(d, gated=True):
+        inl = _ransac(u, d, params, rng, **(gate if gated else {}))
         if inl.sum() < 3:
             return None
         return _irls(u, d, inl, params)
@@ -335,17 +432,26 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
         d = m
         result = solve(d)
     else:
-        if prior_mps is not None and np.all(np.isfinite(prior_mps)):
+        tracked = None  # (unwrapped d, fit) of the prior when the search must look elsewhere
+        if has_prior:
             d = unwrap_with_prior(u, m, prior_mps, span_mps)
             result = solve(d)
             want = params.prior_min_inlier_share * (expected_inliers or 0)
             if result is not None and result[1].sum() < max(want, params.min_inliers):
-                result = None
+                tracked, result = (d, result), None
         if result is None:
             searched = True
             guess, _ = search_velocity(u, m, span_mps, params, rng=rng)
             d = unwrap_with_prior(u, m, guess, span_mps)
-            result = solve(d)
+            result = solve(d, gated=False)
+            # hysteresis: the search replaces the tracked alias only with a clearly better fit (a hard frame
+            # that few points explain must not hand the track to an alias that fits it about as loosely)
+            if tracked is not None and params.switch_margin is not None:
+                keep = result is None or not (wrapped_cost(u, m, result[0], span_mps, params) <
+                                              (1 - params.switch_margin) * wrapped_cost(u, m, tracked[1][0],
+                                                                                        span_mps, params))
+                if keep:
+                    d, result = tracked
         if result is not None:  # re-unwrap against the refined estimate, refit once
             d = unwrap_with_prior(u, m, result[0], span_mps)
             result = _irls(u, d, result[1], params)
@@ -369,4 +475,4 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
 
 
 __all__ = ["DopplerParams", "EgoVelocity", "MIN_RANGE_M", "collapse_cell_repeats", "estimate_ego_velocity",
-           "search_velocity", "unwrap_with_prior", "wrap"]
+           "search_velocity", "unwrap_with_prior", "wrap", "wrapped_cost"]

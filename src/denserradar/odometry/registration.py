@@ -272,8 +272,12 @@ class RadarOdometry:
         r = self.registration
         prev_n = self._ego.num_independent_inliers if self._ego is not None and self._ego.ok else None
         prior = self._ego.velocity_mps if prev_n else None
+        change = None
+        if prior is not None and self.doppler.max_accel_mps2 is not None and self._time is not None:
+            change = self.doppler.max_accel_mps2 * max(float(time_s) - self._time, 0.0) + self.doppler.accel_slack_mps
         ego = estimate_ego_velocity(xyz, doppler_mps, span_mps=self.span_mps, prior_mps=prior,
-                                    params=self.doppler, expected_inliers=prev_n, source=source, grid=self.grid)
+                                    params=self.doppler, expected_inliers=prev_n, source=source, grid=self.grid,
+                                    max_change_mps=change)
         xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
         static = xyz[ego.inliers] if ego.ok else xyz[np.all(np.isfinite(xyz), axis=1)]
         static = self._downsample(static)
