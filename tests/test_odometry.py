@@ -223,6 +223,34 @@ def test_motion_gate_keeps_a_tracked_frame_off_a_large_movers_consensus():
         DopplerParams(max_accel_mps2=0.0)
 
 
+def test_planar_ego_velocity_hand_case_and_against_the_3d_fit():
+    # two directions in the horizontal plane fix (vx, vy) exactly: d = -(u_x vx + u_y vy)
+    xyz = np.array([[10.0, 0, 0], [0, 10.0, 0], [10.0, 10.0, 0]] * 4)
+    v = np.array([3.0, -0.5, 0.0])
+    e = estimate_ego_velocity(xyz, radial(xyz, v), params=DopplerParams(planar=True, min_inliers=3))
+    np.testing.assert_allclose(e.velocity_mps, v, atol=1e-9)
+    # points spread in elevation, a level drive with movers: planar and 3D agree in x-y; planar's v_z is exactly 0
+    # with zero variance, and its x-y variance is no larger than the 3D fit's (one unknown fewer)
+    rng = np.random.default_rng(14)
+    xyz = fov_points(800, rng, el_deg=5.0)
+    d = radial(xyz, [6.0, 0.3, 0.0]) + rng.normal(0, 0.05, 800)
+    movers = rng.random(800) < 0.25
+    d[movers] += rng.uniform(1.0, 5.0, movers.sum())
+    full = estimate_ego_velocity(xyz, d)
+    flat = estimate_ego_velocity(xyz, d, params=DopplerParams(planar=True))
+    assert flat.velocity_mps[2] == 0.0 and flat.covariance[2, 2] == 0.0
+    np.testing.assert_allclose(flat.velocity_mps[:2], [6.0, 0.3], atol=0.02)
+    np.testing.assert_allclose(flat.velocity_mps[:2], full.velocity_mps[:2], atol=0.02)
+    assert np.all(np.diag(flat.covariance)[:2] <= np.diag(full.covariance)[:2] * 1.05)
+    assert flat.inliers[~movers].mean() > 0.97
+    # aliased: the planar fit unwraps the same way
+    flat_w = estimate_ego_velocity(xyz, wrap(d, SPAN), span_mps=SPAN, params=DopplerParams(planar=True))
+    np.testing.assert_allclose(flat_w.velocity_mps[:2], [6.0, 0.3], atol=0.02)
+    from denserradar.odometry.config import OdometryConfig
+
+    assert OdometryConfig(ego_motion="planar").doppler_params().planar
+
+
 def test_ego_velocity_bad_inputs():
     xyz = np.random.default_rng(4).normal(size=(20, 3)) * 10
     with pytest.raises(DataFormatError, match="Doppler column is all NaN"):

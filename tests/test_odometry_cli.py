@@ -60,6 +60,24 @@ def test_cli_end_to_end_on_a_tiny_simulated_sequence(sim, capsys):
     assert (out / "CA-CFAR" / "frames.csv").read_text().count("\n") == 7
 
 
+def test_cli_planar_ego_motion_flag(sim, capsys):
+    root, data, pred = sim
+    out = root / "out_planar"
+    main(["odometry", str(data), str(out), "--pred", f"CA-CFAR={pred}", "--points", "800", "--ego-motion", "planar",
+          "--no-progress"])
+    capsys.readouterr()
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["config"]["ego_motion"] == "planar"
+    rows = (out / "CA-CFAR" / "frames.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    assert all(float(r.split(",")[header.index("vz")]) == 0.0 for r in rows[1:])  # the model's v_z, exactly 0
+    assert json.loads((out / "summary.json").read_text())["methods"]["CA-CFAR"]["velocity_rmse_mps"] < 0.15
+    assert _exit_code(["odometry", str(data), str(root / "out_bad"), "--pred", f"CA-CFAR={pred}",
+                       "--ego-motion", "flat", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "ego_motion" in err and "Traceback" not in err
+
+
 def _copy_pred(src, dst, *, frames=None, transform=lambda a: a, columns=None):
     keys = sorted((p for p in src.glob("*/*.npy")), key=lambda p: p.stem)[: frames]
     write_columns(dst, method="test", score_description="test")

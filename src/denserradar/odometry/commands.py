@@ -24,6 +24,9 @@ def odometry(
     gt: Optional[Path] = typer.Option(None, "--gt", help="GT folder (`denserradar gt`, with radial velocity): also "
                                       "score each method's per-point Doppler against it (wrapped error to the "
                                       "nearest GT voxel within odometry.point_velocity_radius_m; default: not scored)."),
+    ego_motion: Optional[str] = typer.Option(None, "--ego-motion", help="Ego velocity model: 3d, or planar (vz = 0 "
+                                             "in the radar frame: a level-mounted radar on a ground vehicle) "
+                                             + config_default("odometry.ego_motion")),
     sequences: Optional[list[str]] = sequences_option(),
     config: Optional[Path] = typer.Option(None, "--config", "-c",
                                           help="YAML overrides (section `odometry`; default: none, the built-in config)."),
@@ -52,7 +55,7 @@ def odometry(
     output_dir(out)
     preds = name_value_pairs(pred, "--pred", form="NAME=PRED_DIR")
     given_specs = name_value_pairs(given, "--given", form="NAME=file:PATH")
-    cfg = load_section(OdometryConfig, "odometry", config, flag_overrides({"odometry.points": points}))
+    cfg = load_section(OdometryConfig, "odometry", config, flag_overrides({"odometry.points": points, "odometry.ego_motion": ego_motion}))
     seqs = sequence_names(sequences)
     res = run_odometry(data, out, preds, config=cfg, reference=reference, given=given_specs, sequences=seqs,
                        strict=strict, progress=wants_progress(progress),

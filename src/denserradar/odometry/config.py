@@ -15,8 +15,9 @@ from denserradar.odometry.doppler import DopplerParams
 from denserradar.odometry.registration import RegistrationParams
 
 
-#: scoring keys added by issue 25 (registration recall, per-point velocity error), left out of the output hash at their defaults
-HASH_NEUTRAL_KEYS = ("recall_translation_m", "recall_rotation_deg", "point_velocity_radius_m")
+#: keys added after outputs existed (issue 25: registration recall, per-point velocity error, the planar ego-motion
+#: option), left out of the output hash while they hold their defaults
+HASH_NEUTRAL_KEYS = ("recall_translation_m", "recall_rotation_deg", "point_velocity_radius_m", "ego_motion")
 
 
 class OdometryConfig(StrictModel):
@@ -40,6 +41,8 @@ class OdometryConfig(StrictModel):
     alias_switch_margin: Optional[float] = Field(0.5, ge=0, lt=1)
     # motion gate of a tracked frame (DopplerParams.max_accel_mps2, ~0.8 g); None: none (before 2026-12-25)
     max_accel_mps2: Optional[float] = Field(8.0, gt=0)
+    # "planar": ego velocity (vx, vy) with vz = 0 in the radar frame (a level-mounted radar on a ground vehicle)
+    ego_motion: Literal["3d", "planar"] = "3d"
     # registration
     translation: Literal["doppler", "free"] = "doppler"
     dof: Literal["yaw", "rotation"] = "yaw"
@@ -77,7 +80,8 @@ class OdometryConfig(StrictModel):
         return DopplerParams(inlier_threshold_mps=self.inlier_threshold_mps, ransac_iterations=self.ransac_iterations,
                              min_inliers=self.min_doppler_inliers, max_speed_mps=self.max_speed_mps,
                              max_lateral_mps=self.max_lateral_mps, search_score=self.alias_search,
-                             switch_margin=self.alias_switch_margin, max_accel_mps2=self.max_accel_mps2)
+                             switch_margin=self.alias_switch_margin, max_accel_mps2=self.max_accel_mps2,
+                             planar=self.ego_motion == "planar")
 
     def registration_params(self) -> RegistrationParams:
         return RegistrationParams(translation=self.translation, dof=self.dof, target=self.target,

@@ -88,6 +88,10 @@ class DopplerParams:
             at low speed a large mover's points can outnumber the static ones in a frame, and RANSAC's
             largest consensus is then the mover's (measured on a development world at 0.65 m/s: jumps of
             1.2-2.7 m/s for three frames, ``benchmarks/odometry.md``). ``None``: no gate.
+        planar: fit ``(vx, vy)`` with ``vz = 0`` (a ground vehicle's radar mounted level: the non-holonomic
+            model of Kellner et al. 2013, 2-point RANSAC) instead of the full 3D velocity. The vertical component
+            is observed only through the points' elevation spread, which is narrow for a detector scored inside
+            the LiDAR's rows (``benchmarks/odometry.md``); on a tilted mount or hilly road it is a model error.
         seed: RNG seed of RANSAC and the subsets (results are deterministic).
     """
 
@@ -104,6 +108,7 @@ class DopplerParams:
     switch_margin: float | None = 0.5
     max_accel_mps2: float | None = 8.0
     accel_slack_mps: float = 0.2
+    planar: bool = False
     seed: int = 0
 
     def __post_init__(self):
@@ -207,12 +212,14 @@ def _ransac(u: np.ndarray, d: np.ndarray, p: DopplerParams, rng: np.random.Gener
         r = np.abs(d + u @ center)
         near = r <= p.inlier_threshold_mps
         near_key = (int(near.sum()), float(np.sum(np.minimum(r, p.inlier_threshold_mps) ** 2)))
+    k = 2 if p.planar else 3  # unknowns: (vx, vy) or (vx, vy, vz)
     for _ in range(p.ransac_iterations):
-        idx = rng.choice(n, 3, replace=False)
-        A = -u[idx]
-        if abs(np.linalg.det(A)) < 1e-3:  # nearly coplanar directions: no unique 3D velocity
+        idx = rng.choice(n, k, replace=False)
+        A = -u[idx][:, :k]
+        if abs(np.linalg.det(A)) < 1e-3:  # nearly coplanar (collinear) directions: no unique velocity
             continue
-        v = np.linalg.solve(A, d[idx])
+        v = np.zeros(3)
+        v[:k] = np.linalg.solve(A, d[idx])
         r = np.abs(d + u @ v)
         inl = r <= p.inlier_threshold_mps
         key = (int(inl.sum()), float(np.sum(np.minimum(r, p.inlier_threshold_mps) ** 2)))
@@ -414,6 +421,9 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
     if len(idx) < params.min_inliers:
         return failed(radial)
     u, m = u_all[idx], dop[idx]
+    if params.planar:  # d = -(u_x v_x + u_y v_y): the z direction no longer enters (fits give v_z = 0)
+        u = u.copy()
+        u[:, 2] = 0.0
     rng = np.random.default_rng(params.seed)
 
     has_prior = prior_mps is not None and np.all(np.isfinite(prior_mps))
@@ -462,13 +472,15 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
     inliers = np.zeros(n, bool)
     inliers[idx[inl_sub]] = True
     # covariance s² (Aᵀ W A)⁻¹ with A = -U of the inliers, s² the weighted residual variance
-    A = -u[inl_sub]
-    r = d[inl_sub] - A @ v
-    dof = max(1, len(r) - 3)
+    k = 2 if params.planar else 3  # planar: v_z is fixed at 0, its variance 0
+    A = -u[inl_sub][:, :k]
+    r = d[inl_sub] - A @ v[:k]
+    dof = max(1, len(r) - k)
     s2 = float(np.sum(w * r ** 2) / dof)
     normal = (A * w[:, None]).T @ A
+    cov = np.zeros((3, 3))
     try:
-        cov = s2 * np.linalg.inv(normal)
+        cov[:k, :k] = s2 * np.linalg.inv(normal)
     except np.linalg.LinAlgError:
         cov = np.full((3, 3), np.inf)
     return EgoVelocity(v, cov, inliers, radial, float(np.sqrt(s2)), searched, True)
