@@ -27,3 +27,26 @@ def test_allweather_experiment_config():
     assert runs["default"].input_reference == "dataset" and runs["default"].gain_augment_db == 0.0
     assert runs["allweather"].input_reference == "noise_floor"
     assert runs["gain_aug"].gain_augment_db == 6.0 and runs["gain_aug"].input_reference == "dataset"
+
+
+def test_allweather_legacy_config_differs_only_by_the_world():
+    """configs/allweather_legacy.yaml is the controlled old-world twin: the same training world, recipe, steps,
+    seeds and test worlds as configs/allweather.yaml, with the legacy radar and LiDAR weather."""
+    from denserradar.pipeline.config import check_worlds, load_experiment_config, world_synth
+    from denserradar.synth.config import SynthConfig
+
+    fair = load_experiment_config(REPO / "configs" / "allweather.yaml")
+    legacy = load_experiment_config(REPO / "configs" / "allweather_legacy.yaml")
+    check_worlds(legacy)
+    default = SynthConfig()
+    assert legacy.synth.lidar == default.lidar and legacy.synth.radar == default.radar
+    assert fair.synth.radar != default.radar and fair.synth.lidar.weather_model == "measured"
+    f, g = fair.model_dump(), legacy.model_dump()
+    for d in (f, g):
+        d["synth"].pop("radar"), d["synth"].pop("lidar")
+        d["experiment"].pop("out"), d["experiment"].pop("cfar_methods")
+        d["experiment"]["runs"] = {"default": d["experiment"]["runs"]["default"]}
+    assert f == g
+    assert legacy.experiment.cfar_methods == ["ca"] and list(legacy.experiment.runs) == ["default"]
+    worlds = {k: world_synth(legacy, w) for k, w in legacy.experiment.test_worlds.items()}
+    assert all(w.radar == default.radar and w.lidar == default.lidar for w in worlds.values())
