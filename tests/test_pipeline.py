@@ -191,6 +191,7 @@ def test_demo_quick_end_to_end(tmp_path):
     for world in ("train", "unseen_clear"):
         odo = json.loads((out / "results" / world / "odometry" / "summary.json").read_text())["methods"]
         assert {"DenserRadar", "RPD-Net", "CA-CFAR"} <= set(odo) and any(k.startswith("LiDAR odometry") for k in odo)
+        assert "DenserRadar (coverage)" in odo  # the read-out that serves the odometry (benchmarks/odometry.md)
         assert all(v["frames"] > 0 for v in odo.values())
     assert "Radar odometry" in summary and (out / "results" / "train" / "odometry" / "trajectories.png").is_file()
     # A rerun reuses every cached step: no frame, checkpoint, cache, GT or prediction file is written again

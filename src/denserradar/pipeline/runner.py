@@ -395,10 +395,12 @@ class Protocol:
                                    deterministic=self.cfar_labels)
 
     def odometry(self) -> None:
-        """Downstream radar odometry on every compared method's clouds, per world (pipeline/odometry.py)."""
+        """Downstream radar odometry on every compared method's clouds, per world (pipeline/odometry.py),
+        the coverage-extraction rows included: that read-out holds the odometry's track where the paper's
+        extraction crowds the points into a narrow azimuth band (``benchmarks/odometry.md``)."""
         from denserradar.pipeline.odometry import TITLE, odometry_block
 
-        rows = [label for label in self.tables[0].rows if not label.endswith("(coverage)")]
+        rows = list(self.tables[0].rows)
         for w in self.worlds:
             with self._step(f"radar odometry ({w.name})"):
                 block = odometry_block(self.cfg, self.out / "results" / w.name, w.data, self._row_methods(w, rows),
