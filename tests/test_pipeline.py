@@ -320,3 +320,26 @@ def test_experiment_check_names_the_ungated_gt_and_its_table(tmp_path):
     assert "dense (window 10, factor 2, gate top30)" in res.output
     assert "comparison_ungated (against GT dense_ungated)" in res.output
     assert not out.exists()  # --check runs nothing
+
+
+def test_runs_sharing_a_label_are_one_row_with_each_runs_seed(tmp_path):
+    """The scale study's second seed is its own run (`denserradar_s1`, seeds [1]) beside `denserradar` (seed
+    0) under one label: the row pools both as `label [seed 0]` / `label [seed 1]` (their names carry no
+    `__sK` suffix), with their coverage rows likewise."""
+    from denserradar.pipeline.config import load_experiment_config
+    from denserradar.pipeline.runner import Protocol, World
+
+    path = tmp_path / "exp.yaml"
+    path.write_text("experiment:\n  seeds: [0]\n  runs:\n"
+                    "    denserradar: {label: 'DenserRadar (A)', coverage_row: true}\n"
+                    "    denserradar_s1: {label: 'DenserRadar (A)', coverage_row: true, seeds: [1]}\n"
+                    "    single_frame_gt: {label: 'D', gt: single}\n")
+    proto = Protocol(load_experiment_config(path), out=tmp_path / "out", quiet=True)
+    assert proto.methods_of["DenserRadar (A)"] == ["denserradar", "denserradar_s1"]
+    world = World("w", "w", tmp_path, "all", gt={})
+    world.preds = {m: tmp_path / m for m in ("denserradar", "denserradar_s1", "denserradar_coverage",
+                                             "denserradar_s1_coverage", "single_frame_gt")}
+    names = proto._row_methods(world, ["DenserRadar (A)", "DenserRadar (A) (coverage)", "D"])
+    assert list(names) == ["DenserRadar (A) [seed 0]", "DenserRadar (A) [seed 1]",
+                           "DenserRadar (A) (coverage) [seed 0]", "DenserRadar (A) (coverage) [seed 1]", "D"]
+    assert names["DenserRadar (A) [seed 1]"] == tmp_path / "denserradar_s1"

@@ -221,6 +221,7 @@ class Protocol:
         # learned methods (every run x seed), and the method names (one per seed) of every table row's label
         self.learned: list[LearnedMethod] = []
         self.methods_of: dict[str, list[str]] = {}
+        self.seed_of: dict[str, int] = {}  # learned method name -> its training seed
         for name, run in exp.runs.items():
             seeds = run_seeds(exp, run)
             self.methods_of.setdefault(run.label, [])  # runs sharing a label are one row (their seeds pooled)
@@ -230,8 +231,10 @@ class Protocol:
                 coverage = _method_name(f"{name}_coverage", seed, seeds) if run.coverage_row else None
                 self.learned.append(LearnedMethod(name, run, seed, _method_name(name, seed, seeds), coverage))
                 self.methods_of[run.label].append(self.learned[-1].name)
+                self.seed_of[self.learned[-1].name] = int(seed)
                 if coverage is not None:
                     self.methods_of[f"{run.label} (coverage)"].append(coverage)
+                    self.seed_of[coverage] = int(seed)
         from denserradar.pipeline.config import cfar_label, cfar_method_name
 
         self.cfar_names = [cfar_method_name(m, d) for m, d in exp.cfar_rows()]
@@ -392,7 +395,7 @@ class Protocol:
                 shares = unobserved_shares(gt_dir, methods, thresholds, result.frames, region=eval_cfg.region)
                 _write_seed_tables(result, sub, list(table.rows), self.methods_of, title=table.title,
                                    world_label=label, reference=table.rows[0], shares=shares,
-                                   deterministic=self.cfar_labels)
+                                   deterministic=self.cfar_labels, seed_of=self.seed_of)
 
     def odometry(self) -> None:
         """Downstream radar odometry on every compared method's clouds, per world (pipeline/odometry.py),
@@ -457,7 +460,7 @@ class Protocol:
 
     def _row_methods(self, world: World, rows) -> dict[str, Path]:
         """``{evaluate name: PRED_DIR}`` of every method (every seed) of ``rows``, in row order."""
-        return {_display(label, m, self.methods_of[label]): world.preds[m] for label in rows
+        return {_display(label, m, self.methods_of[label], self.seed_of): world.preds[m] for label in rows
                 for m in self.methods_of[label]}
 
     def _train(self, m: LearnedMethod) -> Path:
@@ -572,16 +575,19 @@ def _simulate(synth, data: Path, *, workers: int) -> None:
                        weather=synth.weather, workers=workers, config=synth)
 
 
-def _display(label: str, method: str, methods: list[str]) -> str:
-    """The evaluate name of one seed's method: the row label itself when there is one run."""
+def _display(label: str, method: str, methods: list[str], seed_of: dict[str, int] | None = None) -> str:
+    """The evaluate name of one seed's method: the row label itself when there is one run, else
+    ``label [seed k]`` with ``k`` from ``seed_of`` (runs sharing a label: ``denserradar`` at seed 0 beside
+    ``denserradar_s1`` at seed 1, neither named ``__sK``) or the method's ``__sK`` suffix."""
     if len(methods) == 1:
         return label
-    return f"{label} [seed {method.rsplit('__s', 1)[1]}]"
+    seed = seed_of[method] if seed_of and method in seed_of else method.rsplit("__s", 1)[1]
+    return f"{label} [seed {seed}]"
 
 
 def _write_seed_tables(result, folder: Path, rows: list[str], seeds_of: dict[str, list[str]], *, title: str,
                        world_label: str, reference: str, shares: dict | None = None,
-                       deterministic: Collection[str] = ()) -> None:
+                       deterministic: Collection[str] = (), seed_of: dict[str, int] | None = None) -> None:
     """``table_seeds.md``: mean ± std over seeds per row, and how the reference row compares with the
     others (ratios, ✓ where its lead exceeds the spread; ``deterministic`` rows, CFAR, have a known spread
     of 0)."""
@@ -589,10 +595,11 @@ def _write_seed_tables(result, folder: Path, rows: list[str], seeds_of: dict[str
     from denserradar.report.tables import markdown_lead_table, markdown_seed_table, seed_statistics
 
     table = result.table()
-    per_seed = {label: [table[_display(label, m, seeds_of[label])] for m in seeds_of[label]] for label in rows}
+    per_seed = {label: [table[_display(label, m, seeds_of[label], seed_of)] for m in seeds_of[label]]
+                for label in rows}
     stats = seed_statistics(per_seed, result.budgets, deterministic=deterministic)
     flagged = {(label, b) for label in rows for m in seeds_of[label] for (mm, b) in result.flagged()
-               if mm == _display(label, m, seeds_of[label])}
+               if mm == _display(label, m, seeds_of[label], seed_of)}
     n_seeds = max(len(v) for v in seeds_of.values() if v)
     caption = (f"{title} — scored on: {world_label}. Every method and the GT scored inside the same region: "
                f"{result.config.region.describe()}.")
@@ -614,7 +621,7 @@ def _write_seed_tables(result, folder: Path, rows: list[str], seeds_of: dict[str
         for label in rows:
             cells = []
             for b in result.budgets:
-                vals = [shares[_display(label, m, seeds_of[label])][b] for m in seeds_of[label]]
+                vals = [shares[_display(label, m, seeds_of[label], seed_of)][b] for m in seeds_of[label]]
                 vals = [v for v in vals if not np.isnan(v)]
                 if not vals:
                     cells.append("—")
