@@ -65,7 +65,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from denserradar.odometry.config import OdometryConfig
-    from denserradar.odometry.runner import run_odometry
+    from denserradar.odometry.runner import _safe, run_odometry  # _safe: the method's folder name in OUT
 
     out = Path(args.out)
     worlds = args.worlds.split(",") if args.worlds else sorted(p.name for p in (out / "pred").iterdir()
@@ -88,21 +88,18 @@ def main(argv=None) -> int:
                 cfg = OdometryConfig(points=args.points, **over)
                 dest = work / world / label.split()[0]
                 t0 = time.perf_counter()
-                res = run_odometry(data, dest, preds, config=cfg, progress=False, figure=False, overwrite=True,
-                                   frames=frames)
+                run_odometry(data, dest, preds, config=cfg, progress=False, figure=False, overwrite=True,
+                             frames=frames)
                 seconds = time.perf_counter() - t0
                 meta = json.loads((dest / "meta.json").read_text())
                 span = meta.get("doppler_span_mps") or span
                 summary = json.loads((dest / "summary.json").read_text())["methods"]
                 for name, s in summary.items():
-                    safe = next(p for p in dest.iterdir() if p.is_dir() and (p / "frames.csv").exists()
-                                and p.name == _safe(name))
                     per.setdefault(name, {})[label] = {
                         "ate_m": s["ate_m"], "velocity_rmse_mps": s["velocity_rmse_mps"],
                         "registration_recall": s["registration_recall"],
-                        "wrong_alias_frames": wrong_alias_frames(safe, span)}
+                        "wrong_alias_frames": wrong_alias_frames(dest / _safe(name), span)}
                 per.setdefault("_seconds", {})[label] = seconds
-                del res
             results[world] = per
             before, now = ESTIMATORS
             for name, r in per.items():
@@ -122,12 +119,6 @@ def main(argv=None) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1, default=float) + "\n")
     return 0
-
-
-def _safe(name: str) -> str:
-    from denserradar.odometry.runner import _safe as safe
-
-    return safe(name)
 
 
 if __name__ == "__main__":

@@ -55,7 +55,8 @@ def odometry(
     output_dir(out)
     preds = name_value_pairs(pred, "--pred", form="NAME=PRED_DIR")
     given_specs = name_value_pairs(given, "--given", form="NAME=file:PATH")
-    cfg = load_section(OdometryConfig, "odometry", config, flag_overrides({"odometry.points": points, "odometry.ego_motion": ego_motion}))
+    cfg = load_section(OdometryConfig, "odometry", config,
+                       flag_overrides({"odometry.points": points, "odometry.ego_motion": ego_motion}))
     seqs = sequence_names(sequences)
     res = run_odometry(data, out, preds, config=cfg, reference=reference, given=given_specs, sequences=seqs,
                        strict=strict, progress=wants_progress(progress),

@@ -116,7 +116,7 @@ class DopplerParams:
             raise ValueError("inlier_threshold_mps > 0, ransac_iterations >= 1 and min_inliers >= 3 required")
         if self.switch_margin is not None and not 0 <= self.switch_margin < 1:
             raise ValueError("switch_margin must be in [0, 1) or None")
-        if self.max_accel_mps2 is not None and not self.max_accel_mps2 > 0 or self.accel_slack_mps < 0:
+        if (self.max_accel_mps2 is not None and not self.max_accel_mps2 > 0) or self.accel_slack_mps < 0:
             raise ValueError("max_accel_mps2 > 0 (or None) and accel_slack_mps >= 0 required")
         if self.search_score not in ("cost", "count"):
             raise ValueError(f"search_score must be 'cost' or 'count', got {self.search_score!r}")
@@ -206,12 +206,15 @@ def _ransac(u: np.ndarray, d: np.ndarray, p: DopplerParams, rng: np.random.Gener
         u, d = u[pick], d[pick]
     n = len(d)
     gated = center is not None and radius is not None
-    best, best_key = None, (-1, np.inf)
-    near, near_key = None, (-1, np.inf)
-    if gated:  # the prior itself is the first hypothesis inside the gate
-        r = np.abs(d + u @ center)
-        near = r <= p.inlier_threshold_mps
-        near_key = (int(near.sum()), float(np.sum(np.minimum(r, p.inlier_threshold_mps) ** 2)))
+    thr = p.inlier_threshold_mps
+
+    def scored(v):  # (inlier mask, key): more inliers, then smaller truncated squared residual, is better
+        r = np.abs(d + u @ v)
+        inl = r <= thr
+        return inl, (int(inl.sum()), -float(np.sum(np.minimum(r, thr) ** 2)))
+
+    best, best_key = None, (-1, -np.inf)
+    near, near_key = scored(center) if gated else (None, (-1, -np.inf))  # the prior: a hypothesis inside the gate
     k = 2 if p.planar else 3  # unknowns: (vx, vy) or (vx, vy, vz)
     for _ in range(p.ransac_iterations):
         idx = rng.choice(n, k, replace=False)
@@ -220,13 +223,10 @@ def _ransac(u: np.ndarray, d: np.ndarray, p: DopplerParams, rng: np.random.Gener
             continue
         v = np.zeros(3)
         v[:k] = np.linalg.solve(A, d[idx])
-        r = np.abs(d + u @ v)
-        inl = r <= p.inlier_threshold_mps
-        key = (int(inl.sum()), float(np.sum(np.minimum(r, p.inlier_threshold_mps) ** 2)))
-        if key[0] > best_key[0] or (key[0] == best_key[0] and key[1] < best_key[1]):
+        inl, key = scored(v)
+        if key > best_key:
             best, best_key = inl, key
-        if gated and np.linalg.norm(v - center) <= radius and (
-                key[0] > near_key[0] or (key[0] == near_key[0] and key[1] < near_key[1])):
+        if gated and key > near_key and np.linalg.norm(v - center) <= radius:
             near, near_key = inl, key
     if near is not None and near_key[0] >= 3:
         best, best_key = near, near_key
@@ -282,6 +282,15 @@ def search_velocity(directions: np.ndarray, measured_mps: np.ndarray, span_mps: 
     if by_count:
         basins = 1
 
+    def ranked(cand: np.ndarray, counts: np.ndarray, cost: np.ndarray) -> np.ndarray:
+        """Candidate indices, best first."""
+        speed = np.hypot(cand[:, 0], cand[:, 1])
+        if by_count:  # most points within the threshold, then smaller truncated cost, then smaller speed
+            return np.lexsort((speed, cost, -counts))
+        # lowest truncated cost (rounded so that float32 sums of exact ties stay ties), then more points
+        # within the threshold, then the smaller speed
+        return np.lexsort((speed, -counts, np.round(cost, 3)))
+
     def scored(vx: np.ndarray, vy: np.ndarray):
         gx, gy = np.meshgrid(vx, vy, indexing="ij")
         cand = np.stack([gx.ravel(), gy.ravel()], 1)  # (C, 2)
@@ -292,34 +301,28 @@ def search_velocity(directions: np.ndarray, measured_mps: np.ndarray, span_mps: 
             r = np.abs(r - np.float32(span_mps) * np.rint(r * np.float32(1.0 / span_mps)))
             counts[s:s + 256] = (r <= thr).sum(1)
             cost[s:s + 256] = np.minimum(r, thr).sum(1)
-        speed = np.hypot(cand[:, 0], cand[:, 1])
-        if by_count:  # most points within the threshold, then smaller truncated cost, then smaller speed
-            return cand, counts, cost, np.lexsort((speed, cost, -counts))
-        # lowest truncated cost (rounded so that float32 sums of exact ties stay ties), then more points
-        # within the threshold, then the smaller speed
-        return cand, counts, cost, np.lexsort((speed, -counts, np.round(cost, 3)))
+        return cand, counts, cost
 
     lateral = params.max_lateral_mps > 0
     vx = np.arange(-params.max_speed_mps, params.max_speed_mps + step / 2, step)
     vy = np.arange(-params.max_lateral_mps, params.max_lateral_mps + step / 2, step) if lateral else np.zeros(1)
-    cand, _, _, order = scored(vx, vy)
+    cand, counts, cost = scored(vx, vy)
     seeds: list[np.ndarray] = []
-    for i in order:  # the best coarse cells at least two steps apart
+    for i in ranked(cand, counts, cost):  # the best coarse cells at least two steps apart
         if all(np.max(np.abs(cand[i] - c)) > 2 * step - 1e-9 for c in seeds):
             seeds.append(cand[i])
             if len(seeds) == basins:
                 break
     fine = step / 5
     offsets = np.arange(-step, step + fine / 2, fine)
-    best = None
+    winners = []  # each basin's best refined cell: (cell, count, cost)
     for c in seeds:
-        fc, fcount, fcost, forder = scored(c[0] + offsets, c[1] + offsets if lateral else np.zeros(1))
-        j = forder[0]
-        key = ((-int(fcount[j]), float(fcost[j])) if by_count else (round(float(fcost[j]), 3), -int(fcount[j]))) \
-            + (float(np.hypot(*fc[j])),)
-        if best is None or key < best[0]:
-            best = (key, fc[j], int(fcount[j]))
-    return np.array([*best[1], 0.0]), best[2]
+        fc, fcount, fcost = scored(c[0] + offsets, c[1] + offsets if lateral else np.zeros(1))
+        j = ranked(fc, fcount, fcost)[0]
+        winners.append((fc[j], fcount[j], fcost[j]))
+    wc, wcount, wcost = (np.array(x) for x in zip(*winners))
+    b = ranked(wc, wcount, wcost)[0]  # the first of equals: the better coarse basin
+    return np.array([*wc[b], 0.0]), int(wcount[b])
 
 
 def collapse_cell_repeats(xyz: np.ndarray, doppler_mps: np.ndarray, grid) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:

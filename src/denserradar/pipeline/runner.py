@@ -575,19 +575,17 @@ def _simulate(synth, data: Path, *, workers: int) -> None:
                        weather=synth.weather, workers=workers, config=synth)
 
 
-def _display(label: str, method: str, methods: list[str], seed_of: dict[str, int] | None = None) -> str:
+def _display(label: str, method: str, methods: list[str], seed_of: dict[str, int]) -> str:
     """The evaluate name of one seed's method: the row label itself when there is one run, else
-    ``label [seed k]`` with ``k`` from ``seed_of`` (runs sharing a label: ``denserradar`` at seed 0 beside
-    ``denserradar_s1`` at seed 1, neither named ``__sK``) or the method's ``__sK`` suffix."""
-    if len(methods) == 1:
-        return label
-    seed = seed_of[method] if seed_of and method in seed_of else method.rsplit("__s", 1)[1]
-    return f"{label} [seed {seed}]"
+    ``label [seed k]`` with ``k`` the method's training seed (``seed_of``, :attr:`Protocol.seed_of`; not parsed
+    from the name: runs sharing a label, ``denserradar`` at seed 0 beside ``denserradar_s1`` at seed 1, carry
+    no ``__sK`` suffix)."""
+    return label if len(methods) == 1 else f"{label} [seed {seed_of[method]}]"
 
 
 def _write_seed_tables(result, folder: Path, rows: list[str], seeds_of: dict[str, list[str]], *, title: str,
                        world_label: str, reference: str, shares: dict | None = None,
-                       deterministic: Collection[str] = (), seed_of: dict[str, int] | None = None) -> None:
+                       deterministic: Collection[str] = (), seed_of: dict[str, int]) -> None:
     """``table_seeds.md``: mean ± std over seeds per row, and how the reference row compares with the
     others (ratios, ✓ where its lead exceeds the spread; ``deterministic`` rows, CFAR, have a known spread
     of 0)."""
