@@ -50,3 +50,24 @@ def test_allweather_legacy_config_differs_only_by_the_world():
     assert legacy.experiment.cfar_methods == ["ca"] and list(legacy.experiment.runs) == ["default"]
     worlds = {k: world_synth(legacy, w) for k, w in legacy.experiment.test_worlds.items()}
     assert all(w.radar == default.radar and w.lidar == default.lidar for w in worlds.values())
+
+
+def test_allweather_fair_radar_config_is_the_radar_half():
+    """configs/allweather_fair_radar.yaml has configs/allweather.yaml's radar and the legacy LiDAR weather, and is
+    otherwise configs/allweather_legacy.yaml: each twin differs from it by one half of the world."""
+    from denserradar.pipeline.config import check_worlds, load_experiment_config, world_synth
+    from denserradar.synth.config import SynthConfig
+
+    fair = load_experiment_config(REPO / "configs" / "allweather.yaml")
+    legacy = load_experiment_config(REPO / "configs" / "allweather_legacy.yaml")
+    half = load_experiment_config(REPO / "configs" / "allweather_fair_radar.yaml")
+    check_worlds(half)
+    default = SynthConfig()
+    assert half.synth.radar == fair.synth.radar != default.radar
+    assert half.synth.lidar == legacy.synth.lidar == default.lidar
+    h, g = half.model_dump(), legacy.model_dump()
+    for d in (h, g):
+        d["synth"].pop("radar"), d["experiment"].pop("out")
+    assert h == g
+    worlds = {k: world_synth(half, w) for k, w in half.experiment.test_worlds.items()}
+    assert all(w.radar == fair.synth.radar and w.lidar == default.lidar for w in worlds.values())
