@@ -1,8 +1,13 @@
-"""The Doppler aliasing search, before and after (issue 25): radar odometry on an experiment's clouds with the
-estimator that counts points within the threshold (no hysteresis, the one before 2026-12-25) and with the
-one that scores the truncated residual cost and keeps the track's alias unless the search is clearly better.
+"""Two of the ego-velocity estimator's changes, before and after (issue 25), on an experiment's clouds.
 
     python benchmarks/odometry_alias.py runs/demo --worlds unseen_clear,unseen_snow --points 1940
+    python benchmarks/odometry_alias.py runs/allweather --compare cells --points 1940
+
+``--compare alias`` (default): the aliasing search that counts points within the threshold (no hysteresis, no
+motion gate: the estimator before 2026-12-25) against the one that scores the truncated residual cost and keeps
+the track's alias unless the search is clearly better. ``--compare cells``: every point one vote against one
+vote per native cell (``weight_cell_repeats``: a Doppler column that varies inside a native cell, a cube CFAR's
+resampled points or a velocity head's sub-cells, weighs each point 1 / its cell's points).
 
 For every test world of the experiment folder (``OUT/pred/<world>/<run>``, ``OUT/worlds/<world>/data``) and
 every method, both estimators run on the same clouds and frames (the experiment's: the training world ``train``
@@ -25,8 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
-ESTIMATORS = {"count (before)": {"alias_search": "count", "alias_switch_margin": None, "max_accel_mps2": None},
-              "cost + hysteresis (now)": {}}
+COMPARISONS = {
+    "alias": {"count (before)": {"alias_search": "count", "alias_switch_margin": None, "max_accel_mps2": None},
+              "cost + hysteresis (now)": {}},
+    "cells": {"one vote per point (before)": {"weight_cell_repeats": False},
+              "one vote per native cell (now)": {}},
+}
 
 
 def methods_of(out: Path, world: str) -> tuple[dict[str, Path], list[str] | None]:
@@ -62,7 +71,9 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default=None, help="comma-separated substrings of the method names to keep")
     ap.add_argument("--work", default=None)
     ap.add_argument("--json", default=None, help="write the numbers here")
+    ap.add_argument("--compare", choices=sorted(COMPARISONS), default="alias", help="which change (see above)")
     args = ap.parse_args(argv)
+    estimators = COMPARISONS[args.compare]
 
     from denserradar.odometry.config import OdometryConfig
     from denserradar.odometry.runner import _safe, run_odometry  # _safe: the method's folder name in OUT
@@ -84,9 +95,9 @@ def main(argv=None) -> int:
                 preds = {k: v for k, v in preds.items() if any(s in k for s in keep)}
             span = None
             per = {}
-            for label, over in ESTIMATORS.items():
+            for i, (label, over) in enumerate(estimators.items()):
                 cfg = OdometryConfig(points=args.points, **over)
-                dest = work / world / label.split()[0]
+                dest = work / world / f"estimator{i}"
                 t0 = time.perf_counter()
                 run_odometry(data, dest, preds, config=cfg, progress=False, figure=False, overwrite=True,
                              frames=frames)
@@ -101,7 +112,7 @@ def main(argv=None) -> int:
                         "wrong_alias_frames": wrong_alias_frames(dest / _safe(name), span)}
                 per.setdefault("_seconds", {})[label] = seconds
             results[world] = per
-            before, now = ESTIMATORS
+            before, now = estimators
             for name, r in per.items():
                 if name.startswith("_"):
                     continue

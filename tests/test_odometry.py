@@ -10,6 +10,7 @@ from denserradar.geometry.grid import RadarGrid
 from denserradar.geometry.se3 import invert, make_pose, rot_x, rot_z
 from denserradar.odometry.doppler import (
     DopplerParams,
+    cell_repeat_weights,
     collapse_cell_repeats,
     estimate_ego_velocity,
     search_velocity,
@@ -553,3 +554,109 @@ def test_ego_velocity_on_sub_cells_unbiased_and_calibrated_only_when_repeats_col
     assert np.sqrt(np.mean(np.sum(on ** 2, 1))) < 0.5 * np.sqrt(np.mean(np.sum(off ** 2, 1)))
     assert 1.5 < np.mean(nees[True]) < 7.0  # chi-square with 3 DOF has mean 3 (4.6 here: the Cauchy weights)
     assert np.mean(nees[False]) > 10 * np.mean(nees[True])  # 116: bias plus a covariance shrunk by the repeats
+
+
+# ------------------------------------------------------- one vote per native cell (a Doppler column that varies in it)
+def test_cell_repeat_weights_by_hand():
+    grid = RadarGrid.mini()
+    fine = grid.upsampled(2)
+    a, b = np.array([10, 5, 20]), np.array([30, 8, 7])
+    xyz = np.concatenate([fine.index_to_cartesian(2 * a + np.array([[0, 0, 0], [1, 0, 1], [0, 1, 1], [1, 1, 0]])),
+                          fine.index_to_cartesian((2 * b)[None]), [[0.0, 0.0, 0.0]]])  # last: outside the grid
+    dop = np.array([0.3, 0.31, 0.29, np.nan, -1.2, 0.7])  # the 4th point of cell a has no Doppler: not a vote
+    np.testing.assert_allclose(cell_repeat_weights(xyz, dop, grid), [1 / 3, 1 / 3, 1 / 3, 1, 1, 1])
+    assert cell_repeat_weights(xyz[3:], dop[3:], grid) is None  # no native cell holds two measurements
+    assert cell_repeat_weights(xyz, np.full(len(dop), np.nan), grid) is None
+
+
+def resampled_mover_frame(grid, rng, v, *, static_cells=150, mover_cells=30, per_cell=8, mover_radial_mps=2.9):
+    """A first frame: ``static_cells`` native cells over the field of view, one point each, Doppler of the ego
+    velocity ``v``; a compact mover (40-48 m, |az| < 6 deg) of ``mover_cells`` cells, each resampled into
+    ``per_cell`` points whose Doppler varies inside the cell (a Cartesian cube CFAR's), ``mover_radial_mps``
+    faster than the static world's. Returns (xyz, wrapped Doppler, is_mover)."""
+    fine = grid.upsampled(2)
+    R, E, A = grid.spatial_shape
+    static = np.unique(np.c_[rng.integers(6, R, 4 * static_cells), rng.integers(2, E - 2, 4 * static_cells),
+                             rng.integers(0, A, 4 * static_cells)], axis=0)
+    static = static[rng.choice(len(static), static_cells, replace=False)]
+    ranges, azimuths = np.flatnonzero((grid.range_m > 40) & (grid.range_m < 48)), np.flatnonzero(
+        np.abs(grid.azimuth_deg) < 6)
+    mover = np.array([[r, e, a] for r in ranges for e in (E // 2 - 1, E // 2) for a in azimuths])
+    mover = mover[rng.choice(len(mover), mover_cells, replace=False)]
+    offsets = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    xyz = np.concatenate([grid.index_to_cartesian(static.astype(float))]
+                         + [fine.index_to_cartesian(2 * c + offsets[:per_cell]) for c in mover])
+    is_mover = np.r_[np.zeros(len(static), bool), np.ones(len(mover) * per_cell, bool)]
+    d = radial(xyz, v) + rng.normal(0, 0.03, len(xyz)) + np.where(is_mover, mover_radial_mps, 0.0)
+    return xyz, wrap(d, grid.doppler_span_mps), is_mover
+
+
+def test_native_cell_votes_keep_a_resampled_mover_from_outvoting_the_static_world():
+    # The failure measured on the fair heavy-snow world (benchmarks/odometry.md): a bright mover resampled into
+    # many points outnumbers the static world (240 points against 150) though it holds 30 native cells. Counting
+    # points, the first frame's search and RANSAC take the mover's consensus; one vote per native cell, the truth.
+    grid = RadarGrid.mini()
+    v = np.array([1.83, 0.0, 0.0])
+    for seed in range(5):
+        xyz, dop, is_mover = resampled_mover_frame(grid, np.random.default_rng(seed), v)
+        old = estimate_ego_velocity(xyz, dop, span_mps=grid.doppler_span_mps, grid=grid,
+                                    params=DopplerParams(cell_weights=False))
+        new = estimate_ego_velocity(xyz, dop, span_mps=grid.doppler_span_mps, grid=grid)
+        assert old.ok and np.linalg.norm(old.velocity_mps - v) > 0.5  # the mover's consensus (or an alias of it)
+        assert new.ok and np.linalg.norm(new.velocity_mps - v) < 0.1
+        assert new.inliers[~is_mover].mean() > 0.9 and new.inliers[is_mover].mean() < 0.1
+        assert 140 <= new.num_independent_inliers <= 150 < new.num_inliers + 1  # static cells counted once each
+        # the same frame with every mover cell seen once: both estimators agree with the truth
+        one = ~is_mover | ((np.arange(len(xyz)) - np.flatnonzero(is_mover)[0]) % 8 == 0)
+        for weights in (False, True):
+            e = estimate_ego_velocity(xyz[one], dop[one], span_mps=grid.doppler_span_mps, grid=grid,
+                                      params=DopplerParams(cell_weights=weights))
+            assert np.linalg.norm(e.velocity_mps - v) < 0.1
+
+
+def test_native_cell_votes_change_nothing_without_repeats():
+    # one point per native cell (a polar CFAR's cloud): the weighted estimator is the unweighted one, bit for bit
+    grid = RadarGrid.mini()
+    rng = np.random.default_rng(3)
+    R, E, A = grid.spatial_shape
+    cells = np.unique(np.c_[rng.integers(6, R, 500), rng.integers(0, E, 500), rng.integers(0, A, 500)], axis=0)
+    xyz = grid.index_to_cartesian(cells.astype(float))
+    v = np.array([6.0, 0.4, 0.0])
+    dop = wrap(radial(xyz, v) + rng.normal(0, 0.05, len(xyz)), grid.doppler_span_mps)
+    dop[:40] = rng.uniform(-1.9, 1.6, 40)  # movers
+    for prior in (None, v + 0.3):
+        a = estimate_ego_velocity(xyz, dop, span_mps=grid.doppler_span_mps, grid=grid, prior_mps=prior,
+                                  params=DopplerParams(cell_weights=False))
+        b = estimate_ego_velocity(xyz, dop, span_mps=grid.doppler_span_mps, grid=grid, prior_mps=prior)
+        np.testing.assert_array_equal(a.velocity_mps, b.velocity_mps)
+        np.testing.assert_array_equal(a.covariance, b.covariance)
+        np.testing.assert_array_equal(a.inliers, b.inliers)
+        assert np.linalg.norm(b.velocity_mps - v) < 0.05
+
+
+def test_every_cell_repeated_k_times_is_the_cloud_of_one_point_each():
+    # k resampled copies of every native cell's measurement are one measurement each: the same inliers, the same
+    # velocity (a least-squares fit is unchanged by replicating every row k times) and the same covariance (the
+    # residual variance and the normal matrix both grow k times; the degrees of freedom count native cells)
+    grid = RadarGrid.mini()
+    rng = np.random.default_rng(5)
+    R, E, A = grid.spatial_shape
+    cells = np.unique(np.c_[rng.integers(6, R, 300), rng.integers(0, E, 300), rng.integers(0, A, 300)], axis=0)
+    xyz = grid.index_to_cartesian(cells.astype(float))
+    v = np.array([1.2, -0.2, 0.05])
+    dop = radial(xyz, v) + rng.normal(0, 0.04, len(xyz))
+    dop[:25] += 1.0  # movers
+    k = 4
+    xyz_k, dop_k = np.repeat(xyz, k, axis=0), np.repeat(dop, k)
+    dop_k[::k] += 1e-12  # the column varies inside each cell: weighted, not collapsed
+    p = DopplerParams(ransac_points=5000)  # every point scored (no random subset to differ)
+    one = estimate_ego_velocity(xyz, dop, grid=grid, params=p)
+    many = estimate_ego_velocity(xyz_k, dop_k, grid=grid, params=p)
+    np.testing.assert_array_equal(many.inliers.reshape(-1, k).all(1), one.inliers)
+    np.testing.assert_allclose(many.velocity_mps, one.velocity_mps, atol=1e-9)
+    np.testing.assert_allclose(many.covariance, one.covariance, rtol=1e-6)
+    assert many.num_independent_inliers == one.num_inliers and many.num_inliers == k * one.num_inliers
+    # counted per point instead, the covariance shrinks by the repetition factor
+    naive = estimate_ego_velocity(xyz_k, dop_k, grid=grid, params=DopplerParams(ransac_points=5000, cell_weights=False))
+    np.testing.assert_allclose(naive.velocity_mps, one.velocity_mps, atol=1e-9)
+    assert np.trace(naive.covariance) < 0.3 * np.trace(one.covariance)

@@ -92,10 +92,12 @@ def test_default_odometry_hash_is_pinned_and_the_thresholds_enter_it_when_set():
     default = OdometryConfig().hash_fields()
     assert "recall_translation_m" not in default and "recall_rotation_deg" not in default
     # OdometryConfig() was 2eee813f18b3ad56 from before issue 25 (1fa7041) until the alias search changed
-    # (2026-12-25: cost-scored, hysteresis, motion gate): its outputs changed, so its folders are not reused
-    assert config_hash(default) == "8bdb3cf207087ec0"
+    # (2026-12-25: cost-scored, hysteresis, motion gate), then 8bdb3cf207087ec0 until the native-cell votes
+    # (weight_cell_repeats, 2026-12-25): its outputs changed, so its folders are not reused
+    assert config_hash(default) == "e36186db0d2dc4d5"
     before = OdometryConfig(alias_search="count", alias_switch_margin=None, max_accel_mps2=None)
     assert config_hash(before.hash_fields()) != config_hash(default)
+    assert config_hash(OdometryConfig(weight_cell_repeats=False).hash_fields()) != config_hash(default)
     assert OdometryConfig(recall_translation_m=0.2).hash_fields()["recall_translation_m"] == 0.2
 
 

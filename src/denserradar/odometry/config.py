@@ -29,6 +29,10 @@ class OdometryConfig(StrictModel):
     # a Doppler value repeated over a native cell's points (sub-cell outputs) is one measurement at the
     # cell's centre (odometry.doppler.collapse_cell_repeats); False: every point is one
     collapse_doppler_repeats: bool = True
+    # with it, a Doppler column that varies inside a native cell (a cube CFAR's resampled points, a velocity head's
+    # sub-cells) gives each point 1 / (points in its native cell) of a vote: one vote per cell in the aliasing
+    # search, RANSAC and the inlier counts (odometry.doppler.cell_repeat_weights); False: one vote per point
+    weight_cell_repeats: bool = True
     # ego-velocity
     inlier_threshold_mps: float = Field(0.25, gt=0)
     ransac_iterations: int = Field(60, ge=1)
@@ -81,7 +85,7 @@ class OdometryConfig(StrictModel):
                              min_inliers=self.min_doppler_inliers, max_speed_mps=self.max_speed_mps,
                              max_lateral_mps=self.max_lateral_mps, search_score=self.alias_search,
                              switch_margin=self.alias_switch_margin, max_accel_mps2=self.max_accel_mps2,
-                             planar=self.ego_motion == "planar")
+                             cell_weights=self.weight_cell_repeats, planar=self.ego_motion == "planar")
 
     def registration_params(self) -> RegistrationParams:
         return RegistrationParams(translation=self.translation, dof=self.dof, target=self.target,

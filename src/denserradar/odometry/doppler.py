@@ -30,10 +30,18 @@ measurement repeated up to 8 times, at positions up to a quarter cell away from 
 With ``grid`` given, :func:`estimate_ego_velocity` first collapses such repeats
 (:func:`collapse_cell_repeats`): when the Doppler column is constant per native cell, each cell becomes one
 measurement at the cell's centre, weighted once; a column that varies inside a cell (a Cartesian cube
-CFAR's resampled Doppler) is left as it is. Why (``benchmarks/odometry.md``): the selected sub-cells are
-not symmetric about the cell centre (more of them below it), which tilts every direction and biases the
-vertical velocity in proportion to the speed; counting the repeats also inflates the inlier counts and
-shrinks the covariance by the repetition factor.
+CFAR's resampled Doppler) is not collapsed but weighted (``DopplerParams.cell_weights``): in every decision
+about *which* points are static — the aliasing search, RANSAC's consensus, the hysteresis and the inlier counts
+that track the frame — each point counts ``1 / (points in its native cell)``, so that a native cell is one vote
+however many points resample it (:func:`cell_repeat_weights`); the refinement on the chosen inliers stays the
+plain Cauchy-weighted fit over points (weighting it too cost precision: the cube CA-CFAR's velocity RMSE rose
+on 9 of 12 worlds where nothing was wrong, 0.59 → 0.70 m/s on one), and its covariance counts native cells.
+Why (``benchmarks/odometry.md``):
+the selected sub-cells are not symmetric about the cell centre (more of them below it), which tilts every
+direction and biases the vertical velocity in proportion to the speed; counting the repeats also inflates the
+inlier counts and shrinks the covariance by the repetition factor; and a bright mover resampled into many
+points outvotes the static world (measured: a truck and an oncoming car, 922 of a cube CA-CFAR's 1940 points
+but 149 of its 657 native cells, gave a heavy-snow world's first frame a velocity of 22 m/s for 1.8).
 """
 
 from __future__ import annotations
@@ -88,6 +96,10 @@ class DopplerParams:
             at low speed a large mover's points can outnumber the static ones in a frame, and RANSAC's
             largest consensus is then the mover's (measured on a development world at 0.65 m/s: jumps of
             1.2-2.7 m/s for three frames, ``benchmarks/odometry.md``). ``None``: no gate.
+        cell_weights: with a native grid, points whose Doppler varies inside a native cell (not collapsed) vote
+            ``1 / (points in that cell)`` in the search, RANSAC and the inlier counts (:func:`cell_repeat_weights`;
+            the final fit is unweighted); ``False``: each point is one vote (the estimator before the second change
+            of 2026-12-25, kept to reproduce ``benchmarks/odometry.md``).
         planar: fit ``(vx, vy)`` with ``vz = 0`` (a ground vehicle's radar mounted level: the non-holonomic
             model of Kellner et al. 2013, 2-point RANSAC) instead of the full 3D velocity. The vertical component
             is observed only through the points' elevation spread, which is narrow for a detector scored inside
@@ -108,6 +120,7 @@ class DopplerParams:
     switch_margin: float | None = 0.5
     max_accel_mps2: float | None = 8.0
     accel_slack_mps: float = 0.2
+    cell_weights: bool = True
     planar: bool = False
     seed: int = 0
 
@@ -163,10 +176,12 @@ def wrap(values, span_mps: float) -> np.ndarray:
 
 
 def wrapped_cost(directions: np.ndarray, measured_mps: np.ndarray, velocity_mps: np.ndarray, span_mps: float,
-                 params: DopplerParams = DopplerParams()) -> float:
-    """Truncated cost ``Σ_i min(|wrap(m_i + u_i · v)|, thr)`` (m/s) of a velocity on wrapped measurements."""
+                 params: DopplerParams = DopplerParams(), weights: np.ndarray | None = None) -> float:
+    """Truncated cost ``Σ_i w_i min(|wrap(m_i + u_i · v)|, thr)`` (m/s) of a velocity on wrapped measurements
+    (``weights`` ``(N,)``: per-point votes, :func:`cell_repeat_weights`; ``None``: all 1)."""
     r = np.abs(wrap(np.asarray(measured_mps) + np.asarray(directions) @ np.asarray(velocity_mps), span_mps))
-    return float(np.minimum(r, params.inlier_threshold_mps).sum())
+    t = np.minimum(r, params.inlier_threshold_mps)
+    return float(t.sum() if weights is None else t @ weights)
 
 
 def unwrap_with_prior(directions: np.ndarray, measured_mps: np.ndarray, prior_mps: np.ndarray,
@@ -194,24 +209,28 @@ def _fit(u: np.ndarray, d: np.ndarray, w: np.ndarray | None = None) -> np.ndarra
 
 
 def _ransac(u: np.ndarray, d: np.ndarray, p: DopplerParams, rng: np.random.Generator, *,
-            center: np.ndarray | None = None, radius: float | None = None) -> np.ndarray:
+            center: np.ndarray | None = None, radius: float | None = None,
+            weights: np.ndarray | None = None) -> np.ndarray:
     """Inlier mask (over all points) of the best 3-point hypothesis (most inliers on a subset of
     ``ransac_points``, then smallest truncated squared residual). With ``center`` and ``radius`` (a motion
     gate: the prior and the largest plausible change from it) only hypotheses within ``radius`` of
     ``center`` compete, the prior itself among them (with fewer than 3 points it explains and no other
-    hypothesis inside, every hypothesis competes)."""
-    u_all, d_all = u, d
+    hypothesis inside, every hypothesis competes). ``weights`` ``(N,)``: each point's vote (``None``: 1 each)."""
+    u_all, d_all, w = u, d, weights
     if len(d) > p.ransac_points:
         pick = rng.choice(len(d), p.ransac_points, replace=False)
         u, d = u[pick], d[pick]
+        w = None if w is None else w[pick]
     n = len(d)
     gated = center is not None and radius is not None
     thr = p.inlier_threshold_mps
 
-    def scored(v):  # (inlier mask, key): more inliers, then smaller truncated squared residual, is better
+    def scored(v):  # (inlier mask, key): more (weighted) inliers, then smaller truncated squared residual
         r = np.abs(d + u @ v)
         inl = r <= thr
-        return inl, (int(inl.sum()), -float(np.sum(np.minimum(r, thr) ** 2)))
+        if w is None:
+            return inl, (int(inl.sum()), -float(np.sum(np.minimum(r, thr) ** 2)))
+        return inl, (float(w[inl].sum()), -float(np.minimum(r, thr) ** 2 @ w))
 
     best, best_key = None, (-1, -np.inf)
     near, near_key = scored(center) if gated else (None, (-1, -np.inf))  # the prior: a hypothesis inside the gate
@@ -231,9 +250,9 @@ def _ransac(u: np.ndarray, d: np.ndarray, p: DopplerParams, rng: np.random.Gener
     if near is not None and near_key[0] >= 3:
         best, best_key = near, near_key
     if best is None or best_key[0] < 3:  # every sample degenerate (e.g. one direction): plain LSQ
-        v = _fit(u, d)
+        v = _fit(u, d, w)
     else:
-        v = _fit(u[best], d[best])
+        v = _fit(u[best], d[best], None if w is None else w[best])
     return np.abs(d_all + u_all @ v) <= p.inlier_threshold_mps
 
 
@@ -255,7 +274,7 @@ def _irls(u: np.ndarray, d: np.ndarray, inl: np.ndarray, p: DopplerParams, itera
 
 def search_velocity(directions: np.ndarray, measured_mps: np.ndarray, span_mps: float,
                     params: DopplerParams = DopplerParams(), *, rng: np.random.Generator | None = None,
-                    basins: int = 6) -> tuple[np.ndarray, int]:
+                    basins: int = 6, weights: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Global search for ``(vx, vy, 0)`` explaining the *wrapped* measurements best (see module docstring).
 
     Each candidate ``v`` is scored by the truncated residual cost ``Σ_i min(|wrap(m_i + u_i · v)|, thr)``
@@ -269,12 +288,16 @@ def search_velocity(directions: np.ndarray, measured_mps: np.ndarray, span_mps: 
     the best refined cell wins (a coarse cell half a step off the truth costs every point up to a quarter
     step, which can hide the true basin behind an alias's at the coarse level only).
 
-    Returns ``(velocity (3,), number of points within the threshold on the scored subset)``."""
+    ``weights`` ``(N,)``: each point's vote in the cost and the count (:func:`cell_repeat_weights`; ``None``: 1).
+
+    Returns ``(velocity (3,), (weighted) number of points within the threshold on the scored subset)``."""
     rng = rng or np.random.default_rng(params.seed)
-    u, m = directions, measured_mps
+    u, m, w = directions, measured_mps, weights
     if len(m) > params.search_points:
         pick = rng.choice(len(m), params.search_points, replace=False)
         u, m = u[pick], m[pick]
+        w = None if w is None else w[pick]
+    w32 = None if w is None else w.astype(np.float32)
     thr = params.inlier_threshold_mps
     step = params.search_step_mps or thr
     u2, m32 = u[:, :2].T.astype(np.float32), m.astype(np.float32)
@@ -294,13 +317,17 @@ def search_velocity(directions: np.ndarray, measured_mps: np.ndarray, span_mps: 
     def scored(vx: np.ndarray, vy: np.ndarray):
         gx, gy = np.meshgrid(vx, vy, indexing="ij")
         cand = np.stack([gx.ravel(), gy.ravel()], 1)  # (C, 2)
-        counts = np.zeros(len(cand), dtype=np.int64)
+        counts = np.zeros(len(cand), dtype=np.int64 if w32 is None else np.float64)
         cost = np.zeros(len(cand))
         for s in range(0, len(cand), 256):  # chunks of candidates × all points, float32
             r = m32[None, :] + cand[s:s + 256].astype(np.float32) @ u2
             r = np.abs(r - np.float32(span_mps) * np.rint(r * np.float32(1.0 / span_mps)))
-            counts[s:s + 256] = (r <= thr).sum(1)
-            cost[s:s + 256] = np.minimum(r, thr).sum(1)
+            if w32 is None:
+                counts[s:s + 256] = (r <= thr).sum(1)
+                cost[s:s + 256] = np.minimum(r, thr).sum(1)
+            else:
+                counts[s:s + 256] = (r <= thr).astype(np.float32) @ w32
+                cost[s:s + 256] = np.minimum(r, thr) @ w32
         return cand, counts, cost
 
     lateral = params.max_lateral_mps > 0
@@ -322,7 +349,31 @@ def search_velocity(directions: np.ndarray, measured_mps: np.ndarray, span_mps: 
         winners.append((fc[j], fcount[j], fcost[j]))
     wc, wcount, wcost = (np.array(x) for x in zip(*winners))
     b = ranked(wc, wcount, wcost)[0]  # the first of equals: the better coarse basin
-    return np.array([*wc[b], 0.0]), int(wcount[b])
+    return np.array([*wc[b], 0.0]), int(round(float(wcount[b])))
+
+
+def cell_repeat_weights(xyz: np.ndarray, doppler_mps: np.ndarray, grid) -> np.ndarray | None:
+    """``(N,)`` each point's vote ``1 / (points with a finite Doppler in its native cell)``; 1 for points outside
+    the grid or without Doppler; ``None`` when no native cell holds two such points (every vote 1).
+
+    Args:
+        xyz: ``(N, 3)`` points, radar frame (m). doppler_mps: ``(N,)`` (NaN = none).
+        grid: the radar's native :class:`~denserradar.geometry.grid.RadarGrid`.
+    """
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    dop = np.asarray(doppler_mps, dtype=np.float64).ravel()
+    use = np.all(np.isfinite(xyz), axis=1) & np.isfinite(dop)
+    if not use.any():
+        return None
+    cells, inside = grid.cartesian_to_cell(xyz[use])
+    rows = np.flatnonzero(use)[inside]
+    flat = np.ravel_multi_index(cells[inside].T, grid.spatial_shape)
+    _, inv, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    if not counts.size or counts.max() == 1:
+        return None
+    weights = np.ones(len(dop))
+    weights[rows] = 1.0 / counts[inv]
+    return weights
 
 
 def collapse_cell_repeats(xyz: np.ndarray, doppler_mps: np.ndarray, grid) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -384,7 +435,9 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
             failed fit, triggers the global search.
         source: file or frame named in errors.
         grid: the native radar grid: repeated per-cell measurements are collapsed first
-            (:func:`collapse_cell_repeats`); the returned masks and radial velocities are per point again.
+            (:func:`collapse_cell_repeats`); the returned masks and radial velocities are per point again. A
+            Doppler column that varies inside a cell is weighted instead, one vote per native cell
+            (:func:`cell_repeat_weights`, with ``params.cell_weights``).
         max_change_mps: with ``prior_mps``, the largest plausible change of the velocity since the prior (m/s;
             :class:`~denserradar.odometry.registration.RadarOdometry` passes ``max_accel_mps2 · Δt +
             accel_slack_mps``): the robust fit considers only hypotheses that close to the prior (a motion
@@ -400,6 +453,7 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
                                       f"and {dop.shape}")
     n = len(dop)
     nan3 = np.full(3, np.nan)
+    point_weights = None  # (N,) each point's vote when a varying Doppler column repeats native cells
     if grid is not None and n and np.isfinite(dop).any():
         collapsed = collapse_cell_repeats(xyz, dop, grid)
         if collapsed is not None:
@@ -409,6 +463,8 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
                                       max_change_mps=max_change_mps)
             return EgoVelocity(e.velocity_mps, e.covariance, e.inliers[inverse], e.radial_mps[inverse],
                                e.residual_std_mps, e.searched, e.ok, independent_inliers=e.num_inliers)
+        if params.cell_weights:
+            point_weights = cell_repeat_weights(xyz, dop, grid)
 
     def failed(radial, searched=False):
         return EgoVelocity(nan3.copy(), np.full((3, 3), np.nan), np.zeros(n, bool), radial, float("nan"),
@@ -424,6 +480,11 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
     if len(idx) < params.min_inliers:
         return failed(radial)
     u, m = u_all[idx], dop[idx]
+    cw = None if point_weights is None else point_weights[idx]  # votes of the usable points
+
+    def votes(mask) -> float:  # inlier measurements: points, or native cells when weighted
+        return float(mask.sum()) if cw is None else float(cw[mask].sum())
+
     if params.planar:  # d = -(u_x v_x + u_y v_y): the z direction no longer enters (fits give v_z = 0)
         u = u.copy()
         u[:, 2] = 0.0
@@ -434,7 +495,7 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
         if has_prior and max_change_mps is not None else {}
 
     def solve(d, gated=True):
-        inl = _ransac(u, d, params, rng, **(gate if gated else {}))
+        inl = _ransac(u, d, params, rng, weights=cw, **(gate if gated else {}))
         if inl.sum() < 3:
             return None
         return _irls(u, d, inl, params)
@@ -450,25 +511,25 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
             d = unwrap_with_prior(u, m, prior_mps, span_mps)
             result = solve(d)
             want = params.prior_min_inlier_share * (expected_inliers or 0)
-            if result is not None and result[1].sum() < max(want, params.min_inliers):
+            if result is not None and votes(result[1]) < max(want, params.min_inliers):
                 tracked, result = (d, result), None
         if result is None:
             searched = True
-            guess, _ = search_velocity(u, m, span_mps, params, rng=rng)
+            guess, _ = search_velocity(u, m, span_mps, params, rng=rng, weights=cw)
             d = unwrap_with_prior(u, m, guess, span_mps)
             result = solve(d, gated=False)
             # hysteresis: the search replaces the tracked alias only with a clearly better fit (a hard frame
             # that few points explain must not hand the track to an alias that fits it about as loosely)
             if tracked is not None and params.switch_margin is not None:
-                keep = result is None or not (wrapped_cost(u, m, result[0], span_mps, params) <
+                keep = result is None or not (wrapped_cost(u, m, result[0], span_mps, params, cw) <
                                               (1 - params.switch_margin) * wrapped_cost(u, m, tracked[1][0],
-                                                                                        span_mps, params))
+                                                                                        span_mps, params, cw))
                 if keep:
                     d, result = tracked
         if result is not None:  # re-unwrap against the refined estimate, refit once
             d = unwrap_with_prior(u, m, result[0], span_mps)
             result = _irls(u, d, result[1], params)
-    if result is None or result[1].sum() < params.min_inliers:
+    if result is None or votes(result[1]) < params.min_inliers:
         return failed(radial, searched)
     v, inl_sub, w = result
     radial[idx] = d
@@ -478,7 +539,8 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
     k = 2 if params.planar else 3  # planar: v_z is fixed at 0, its variance 0
     A = -u[inl_sub][:, :k]
     r = d[inl_sub] - A @ v[:k]
-    dof = max(1, len(r) - k)
+    # independent measurements (native cells when weighted: the repeats' residuals are one cell's) minus unknowns
+    dof = max(1.0, votes(inl_sub) - k)
     s2 = float(np.sum(w * r ** 2) / dof)
     normal = (A * w[:, None]).T @ A
     cov = np.zeros((3, 3))
@@ -486,8 +548,10 @@ def estimate_ego_velocity(xyz: np.ndarray, doppler_mps: np.ndarray, *, span_mps:
         cov[:k, :k] = s2 * np.linalg.inv(normal)
     except np.linalg.LinAlgError:
         cov = np.full((3, 3), np.inf)
-    return EgoVelocity(v, cov, inliers, radial, float(np.sqrt(s2)), searched, True)
+    return EgoVelocity(v, cov, inliers, radial, float(np.sqrt(s2)), searched, True,
+                       independent_inliers=None if cw is None else int(round(votes(inl_sub))))
 
 
-__all__ = ["DopplerParams", "EgoVelocity", "MIN_RANGE_M", "collapse_cell_repeats", "estimate_ego_velocity",
+__all__ = ["DopplerParams", "EgoVelocity", "MIN_RANGE_M", "cell_repeat_weights", "collapse_cell_repeats",
+           "estimate_ego_velocity",
            "search_velocity", "unwrap_with_prior", "wrap", "wrapped_cost"]
