@@ -19,7 +19,7 @@ train:
                               # (RadarGrid.elevation_rows_within, as pipeline/demo.py does for mini);
                               # the paper's official crop on real K-Radar is [8, 28]
   steps: 120
-  batch_size: 1         # one step at batch 1: 1.35-1.63 s on the 2-core CPU at load 0.4-4 (benchmarks/scale.md)
+  batch_size: 1         # one step at batch 1: 0.44-0.54 s on the 2-core CPU at load ~3 (benchmarks/scale.md, 2026-12-25)
   lr: 0.002
   val_every: 0
   checkpoint_every: 60
