@@ -52,3 +52,21 @@ def test_both_configs_validate():
         check_worlds(cfg)
         steps = {k: (r.train or {}).get("steps", cfg.train.steps) for k, r in cfg.experiment.runs.items()}
         assert max(steps.values()) == 4000
+
+
+def test_the_angles_config_is_the_recipe_on_the_paper_angle_grid():
+    """configs/scale_angles.yaml is configs/scale.yaml on `kradar-angles` (its LiDAR-visible rows) and nothing else."""
+    from denserradar.geometry.grid import RadarGrid
+    from denserradar.pipeline.config import ExperimentConfig, check_worlds
+
+    recipe, angles = _load("scale.yaml"), _load("scale_angles.yaml")
+    check_worlds(ExperimentConfig.model_validate(angles))
+    assert angles["synth"].pop("preset") == "kradar-angles" and recipe["synth"].pop("preset") == "mini"
+    rows = angles["train"]["data"].pop("elevation_rows")
+    recipe["train"]["data"].pop("elevation_rows")
+    assert angles["experiment"].pop("out") != recipe["experiment"].pop("out")
+    assert angles == recipe
+    el = RadarGrid.kradar_angles().elevation_deg
+    inside = el[rows[0]:rows[1]]
+    assert len(inside) == 23 and max(abs(inside)) <= 11.25  # the rows the simulated OS2-64 sees
+    assert min(abs(el[rows[0] - 1]), abs(el[rows[1]])) > 11.25  # and no row it sees left out
