@@ -8,7 +8,9 @@ from denserradar.gt.weather import (
     dror_outliers,
     dror_outliers_organised,
     elevation_resolution_from_rings,
+    fog_outliers,
     removal_scores,
+    weather_is_fog,
     weather_wants_filter,
 )
 from denserradar.synth.config import SynthConfig
@@ -151,3 +153,53 @@ def test_dror_organised_finds_a_neighbour_at_the_edge_of_its_window():
     tree = dror_outliers(pts, azimuth_resolution_deg=alpha)
     image = dror_outliers_organised(pts, ring, azimuth_resolution_deg=alpha, column_step_deg=step)
     assert not tree[0] and image.tolist() == tree.tolist()
+
+
+# ------------------------------------------------------------------------------ fog: the dark near-return filter
+def test_fog_outliers_hand_case():
+    xyz = np.array([[2.0, 0, 0], [0, 2.0, 0.5], [8.0, 0, 0], [0.0, 0, 0], [4.99, 0, 0], [5.0, 0, 0]])
+    refl = np.array([5.0, 31.0, 5.0, 0.0, 10.0, 5.0])
+    # dark and near: out; bright near, dark far, the origin (no return), at exactly 5 m (not < 5): kept
+    assert fog_outliers(xyz, refl).tolist() == [True, False, False, False, True, False]
+    assert fog_outliers(xyz, refl, max_reflectivity=4.0).tolist() == [False] * 6
+    assert weather_is_fog("fog") and weather_is_fog("Mist") and not weather_is_fog("heavysnow")
+    with pytest.raises(ValueError):
+        fog_outliers(xyz, refl[:3])
+    with pytest.raises(ValueError):
+        fog_outliers(xyz, refl, max_range_m=0.0)
+
+
+def _scan(weather: str, model: str = "measured"):
+    cfg = SynthConfig(lidar={"weather_model": model})
+    B = 3
+    prims = Primitives(np.array([[12.0, 0, 2.0], [0.0, 9.0, 3.0], [-15.0, 0.0, 3.0]]),
+                       np.array([[0.4, 30.0, 4.0], [40.0, 0.5, 6.0], [0.5, 20.0, 6.0]]), np.zeros(B),
+                       np.array([CONCRETE] * B), np.full(B, -1), np.array([[3.0, -2.0, 0.0]]), np.array([0.1]),
+                       np.array([5.0]), np.array([METAL]), np.array([-1]))
+    pose = np.eye(4)
+    pose[2, 3] = 1.9
+    scan, particle = simulate_lidar(pose, ground=Ground(0.0, 0.0, 0.0), prims=prims, cfg=cfg.lidar, columns=1024,
+                                    materials=cfg.materials, return_particles=True,
+                                    weather=cfg.weather_for(weather), rng=np.random.default_rng(2))
+    has = np.linalg.norm(scan[:, :3], axis=1) > 0.5
+    return scan[has], particle[has]
+
+
+def test_fog_shell_defeats_dror_and_the_dark_near_filter_removes_it():
+    """A simulated fog bank (measured LiDAR weather) returns a dense shell around the sensor: DROR keeps most of
+    it (every return has neighbours), the dark near-return filter removes it and no surface; on a clear scan it
+    removes nothing, the pole at 3.6 m and the ground within 5 m included."""
+    fog, particle = _scan("fog")
+    assert particle.sum() > 1000
+    res = max(azimuth_resolution_from_rings(fog[:, :3], fog[:, 6], 0.35),
+              elevation_resolution_from_rings(fog[:, :3], fog[:, 6], 0.0))
+    dror = dror_outliers_organised(fog[:, :3], fog[:, 6], azimuth_resolution_deg=res, column_step_deg=360 / 1024)
+    assert removal_scores(dror, particle)["recall"] < 0.8  # a third or more kept (11 % removed on the all-weather world)
+    dark = fog_outliers(fog[:, :3], fog[:, 5])
+    s = removal_scores(dror | dark, particle)
+    assert s["recall"] > 0.99 and s["precision"] > 0.95
+    assert removal_scores(dark, particle)["precision"] == 1.0
+    clear, none = _scan("normal")
+    r = np.linalg.norm(clear[:, :3], axis=1)
+    assert not none.any() and (r < 5).sum() > 100  # surfaces near the sensor exist
+    assert not fog_outliers(clear[:, :3], clear[:, 5]).any()

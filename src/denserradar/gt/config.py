@@ -83,6 +83,13 @@ class WeatherFilterConfig(StrictModel):
     min_radius_m: float = Field(0.04, ge=0)  # smallest search radius (m) (Charron et al.: 0.04)
     max_range_m: float = Field(30.0, gt=0)  # points beyond are kept untested (particles are short-range) (m)
     azimuth_resolution_deg: float | None = None  # None → max(column step, ring spacing) measured on the scan
+    # fog: DROR keeps a fog bank's dense shell of returns; near, dark returns are removed too (gt/weather.py,
+    # fog_outliers; LIOR's low-intensity stage). auto: when description.txt's weather is fog/mist; needs the scan's
+    # reflectivity field (skipped without it). Thresholds chosen on the all-weather training world (seed 7):
+    # 100 % of its fog returns, none of its surfaces (benchmarks/allweather.md)
+    fog_filter: Literal["auto", "on", "off"] = "auto"
+    fog_max_range_m: float = Field(5.0, gt=0)  # 3D range (m); the fog returns peak at 1.8-2.4 m (overlap range)
+    fog_max_reflectivity: float = Field(10.0, ge=0)  # Ouster reflectivity (1-100 = albedo %): darker than dry asphalt
 
 
 class QualityConfig(StrictModel):

@@ -46,6 +46,8 @@ from denserradar.gt.weather import (
     dror_outliers_organised,
     elevation_resolution_from_rings,
     removal_scores,
+    fog_outliers,
+    weather_is_fog,
     weather_wants_filter,
 )
 from denserradar.io import sim_truth
@@ -130,6 +132,7 @@ class _SequenceState:
         self.labels: dict[int, object] = {}
         self.problems: dict[int, DenserRadarError] = {}
         self.weather_filter: bool | None = None  # decided once per sequence
+        self.fog_filter: bool | None = None  # the dark near-return filter (fog), decided once per sequence
         self.weather_scores: dict[int, dict] = {}  # by position: removal precision / recall vs particle truth
         self.odometry_inputs: dict[int, tuple] = {}  # by position: (lidar index, xyz, features) for the backward run
         self.quality_clouds: dict[int, np.ndarray] = {}  # by position: static points on a 0.2 m grid (thickness)
@@ -246,9 +249,9 @@ class GTPipeline:
         timings["read_lidar"] = time.perf_counter() - t0
         xyz_all = scan.xyz
         weather_removed = 0
-        if self.weather_filter_on(sequence):
+        if self.weather_filter_on(sequence) or self.fog_filter_on(sequence):
             t0 = time.perf_counter()
-            noise = self.weather_noise(scan)
+            noise = self.weather_noise(scan, dror=self.weather_filter_on(sequence), fog=self.fog_filter_on(sequence))
             weather_removed = int(noise.sum())
             particle_rows = sim_truth.read_lidar_particles(sequence.root, lidar_index)
             if particle_rows is not None:
@@ -301,37 +304,52 @@ class GTPipeline:
         return ScanParts(lidar_index, static_ng, parts.object_points, kept_xyz, features, registration_xyz,
                          ground_xyz, counts, timings)
 
+    @staticmethod
+    def _weather_of(sequence) -> str:
+        try:
+            return sequence.description.get("weather", "")
+        except DenserRadarError:  # no or bad description.txt: no weather known
+            return ""
+
     def weather_filter_on(self, sequence) -> bool:
         """Whether the weather filter runs on ``sequence`` (``auto``: its description names rain/snow/sleet/fog)."""
         st = self.state(sequence)
         if st.weather_filter is None:
             mode = self.config.weather_filter.enabled
-            if mode == "auto":
-                try:
-                    weather = sequence.description.get("weather", "")
-                except DenserRadarError:  # no or bad description.txt: no weather known
-                    weather = ""
-                st.weather_filter = weather_wants_filter(weather)
-            else:
-                st.weather_filter = mode == "on"
+            st.weather_filter = weather_wants_filter(self._weather_of(sequence)) if mode == "auto" else mode == "on"
         return st.weather_filter
 
-    def weather_noise(self, scan) -> np.ndarray:
-        """``(N,)`` bool: the scan's returns the weather filter removes (no-return rows are never noise)."""
+    def fog_filter_on(self, sequence) -> bool:
+        """Whether the dark near-return (fog) filter runs on ``sequence`` (``auto``: its description names fog/mist)."""
+        st = self.state(sequence)
+        if st.fog_filter is None:
+            mode = self.config.weather_filter.fog_filter
+            st.fog_filter = weather_is_fog(self._weather_of(sequence)) if mode == "auto" else mode == "on"
+        return st.fog_filter
+
+    def weather_noise(self, scan, *, dror: bool = True, fog: bool = False) -> np.ndarray:
+        """``(N,)`` bool: the scan's returns the weather filter removes (no-return rows are never noise): DROR's
+        outliers (``dror``) and, with ``fog`` and a ``reflectivity`` field, the fog shell's near dark returns."""
         wf = self.config.weather_filter
         xyz = scan.xyz
         has_return = np.einsum("ij,ij->i", xyz, xyz) > self.config.split.min_range_m ** 2
+        noise = np.zeros(len(scan), dtype=bool)
+        if fog and "reflectivity" in scan.fields:
+            noise |= has_return & fog_outliers(xyz, scan.field("reflectivity"), max_range_m=wf.fog_max_range_m,
+                                                max_reflectivity=wf.fog_max_reflectivity)
+        if not dror:
+            return noise
         ring = scan.field("ring")[has_return] if "ring" in scan.fields else None
         column_deg = azimuth_resolution_from_rings(xyz[has_return], ring, 0.35)
         res = wf.azimuth_resolution_deg or max(column_deg, elevation_resolution_from_rings(xyz[has_return], ring, 0.0))
-        noise = np.zeros(len(scan), dtype=bool)
+        dror_noise = np.zeros(len(scan), dtype=bool)
         kw = {"azimuth_resolution_deg": res, "beta": wf.beta, "min_neighbours": wf.min_neighbours,
               "min_radius_m": wf.min_radius_m, "max_range_m": wf.max_range_m}
         if ring is not None:  # the range image: the same outliers as the k-d tree, several times faster
-            noise[has_return] = dror_outliers_organised(xyz[has_return], ring, column_step_deg=column_deg, **kw)
+            dror_noise[has_return] = dror_outliers_organised(xyz[has_return], ring, column_step_deg=column_deg, **kw)
         else:
-            noise[has_return] = dror_outliers(xyz[has_return], threads=self.config.registration.threads, **kw)
-        return noise
+            dror_noise[has_return] = dror_outliers(xyz[has_return], threads=self.config.registration.threads, **kw)
+        return noise | dror_noise
 
     def pose(self, sequence, radar_index: int) -> np.ndarray:
         """Odometry pose of the scan of a labelled frame (LiDAR → the backend's world).

@@ -16,6 +16,19 @@ untested (particle returns are short-range; this bounds the cost).
 The filter is on for the weather words of ``description.txt`` in :data:`WEATHER_WORDS` (``enabled: auto``),
 or always / never (``on`` / ``off``). Its removals are scored against the simulator's particle truth
 (``sim_truth/lidar_particles_LLLLL.npy``) in ``benchmarks/bench_gt_odometry.py`` and the tests.
+
+Fog defeats DROR. A fog bank is a soft target: every ray returns from the same short range, where the
+backscatter of the droplets peaks behind the LiDAR's overlap region (Bijelic et al. 2018, "A benchmark for lidar
+sensors in fog": returns at a few metres, weak), so the returns form a dense shell around the sensor and every
+one of them has neighbours. Measured on the all-weather training world (``benchmarks/allweather.md``): DROR removed
+11 % of the fog returns, and the ±10 stitched frames of a car at 7-12 m/s smeared the shell into a tube of
+~4,500 phantom GT voxels per frame in front of the radar (68 % of those sequences' GT). So in fog
+(:data:`FOG_WORDS`, ``fog_filter: auto``) a return is also removed when it is near (range below
+``fog_max_range_m``) and dark (calibrated reflectivity, range-compensated, at most ``fog_max_reflectivity``:
+Ouster's 1-100 scale is the Lambertian albedo in per cent, so 10 is darker than dry asphalt), as the
+low-intensity stage of LIOR (Park, Kim & Kim 2020) does for snow: :func:`fog_outliers`. Not outside fog: wet and
+snow-covered ground is that dark at that range (measured: 40-100 % of the near returns in the rain, sleet and
+snow sequences of the same world), and DROR handles those particles (95-99 % recall).
 """
 
 from __future__ import annotations
@@ -25,12 +38,38 @@ import numpy as np
 from denserradar.geometry.kdtree import kd_tree
 
 WEATHER_WORDS = ("rain", "snow", "sleet", "fog", "drizzle", "mist")
+FOG_WORDS = ("fog", "mist")
 
 
 def weather_wants_filter(weather: str) -> bool:
     """True when a ``description.txt`` weather value names precipitation or fog (e.g. ``heavysnow``, ``rain``)."""
     w = str(weather).lower()
     return any(word in w for word in WEATHER_WORDS)
+
+
+def weather_is_fog(weather: str) -> bool:
+    """True when a ``description.txt`` weather value names fog or mist (the dark near-return filter's condition)."""
+    w = str(weather).lower()
+    return any(word in w for word in FOG_WORDS)
+
+
+def fog_outliers(xyz: np.ndarray, reflectivity: np.ndarray, *, max_range_m: float = 5.0,
+                 max_reflectivity: float = 10.0) -> np.ndarray:
+    """``(N,)`` bool: returns of one scan nearer than ``max_range_m`` (3D range, m) whose calibrated reflectivity
+    (range-compensated; Ouster: 1-100 = Lambertian albedo in %) is at most ``max_reflectivity`` — a fog shell's
+    returns (see the module docstring). No-return rows (at the origin) are never outliers.
+
+    Args:
+        xyz: ``(N, 3)`` LiDAR frame (m). reflectivity: ``(N,)`` the scan's ``reflectivity`` field.
+    """
+    if max_range_m <= 0 or max_reflectivity < 0:
+        raise ValueError("fog_outliers needs max_range_m > 0 and max_reflectivity >= 0")
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    refl = np.asarray(reflectivity, dtype=np.float64).reshape(-1)
+    if refl.shape[0] != xyz.shape[0]:
+        raise ValueError(f"fog_outliers: {refl.shape[0]} reflectivity values for {xyz.shape[0]} points")
+    r = np.linalg.norm(xyz, axis=1)
+    return (r > 0) & (r < max_range_m) & (refl <= max_reflectivity)
 
 
 def dror_outliers(xyz: np.ndarray, *, azimuth_resolution_deg: float, beta: float = 3.0, min_neighbours: int = 3,
