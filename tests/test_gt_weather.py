@@ -203,3 +203,31 @@ def test_fog_shell_defeats_dror_and_the_dark_near_filter_removes_it():
     r = np.linalg.norm(clear[:, :3], axis=1)
     assert not none.any() and (r < 5).sum() > 100  # surfaces near the sensor exist
     assert not fog_outliers(clear[:, :3], clear[:, 5]).any()
+
+
+def test_fog_filter_keys_enter_the_gt_hash_only_where_it_runs():
+    """A GT folder of fog-free data keeps the hash it had before the fog filter existed (its files cannot change);
+    one with a fog sequence, or the filter forced on, gets a new one."""
+    from types import SimpleNamespace
+
+    from denserradar.geometry.grid import RadarGrid
+    from denserradar.gt.config import GTConfig
+    from denserradar.gt.pipeline import FOG_FILTER_KEYS, GTPipeline
+
+    grid = RadarGrid.mini()
+    clear, fog = SimpleNamespace(description={"weather": "normal"}), SimpleNamespace(description={"weather": "fog"})
+    auto = GTPipeline(GTConfig())
+    assert not auto.fog_filter_runs([clear, clear]) and auto.fog_filter_runs([clear, fog])
+    assert GTPipeline(GTConfig(weather_filter={"fog_filter": "on"})).fog_filter_runs([clear])
+    assert not GTPipeline(GTConfig(weather_filter={"fog_filter": "off"})).fog_filter_runs([fog])
+    other = GTPipeline(GTConfig(weather_filter={"fog_max_reflectivity": 20.0}))
+    # without fog the thresholds cannot matter: same hash; with fog they do
+    assert other.config_hash(grid, fog_filter_runs=False) == auto.config_hash(grid, fog_filter_runs=False)
+    assert other.config_hash(grid, fog_filter_runs=True) != auto.config_hash(grid, fog_filter_runs=True)
+    assert auto.config_hash(grid, fog_filter_runs=True) != auto.config_hash(grid, fog_filter_runs=False)
+    # the fog-free hash is the config's hash without those keys: the hash of folders written before them
+    from denserradar.config import config_hash
+
+    gt = GTConfig().model_dump(mode="json")
+    gt["weather_filter"] = {k: v for k, v in gt["weather_filter"].items() if k not in FOG_FILTER_KEYS}
+    assert auto.config_hash(grid, fog_filter_runs=False) == config_hash({"gt": gt, "native_grid": grid.digest()})

@@ -139,6 +139,10 @@ class _SequenceState:
         self.lidar_times: dict[int, float] | None = None  # LiDAR index → time (s), read once ({} = unknown)
 
 
+#: the weather filter's keys that only the fog filter reads (left out of the hash where it runs on no sequence)
+FOG_FILTER_KEYS = ("fog_filter", "fog_max_range_m", "fog_max_reflectivity")
+
+
 class GTPipeline:
     """Dense occupancy GT from stitched LiDAR.
 
@@ -167,9 +171,19 @@ class GTPipeline:
             calib = dataclasses.replace(calib, z_offset=self.config.z_offset_m)
         return calib.lidar_to_radar
 
-    def config_hash(self, grid: RadarGrid) -> str:
-        """Hash of the config and the native grid: what the GT files depend on."""
-        return config_hash({"gt": self.config.model_dump(mode="json"), "native_grid": grid.digest()})
+    def config_hash(self, grid: RadarGrid, *, fog_filter_runs: bool = True) -> str:
+        """Hash of the config and the native grid: what the GT files depend on. ``fog_filter_runs`` False (no
+        sequence of the dataset is filtered for fog): the fog filter's keys (:data:`FOG_FILTER_KEYS`) cannot change
+        the files and stay out of the hash, so GT folders of fog-free data written before the filter keep theirs."""
+        gt = self.config.model_dump(mode="json")
+        if not fog_filter_runs:
+            gt["weather_filter"] = {k: v for k, v in gt["weather_filter"].items() if k not in FOG_FILTER_KEYS}
+        return config_hash({"gt": gt, "native_grid": grid.digest()})
+
+    def fog_filter_runs(self, sequences) -> bool:
+        """Whether the fog filter runs on any of ``sequences`` (``auto``: one whose description names fog/mist)."""
+        mode = self.config.weather_filter.fog_filter
+        return mode == "on" or (mode == "auto" and any(weather_is_fog(self._weather_of(s)) for s in sequences))
 
     def _make_odometry(self, sequence):
         spec = self.config.odometry

@@ -106,12 +106,16 @@ class RunSummary:
                 "failed": [{"frame": f.key, "error": f.error} for f in self.failures()]}
 
 
-def gt_meta(config: GTConfig, native_grid) -> dict:
-    """The ``meta.json`` of a GT folder (``docs/contracts.md``)."""
+def gt_meta(config: GTConfig, native_grid, sequences=None) -> dict:
+    """The ``meta.json`` of a GT folder (``docs/contracts.md``); ``sequences``: the dataset's, so that the fog
+    filter's keys enter the hash only where it runs (``GTPipeline.config_hash``; ``None``: as if it ran)."""
     from denserradar.gt.pipeline import GTPipeline
     from denserradar.io.gt_store import gt_meta as store_meta
 
-    return store_meta(config=config.model_dump(mode="json"), config_hash=GTPipeline(config).config_hash(native_grid),
+    pipeline = GTPipeline(config)
+    fog = True if sequences is None else pipeline.fog_filter_runs(sequences)
+    return store_meta(config=config.model_dump(mode="json"),
+                      config_hash=pipeline.config_hash(native_grid, fog_filter_runs=fog),
                       native_grid=native_grid, factor=config.factor, window=config.window)
 
 
@@ -226,7 +230,10 @@ def run_gt(config: GTConfig, data: str | Path, out: str | Path, *, sequences: Se
         if s.grid != grid:
             raise DataFormatError(s.root, f"radar grid differs from sequence {seqs[0].name}'s; run them separately")
     fingerprint = dataset_fingerprint(seqs)  # travels with the GT: evaluate compares it with predictions
-    meta = {**gt_meta(config, grid), FINGERPRINT_KEY: fingerprint}
+    # the fog filter's keys enter the hash when it runs on any sequence of the whole dataset (not only those asked
+    # for: a folder built sequence by sequence keeps one hash)
+    every = open_dataset(data, z_offset=z_offset) if sequences else seqs
+    meta = {**gt_meta(config, grid, every), FINGERPRINT_KEY: fingerprint}
     old_meta = claim_output(out, meta["config_hash"], meta=meta, command="gt", overwrite=overwrite,
                             owns=OUTPUT_ENTRIES, inputs={"DATA": Path(data)})
     check_resumed_output(out, old_meta, fingerprint, what="ground truth", data=data)
