@@ -22,7 +22,7 @@ from denserradar.gt.split import STATIC, points_in_boxes
 from denserradar.io.axes import find_grid
 from denserradar.io.kradar import open_dataset
 from denserradar.io.predictions import open_predictions
-from denserradar.odometry.doppler import estimate_ego_velocity, wrap
+from denserradar.odometry.doppler import estimate_ego_velocity, wrap  # wrap: geometry.grid.wrap_to_span
 from denserradar.odometry.runner import frame_times, radar_poses, top_points
 from denserradar.odometry.trajectory import velocities_from_poses
 

@@ -220,3 +220,22 @@ def test_kd_tree_finds_the_brute_force_neighbours():
     np.testing.assert_allclose(dist, np.sort(d_all, axis=1)[:, :3], rtol=1e-12)
     np.testing.assert_array_equal(idx[:, 0], d_all.argmin(axis=1))
     assert kd_tree(np.array([[0.0, 0, 0], [1.0, 0, 0]])).query([0.9, 0, 0])[1] == 1  # hand case
+
+
+def test_wrap_to_span_is_the_one_wrap():
+    from denserradar.geometry.grid import wrap_to_span
+    from denserradar.odometry.doppler import wrap
+    from denserradar.odometry.point_velocity import wrapped_difference
+
+    # span 4: [-2, 2); 2 wraps to -2, 5 to 1, -2.5 to 1.5
+    np.testing.assert_array_equal(wrap_to_span([0.0, 2.0, 5.0, -2.5, -2.0], 4.0), [0.0, -2.0, 1.0, 1.5, -2.0])
+    g = RadarGrid.mini()
+    v = np.random.default_rng(0).uniform(-20, 20, 500)
+    np.testing.assert_array_equal(g.wrap_doppler(v), wrap_to_span(v, g.doppler_span_mps))
+    np.testing.assert_array_equal(wrap(v, 3.0), wrap_to_span(v, 3.0))
+    np.testing.assert_array_equal(wrapped_difference(v, 1.0, 3.0), wrap_to_span(v - 1.0, 3.0))
+    # a wrapped value differs from the input by whole spans
+    k = (v - wrap_to_span(v, 3.0)) / 3.0
+    np.testing.assert_allclose(k, np.round(k), atol=1e-9)
+    with pytest.raises(ValueError, match="span_mps"):
+        wrap_to_span(v, 0.0)

@@ -53,6 +53,23 @@ def _uniform_step(values: np.ndarray, name: str) -> float:
     return step
 
 
+def wrap_to_span(radial_velocity_mps, span_mps: float) -> np.ndarray:
+    """Alias radial velocities (m/s, any shape) into ``[-span/2, span/2)``, the interval a radar with Doppler span
+    ``span_mps`` (``2 v_max``) measures; NaN and ±inf give NaN. The one wrap of the package: the grid's
+    :meth:`RadarGrid.wrap_doppler`, the odometry's residuals and the velocity errors all use it."""
+    if not span_mps > 0:
+        raise ValueError(f"span_mps must be > 0, got {span_mps}")
+    half = span_mps / 2.0
+    v = np.asarray(radial_velocity_mps, dtype=np.float64)
+    finite = np.isfinite(v)
+    if v.ndim == 0 or finite.all():
+        return np.mod(v + half, span_mps) - half
+    # np.mod on NaN takes a slow path (a mini GT frame is ~99 % unknown voxels: its phase 9.7 -> 5.6 ms, idle)
+    out = np.full(v.shape, np.nan)
+    out[finite] = np.mod(v[finite] + half, span_mps) - half
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class RadarGrid:
     """Axes of a 4D radar tensor ``(D, R, E, A)``.
@@ -271,15 +288,7 @@ class RadarGrid:
 
     def wrap_doppler(self, radial_velocity_mps):
         """Alias a radial velocity into the unambiguous interval ``[-v_max, v_max)``; NaN and ±inf give NaN."""
-        vmax = self.doppler_max_mps
-        v = np.asarray(radial_velocity_mps, dtype=np.float64)
-        finite = np.isfinite(v)
-        if v.ndim == 0 or finite.all():
-            return np.mod(v + vmax, 2 * vmax) - vmax
-        # np.mod on NaN takes a slow path (a mini GT frame is ~99 % unknown voxels: its phase 9.7 -> 5.6 ms, idle)
-        out = np.full(v.shape, np.nan)
-        out[finite] = np.mod(v[finite] + vmax, 2 * vmax) - vmax
-        return out
+        return wrap_to_span(radial_velocity_mps, self.doppler_span_mps)
 
     @property
     def doppler_span_mps(self) -> float:

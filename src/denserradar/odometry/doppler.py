@@ -51,6 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from denserradar.errors import DataFormatError
+from denserradar.geometry.grid import wrap_to_span as wrap  # alias into [-span/2, span/2)
 
 #: Points closer than this (m) have no reliable direction (and the origin none at all).
 MIN_RANGE_M = 0.5
@@ -168,11 +169,6 @@ class EgoVelocity:
     def num_independent_inliers(self) -> int:
         """Inlier *measurements*: native cells when repeats were collapsed, else :attr:`num_inliers`."""
         return self.num_inliers if self.independent_inliers is None else int(self.independent_inliers)
-
-
-def wrap(values, span_mps: float) -> np.ndarray:
-    """Alias ``values`` into ``[-span/2, span/2)``."""
-    return np.mod(np.asarray(values, dtype=np.float64) + span_mps / 2, span_mps) - span_mps / 2
 
 
 def wrapped_cost(directions: np.ndarray, measured_mps: np.ndarray, velocity_mps: np.ndarray, span_mps: float,

@@ -16,14 +16,12 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from denserradar.geometry.grid import wrap_to_span
+
 
 def wrapped_difference(a_mps, b_mps, span_mps: float) -> np.ndarray:
     """``wrap(a − b)`` into ``[−span/2, span/2)`` (m/s); NaN stays NaN."""
-    if not span_mps > 0:
-        raise ValueError(f"span_mps must be > 0, got {span_mps}")
-    half = span_mps / 2.0
-    d = np.asarray(a_mps, dtype=np.float64) - np.asarray(b_mps, dtype=np.float64)
-    return np.mod(d + half, span_mps) - half
+    return wrap_to_span(np.asarray(a_mps, dtype=np.float64) - np.asarray(b_mps, dtype=np.float64), span_mps)
 
 
 def point_velocity_errors(pred_xyz: np.ndarray, pred_doppler_mps: np.ndarray, gt_xyz: np.ndarray,
