@@ -87,8 +87,11 @@ def run_points(out: Path, cfg: dict) -> dict[str, dict]:
             if not metrics.is_file():
                 continue
             m = json.loads(metrics.read_text())
+            model = run.get("model") or {}
             points[name] = {"run": key, "label": run["label"], "gt": run.get("gt", "dense"),
-                            "model": (run.get("model") or {}).get("name", "denserradar"),
+                            "model": model.get("name", "denserradar"),
+                            # the recipe's model and loss (not an ablation such as B or C): a learning-curve point
+                            "recipe": not (set(model) - {"name"}),
                             "frames": int(m["train_frames"]), "steps": int(m["step"]), "seed": int(seed)}
     return points
 
@@ -119,8 +122,8 @@ def curve_table(points: dict, results: dict, world: str, table: str = "ablation"
         per_seed = method_scores(summary, label)
         if not per_seed:
             continue
-        family = "A" if ps[0]["gt"] == "dense" and ps[0]["model"] == "denserradar" else (
-            "D" if ps[0]["gt"] == "single" else label)
+        recipe = ps[0]["model"] == "denserradar" and ps[0]["recipe"]
+        family = "A" if recipe and ps[0]["gt"] == "dense" else ("D" if recipe and ps[0]["gt"] == "single" else label)
         row = {"label": label, "family": family, "frames": ps[0]["frames"], "steps": ps[0]["steps"],
                "seeds": len(per_seed), "budgets": {}}
         for b in summary["budgets"]:
@@ -376,8 +379,7 @@ def cmd_report(args) -> None:
             if summary is None:
                 continue
             # every A and D row (each seed its own entry)
-            ad = {p["label"] for p in points.values() if p["model"] == "denserradar" and p["run"] not in
-                  ("no_attention", "focal_last")}
+            ad = {p["label"] for p in points.values() if p["model"] == "denserradar" and p["recipe"]}
             labels = {m: m for m in summary["methods"] if any(m == a or m.startswith(a + " [seed ") for a in ad)}
             rec = recovery(out, world, cfg, summary, labels, delta_density_m=delta)
             report["recovery"][world] = rec

@@ -70,3 +70,27 @@ def test_the_angles_config_is_the_recipe_on_the_paper_angle_grid():
     inside = el[rows[0]:rows[1]]
     assert len(inside) == 23 and max(abs(inside)) <= 11.25  # the rows the simulated OS2-64 sees
     assert min(abs(el[rows[0] - 1]), abs(el[rows[1]])) > 11.25  # and no row it sees left out
+
+
+def test_ablations_are_not_points_of_the_learning_curves(tmp_path):
+    """B (no attention) and C (focal at the end only) train on A's GT but are other models: the curves of A and D
+    hold only the recipe's runs (a B point at A's frames and steps once drew a drop in A's curve)."""
+    import json
+
+    mod = _study_module()
+    study = _load("scale_study.yaml")
+    runs = study["experiment"]["runs"]
+    keys = ("denserradar", "single_frame_gt", "no_attention", "focal_last")
+    for key in keys:  # the finished runs' metrics.json, as training writes them
+        (tmp_path / "runs" / key).mkdir(parents=True)
+        (tmp_path / "runs" / key / "metrics.json").write_text(json.dumps({"train_frames": 1420, "step": 4000}))
+    points = mod.run_points(tmp_path, study)
+    assert set(points) == set(keys)
+    budgets = [5000]
+    summary = {"budgets": budgets, "methods": {p["label"]: {"budgets": {"5000": {"rpcd": 0.3, "rpca": 0.9}}}
+                                               for p in points.values()}}
+    rows = mod.curve_table(points, {"w": {"ablation": summary}}, "w")
+    family = {r["label"]: r["family"] for r in rows}
+    assert family[runs["denserradar"]["label"]] == "A" and family[runs["single_frame_gt"]["label"]] == "D"
+    assert family[runs["no_attention"]["label"]] == runs["no_attention"]["label"]
+    assert family[runs["focal_last"]["label"]] == runs["focal_last"]["label"]
