@@ -356,20 +356,26 @@ def cell_repeat_weights(xyz: np.ndarray, doppler_mps: np.ndarray, grid) -> np.nd
         xyz: ``(N, 3)`` points, radar frame (m). doppler_mps: ``(N,)`` (NaN = none).
         grid: the radar's native :class:`~denserradar.geometry.grid.RadarGrid`.
     """
-    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
-    dop = np.asarray(doppler_mps, dtype=np.float64).ravel()
-    use = np.all(np.isfinite(xyz), axis=1) & np.isfinite(dop)
-    if not use.any():
-        return None
-    cells, inside = grid.cartesian_to_cell(xyz[use])
-    rows = np.flatnonzero(use)[inside]
-    flat = np.ravel_multi_index(cells[inside].T, grid.spatial_shape)
+    xyz, dop, rows, cells = _native_cells(xyz, doppler_mps, grid)
+    flat = np.ravel_multi_index(cells.T, grid.spatial_shape)
     _, inv, counts = np.unique(flat, return_inverse=True, return_counts=True)
     if not counts.size or counts.max() == 1:
         return None
     weights = np.ones(len(dop))
     weights[rows] = 1.0 / counts[inv]
     return weights
+
+
+def _native_cells(xyz, doppler_mps, grid) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(xyz (N, 3) float64, doppler (N,) float64, rows (M,), cells (M, 3))``: the rows with finite coordinates and
+    Doppler inside ``grid``, and the native cell (range, elevation, azimuth indices) of each."""
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    dop = np.asarray(doppler_mps, dtype=np.float64).ravel()
+    finite = np.flatnonzero(np.all(np.isfinite(xyz), axis=1) & np.isfinite(dop))
+    if not finite.size:
+        return xyz, dop, finite, np.zeros((0, 3), dtype=np.int64)
+    cells, inside = grid.cartesian_to_cell(xyz[finite])
+    return xyz, dop, finite[inside], cells[inside]
 
 
 def collapse_cell_repeats(xyz: np.ndarray, doppler_mps: np.ndarray, grid) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -386,16 +392,10 @@ def collapse_cell_repeats(xyz: np.ndarray, doppler_mps: np.ndarray, grid) -> tup
         native cell at its centre with its value, then the rows outside the grid or without Doppler as they
         were; ``inverse[i]`` is the row of point ``i``.
     """
-    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
-    dop = np.asarray(doppler_mps, dtype=np.float64).ravel()
-    finite = np.all(np.isfinite(xyz), axis=1) & np.isfinite(dop)
-    cell = np.zeros((len(dop), 3), dtype=np.int64)
-    inside = np.zeros(len(dop), bool)
-    if finite.any():
-        cell[finite], inside[finite] = grid.cartesian_to_cell(xyz[finite])
-    use = finite & inside
-    idx = np.flatnonzero(use)
-    flat = np.ravel_multi_index(cell[idx].T, grid.spatial_shape)
+    xyz, dop, idx, cells = _native_cells(xyz, doppler_mps, grid)
+    use = np.zeros(len(dop), bool)
+    use[idx] = True
+    flat = np.ravel_multi_index(cells.T, grid.spatial_shape)
     uniq, first, inv = np.unique(flat, return_index=True, return_inverse=True)
     if len(uniq) == len(idx):
         return None
@@ -406,7 +406,7 @@ def collapse_cell_repeats(xyz: np.ndarray, doppler_mps: np.ndarray, grid) -> tup
     if np.any(lo != hi):
         return None
     rest = np.flatnonzero(~use)
-    out_xyz = np.concatenate([grid.index_to_cartesian(cell[idx[first]].astype(np.float64)), xyz[rest]])
+    out_xyz = np.concatenate([grid.index_to_cartesian(cells[first].astype(np.float64)), xyz[rest]])
     out_dop = np.concatenate([lo, dop[rest]])
     inverse = np.empty(len(dop), dtype=np.int64)
     inverse[idx] = inv
