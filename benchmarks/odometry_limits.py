@@ -39,6 +39,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from denserradar.odometry.runner import top_points
+
 CFAR = "ca_cfar_polar"
 
 
@@ -50,12 +52,6 @@ def training_rows(out: Path) -> tuple[int, int] | None:
     cfg = yaml.safe_load((out / "config.yaml").read_text())
     rows = ((cfg.get("train") or {}).get("data") or {}).get("elevation_rows")
     return (int(rows[0]), int(rows[1])) if rows else None
-
-
-def top(arr: np.ndarray, score: np.ndarray, points: int) -> np.ndarray:
-    if len(arr) <= points:
-        return arr
-    return arr[np.sort(np.argpartition(-score, points - 1)[:points])]
 
 
 def native_cells(xyz: np.ndarray, grid) -> np.ndarray:
@@ -72,7 +68,7 @@ def cell_stats(pset, keys, grid, points: int) -> tuple[dict, dict, float, float]
     for key in keys:
         arr = pset.load_columns(key, ("x", "y", "z"))
         scores = pset.load_scores(key)
-        cells = native_cells(top(arr, scores, points), grid)
+        cells = native_cells(top_points(arr, scores, points), grid)  # what the odometry takes
         counts[key] = len(cells)
         per_row[key] = np.bincount(cells[:, 1], minlength=n_rows)
         elev.append(grid.elevation_deg[cells[:, 1]])

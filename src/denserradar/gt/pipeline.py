@@ -183,7 +183,7 @@ class GTPipeline:
     def fog_filter_runs(self, sequences) -> bool:
         """Whether the fog filter runs on any of ``sequences`` (``auto``: one whose description names fog/mist)."""
         mode = self.config.weather_filter.fog_filter
-        return mode == "on" or (mode == "auto" and any(weather_is_fog(self._weather_of(s)) for s in sequences))
+        return mode == "on" or any(self._filter_on(s, mode, weather_is_fog) for s in sequences)
 
     def _make_odometry(self, sequence):
         spec = self.config.odometry
@@ -263,9 +263,10 @@ class GTPipeline:
         timings["read_lidar"] = time.perf_counter() - t0
         xyz_all = scan.xyz
         weather_removed = 0
-        if self.weather_filter_on(sequence) or self.fog_filter_on(sequence):
+        dror, fog = self.weather_filter_on(sequence), self.fog_filter_on(sequence)
+        if dror or fog:
             t0 = time.perf_counter()
-            noise = self.weather_noise(scan, dror=self.weather_filter_on(sequence), fog=self.fog_filter_on(sequence))
+            noise = self.weather_noise(scan, dror=dror, fog=fog)
             weather_removed = int(noise.sum())
             particle_rows = sim_truth.read_lidar_particles(sequence.root, lidar_index)
             if particle_rows is not None:
@@ -325,20 +326,22 @@ class GTPipeline:
         except DenserRadarError:  # no or bad description.txt: no weather known
             return ""
 
+    def _filter_on(self, sequence, mode: str, wants) -> bool:
+        """A filter's switch (``on`` / ``off``, or ``auto``: ``wants(description's weather)``) for ``sequence``."""
+        return wants(self._weather_of(sequence)) if mode == "auto" else mode == "on"
+
     def weather_filter_on(self, sequence) -> bool:
         """Whether the weather filter runs on ``sequence`` (``auto``: its description names rain/snow/sleet/fog)."""
         st = self.state(sequence)
         if st.weather_filter is None:
-            mode = self.config.weather_filter.enabled
-            st.weather_filter = weather_wants_filter(self._weather_of(sequence)) if mode == "auto" else mode == "on"
+            st.weather_filter = self._filter_on(sequence, self.config.weather_filter.enabled, weather_wants_filter)
         return st.weather_filter
 
     def fog_filter_on(self, sequence) -> bool:
         """Whether the dark near-return (fog) filter runs on ``sequence`` (``auto``: its description names fog/mist)."""
         st = self.state(sequence)
         if st.fog_filter is None:
-            mode = self.config.weather_filter.fog_filter
-            st.fog_filter = weather_is_fog(self._weather_of(sequence)) if mode == "auto" else mode == "on"
+            st.fog_filter = self._filter_on(sequence, self.config.weather_filter.fog_filter, weather_is_fog)
         return st.fog_filter
 
     def weather_noise(self, scan, *, dror: bool = True, fog: bool = False) -> np.ndarray:
