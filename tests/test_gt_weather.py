@@ -65,15 +65,20 @@ def test_removal_scores_hand_case():
     assert s["precision"] == pytest.approx(2 / 3) and s["recall"] == pytest.approx(2 / 3)
 
 
+def _street(pole_xy) -> Primitives:
+    """Three concrete walls around the sensor and one metal pole (0.1 m radius, 5 m tall) at ``pole_xy``."""
+    B = 3
+    return Primitives(np.array([[12.0, 0, 2.0], [0.0, 9.0, 3.0], [-15.0, 0.0, 3.0]]),
+                      np.array([[0.4, 30.0, 4.0], [40.0, 0.5, 6.0], [0.5, 20.0, 6.0]]), np.zeros(B),
+                      np.array([CONCRETE] * B), np.full(B, -1), np.array([[*pole_xy, 0.0]]), np.array([0.1]),
+                      np.array([5.0]), np.array([METAL]), np.array([-1]))
+
+
 def test_dror_on_a_simulated_heavy_snow_scan():
     """Particles injected by the simulator (heavy snow) are removed with high precision and recall; the
     walls, pole and ground of a clear scan lose almost nothing."""
     cfg = SynthConfig()
-    B = 3
-    prims = Primitives(np.array([[12.0, 0, 2.0], [0.0, 9.0, 3.0], [-15.0, 0.0, 3.0]]),
-                       np.array([[0.4, 30.0, 4.0], [40.0, 0.5, 6.0], [0.5, 20.0, 6.0]]), np.zeros(B),
-                       np.array([CONCRETE] * B), np.full(B, -1), np.array([[6.0, -4.0, 0.0]]), np.array([0.1]),
-                       np.array([5.0]), np.array([METAL]), np.array([-1]))
+    prims = _street(pole_xy=(6.0, -4.0))
     pose = np.eye(4)
     pose[2, 3] = 1.9
     kw = {"ground": Ground(0.0, 0.0, 0.0), "prims": prims, "cfg": cfg.lidar, "columns": 1024,
@@ -171,11 +176,7 @@ def test_fog_outliers_hand_case():
 
 def _scan(weather: str, model: str = "measured"):
     cfg = SynthConfig(lidar={"weather_model": model})
-    B = 3
-    prims = Primitives(np.array([[12.0, 0, 2.0], [0.0, 9.0, 3.0], [-15.0, 0.0, 3.0]]),
-                       np.array([[0.4, 30.0, 4.0], [40.0, 0.5, 6.0], [0.5, 20.0, 6.0]]), np.zeros(B),
-                       np.array([CONCRETE] * B), np.full(B, -1), np.array([[3.0, -2.0, 0.0]]), np.array([0.1]),
-                       np.array([5.0]), np.array([METAL]), np.array([-1]))
+    prims = _street(pole_xy=(3.0, -2.0))
     pose = np.eye(4)
     pose[2, 3] = 1.9
     scan, particle = simulate_lidar(pose, ground=Ground(0.0, 0.0, 0.0), prims=prims, cfg=cfg.lidar, columns=1024,

@@ -463,6 +463,14 @@ def test_tum_round_trip_and_bad_files(tmp_path):
 
 
 # ------------------------------------------------------------------ repeated per-cell Doppler (sub-cell outputs)
+def random_cells(grid, rng, n, *, min_range_bin=0, elevation=None):
+    """The distinct native cells (M, 3) among ``n`` random draws: range bins from ``min_range_bin``, elevation rows
+    in ``elevation`` (``(start, stop)``, default every row), every azimuth."""
+    R, E, A = grid.spatial_shape
+    e0, e1 = elevation or (0, E)
+    return np.unique(np.c_[rng.integers(min_range_bin, R, n), rng.integers(e0, e1, n), rng.integers(0, A, n)], axis=0)
+
+
 def subcell_cloud(grid, cells, rng, *, per_cell=(1, 8), lower_only=False):
     """Points on ``grid.upsampled(2)`` sub-cells of native ``cells`` (M, 3), each native cell's Doppler shared by
     its sub-cells (as DenserRadar's points). ``lower_only``: only sub-cells of the lower elevation half."""
@@ -502,8 +510,7 @@ def test_collapse_cell_repeats_by_hand():
 def test_collapse_cell_repeats_matches_a_naive_grouping():
     grid = RadarGrid.mini()
     rng = np.random.default_rng(4)
-    R, E, A = grid.spatial_shape
-    cells = np.unique(np.c_[rng.integers(5, R, 300), rng.integers(0, E, 300), rng.integers(0, A, 300)], axis=0)
+    cells = random_cells(grid, rng, 300, min_range_bin=5)
     xyz, owner = subcell_cloud(grid, cells, rng)
     dop = rng.uniform(-1.9, 1.9, len(cells))[owner]
     out_xyz, out_dop, inverse = collapse_cell_repeats(xyz, dop, grid)
@@ -529,11 +536,10 @@ def test_ego_velocity_on_sub_cells_unbiased_and_calibrated_only_when_repeats_col
     rng = np.random.default_rng(8)
     v = np.array([10.0, 0.3, 0.0])
     sigma = 0.03
-    R, E, A = grid.spatial_shape
     errs = {True: [], False: []}
     nees = {True: [], False: []}
     for _ in range(30):
-        cells = np.unique(np.c_[rng.integers(8, R, 700), rng.integers(0, E, 700), rng.integers(0, A, 700)], axis=0)
+        cells = random_cells(grid, rng, 700, min_range_bin=8)
         centres = grid.index_to_cartesian(cells.astype(float))
         u = centres / np.linalg.norm(centres, axis=1, keepdims=True)
         cell_dop = wrap(-u @ v + rng.normal(0, sigma, len(cells)), SPAN)
@@ -575,9 +581,8 @@ def resampled_mover_frame(grid, rng, v, *, static_cells=150, mover_cells=30, per
     ``per_cell`` points whose Doppler varies inside the cell (a Cartesian cube CFAR's), ``mover_radial_mps``
     faster than the static world's. Returns (xyz, wrapped Doppler, is_mover)."""
     fine = grid.upsampled(2)
-    R, E, A = grid.spatial_shape
-    static = np.unique(np.c_[rng.integers(6, R, 4 * static_cells), rng.integers(2, E - 2, 4 * static_cells),
-                             rng.integers(0, A, 4 * static_cells)], axis=0)
+    E = grid.spatial_shape[1]
+    static = random_cells(grid, rng, 4 * static_cells, min_range_bin=6, elevation=(2, E - 2))
     static = static[rng.choice(len(static), static_cells, replace=False)]
     ranges, azimuths = np.flatnonzero((grid.range_m > 40) & (grid.range_m < 48)), np.flatnonzero(
         np.abs(grid.azimuth_deg) < 6)
@@ -618,8 +623,7 @@ def test_native_cell_votes_change_nothing_without_repeats():
     # one point per native cell (a polar CFAR's cloud): the weighted estimator is the unweighted one, bit for bit
     grid = RadarGrid.mini()
     rng = np.random.default_rng(3)
-    R, E, A = grid.spatial_shape
-    cells = np.unique(np.c_[rng.integers(6, R, 500), rng.integers(0, E, 500), rng.integers(0, A, 500)], axis=0)
+    cells = random_cells(grid, rng, 500, min_range_bin=6)
     xyz = grid.index_to_cartesian(cells.astype(float))
     v = np.array([6.0, 0.4, 0.0])
     dop = wrap(radial(xyz, v) + rng.normal(0, 0.05, len(xyz)), grid.doppler_span_mps)
@@ -640,8 +644,7 @@ def test_every_cell_repeated_k_times_is_the_cloud_of_one_point_each():
     # residual variance and the normal matrix both grow k times; the degrees of freedom count native cells)
     grid = RadarGrid.mini()
     rng = np.random.default_rng(5)
-    R, E, A = grid.spatial_shape
-    cells = np.unique(np.c_[rng.integers(6, R, 300), rng.integers(0, E, 300), rng.integers(0, A, 300)], axis=0)
+    cells = random_cells(grid, rng, 300, min_range_bin=6)
     xyz = grid.index_to_cartesian(cells.astype(float))
     v = np.array([1.2, -0.2, 0.05])
     dop = radial(xyz, v) + rng.normal(0, 0.04, len(xyz))
