@@ -4,6 +4,8 @@ training frames x steps, and what A recovers that D does not.
     python benchmarks/scale_study.py run --out runs/scale --stage 2      # train + score stages 1..2
     python benchmarks/scale_study.py report --out runs/scale --json benchmarks/scale_study.json \
         --figures benchmarks/figures
+    python benchmarks/scale_study.py grids benchmarks/scale_study.json benchmarks/scale_angles_f10.json \
+        --frames 400 --steps 960                                          # one point on two grids
 
 ``run`` writes ``OUT/study_config.yaml`` = ``configs/scale_study.yaml`` with the runs of the stages asked
 for (stage 1 is ``configs/scale.yaml``'s two runs) and runs ``denserradar experiment`` on it, so every step
@@ -39,6 +41,7 @@ STAGES: dict[int, tuple[str, ...]] = {
     3: ("rpdnet", "a_f3_s4000", "d_f3_s4000"),
     4: ("denserradar_s1", "single_frame_gt_s1", "no_attention", "focal_last", "a_f10_s4000",
         "d_f10_s4000"),
+    5: ("a_f10_s960_s1", "d_f10_s960_s1"),
 }
 BANDS_M = (0.0, 10.0, 20.0, 30.0, 45.0, 60.0)
 BRIGHT_DB = 10.0  # a GT cell is radar-bright when its native cell is this far over the frame's median cell
@@ -401,6 +404,75 @@ def cmd_report(args) -> None:
         print(f"\nwrote {args.json}")
 
 
+def grid_point(report: dict, world: str, frames: int, steps: int) -> dict:
+    """One study point of a ``report --json`` file on one world: A and D (mean ± std over seeds), the CFAR rows,
+    A ÷ D and A ÷ each CFAR row's RPCD, and the stitching-only share of the dense GT, by budget *index* (each
+    grid scales the budgets to its cells, so budget k of one grid is budget k of the other).
+
+    Returns ``{budgets, A, D: {seeds, rpcd, rpcd_std, rpca, rpca_std: [per budget]}, cfar: {row: {rpcd, rpca}},
+    a_over_d: [..], a_beyond_spread: [..], d_beyond_spread: [..], a_over_cfar: {row: [..]}, only_share}``.
+    A lead is "beyond the spread" when the mean difference exceeds the two stds summed (evaluate's ✓)."""
+    rows = [r for r in report["curves"].get(world, []) if r["frames"] == frames and r["steps"] == steps]
+    fam = {r["family"]: r for r in rows if r["family"] in ("A", "D")}
+    if set(fam) != {"A", "D"}:
+        raise SystemExit(f"{report.get('out', '?')}: {world} has no A and D rows at {frames} frames x {steps} steps "
+                         f"(points: {sorted({(r['family'], r['frames'], r['steps']) for r in report['curves'].get(world, [])})})")
+    budgets = list(fam["A"]["budgets"])
+    out = {"budgets": [int(b) for b in budgets]}
+    for f in ("A", "D"):
+        out[f] = {"seeds": fam[f]["seeds"], **{k: [fam[f]["budgets"][b][k] for b in budgets]
+                                              for k in ("rpcd", "rpcd_std", "rpca", "rpca_std")}}
+    a, d = out["A"], out["D"]
+    out["a_over_d"] = [x / y for x, y in zip(a["rpcd"], d["rpcd"])]
+    spread = [sa + sd for sa, sd in zip(a["rpcd_std"], d["rpcd_std"])]
+    two = a["seeds"] > 1 and d["seeds"] > 1  # no spread is known from one seed
+    out["a_beyond_spread"] = [bool(two and x - y > s) for x, y, s in zip(a["rpcd"], d["rpcd"], spread)]
+    out["d_beyond_spread"] = [bool(two and y - x > s) for x, y, s in zip(a["rpcd"], d["rpcd"], spread)]
+    comp = (report["comparison"].get(world) or {}).get("comparison", {})
+    out["cfar"] = {k: {m: [v[str(b)][m] if str(b) in v else v[b][m] for b in budgets] for m in ("rpcd", "rpca")}
+                   for k, v in comp.items() if "CFAR" in k}
+    out["a_over_cfar"] = {k: [x / y for x, y in zip(a["rpcd"], v["rpcd"])] for k, v in out["cfar"].items()}
+    rec = (report.get("recovery") or {}).get(world) or {}
+    share = None
+    for per_budget in (rec.get("methods") or {}).values():  # any method's full-range row holds the GT's counts
+        whole = next(iter(per_budget.values()))[-1]
+        share = whole["only_cells"] / max(1, whole["only_cells"] + whole["single_cells"])
+        break
+    out["only_share"] = share
+    return out
+
+
+def cmd_grids(args) -> None:
+    """A and D and the CFAR rows at one (frames, steps) point of two studies on different grids."""
+    reports = {Path(p).stem: json.loads(Path(p).read_text()) for p in args.reports}
+    worlds = args.worlds.split(",") if args.worlds else sorted(set.intersection(*(set(r["curves"])
+                                                                                   for r in reports.values())))
+    table = {}
+    for world in worlds:
+        print(f"\n{world}: {args.frames} training frames x {args.steps} steps; RPCD / RPCA (A, D: mean ± std over "
+              "seeds); budgets scaled to each grid, compared by index")
+        print("| study | row | seeds | budget 1 | budget 2 | budget 3 | budget 4 |")
+        print("|---|---|---|---|---|---|---|")
+        for name, rep in reports.items():
+            g = grid_point(rep, world, args.frames, args.steps)
+            table.setdefault(world, {})[name] = g
+            print(f"| {name} | budget (points per frame) | | " + " | ".join(f"∼{b}" for b in g["budgets"]) + " |")
+            for f in ("A", "D"):
+                r = g[f]
+                cells = [f"{x:.3f}±{sx:.3f} / {y:.3f}" for x, sx, y in zip(r["rpcd"], r["rpcd_std"], r["rpca"])]
+                print(f"| {name} | {f} | {r['seeds']} | " + " | ".join(cells) + " |")
+            flags = [("✓" if fa else ("✗ D" if fd else "")) for fa, fd in zip(g["a_beyond_spread"], g["d_beyond_spread"])]
+            print(f"| {name} | A ÷ D | | " + " | ".join(f"{x:.3f} {fl}".strip() for x, fl in zip(g["a_over_d"], flags))
+                  + " |")
+            for k, v in g["a_over_cfar"].items():
+                print(f"| {name} | A ÷ {k} | | " + " | ".join(f"{x:.2f}" for x in v) + " |")
+            if g["only_share"] is not None:
+                print(f"| {name} | stitching-only share of the dense GT | | {g['only_share']:.1%} | | | |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(table, indent=1) + "\n")
+        print(f"\nwrote {args.json}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -416,6 +488,13 @@ def main() -> None:
     p.add_argument("--figures", default=None)
     p.add_argument("--no-recovery", action="store_true")
     p.set_defaults(func=cmd_report)
+    g = sub.add_parser("grids", help="one (frames, steps) point of two or more studies' report JSONs side by side")
+    g.add_argument("reports", nargs="+", help="report --json files, e.g. benchmarks/scale_study.json")
+    g.add_argument("--frames", type=int, required=True, help="training frames of the point (metrics.json)")
+    g.add_argument("--steps", type=int, required=True)
+    g.add_argument("--worlds", default=None, help="comma-separated test worlds (default: those every study has)")
+    g.add_argument("--json", default=None)
+    g.set_defaults(func=cmd_grids)
     args = ap.parse_args()
     args.func(args)
 

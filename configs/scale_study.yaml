@@ -70,6 +70,9 @@ experiment:
     focal_last: {label: "C: focal at the end only", model: {loss: {kind: focal_last}}}
     a_f10_s4000: {label: "A, 10 seq, 4000 st", train: {data: {sequences: ["1", "2", "3", "4", "5", "6", "7", "8", "9", "10"]}}}
     d_f10_s4000: {label: "D, 10 seq, 4000 st", gt: single, train: {data: {gap_frames: 10, sequences: ["1", "2", "3", "4", "5", "6", "7", "8", "9", "10"]}}}
+    # stage 5: a second seed of the 10-sequence, 960-step point, the twin of configs/scale_angles_f10.yaml's two seeds
+    a_f10_s960_s1: {label: "A, 10 seq, 960 st", seeds: [1], train: {steps: 960, data: {sequences: ["1", "2", "3", "4", "5", "6", "7", "8", "9", "10"]}}}
+    d_f10_s960_s1: {label: "D, 10 seq, 960 st", gt: single, seeds: [1], train: {steps: 960, data: {gap_frames: 10, sequences: ["1", "2", "3", "4", "5", "6", "7", "8", "9", "10"]}}}
   test_worlds:
     dev_clear:
       label: "development streets (seed 101), clear"

@@ -5,6 +5,7 @@ stage of benchmarks/scale_study.py, and both configs validate as `experiment --c
 import importlib.util
 from pathlib import Path
 
+import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -94,3 +95,57 @@ def test_ablations_are_not_points_of_the_learning_curves(tmp_path):
     assert family[runs["denserradar"]["label"]] == "A" and family[runs["single_frame_gt"]["label"]] == "D"
     assert family[runs["no_attention"]["label"]] == runs["no_attention"]["label"]
     assert family[runs["focal_last"]["label"]] == runs["focal_last"]["label"]
+
+
+def test_the_angles_point_that_fits_the_disk_is_the_studys_ten_sequence_point():
+    """configs/scale_angles_f10.yaml is configs/scale_angles.yaml with the mini study's 10-sequence, 960-step point
+    (a_f10_s960 / d_f10_s960): the same first 10 streets, the same steps, runs and test worlds, and a second seed."""
+    from denserradar.pipeline.config import ExperimentConfig, check_worlds
+
+    angles, small, study = _load("scale_angles.yaml"), _load("scale_angles_f10.yaml"), _load("scale_study.yaml")
+    check_worlds(ExperimentConfig.model_validate(small))
+    study_runs = study["experiment"]["runs"]
+    point = study_runs["a_f10_s960"]["train"]
+    assert small["synth"].pop("sequences") == len(point["data"]["sequences"]) == 10
+    assert point["data"]["sequences"] == [str(i) for i in range(1, 11)]  # sequences 1-10: the streets simulated first
+    assert small["train"].pop("steps") == point["steps"] == study_runs["d_f10_s960"]["train"]["steps"]
+    angles["synth"].pop("sequences"), angles["train"].pop("steps")
+    assert small["experiment"].pop("out") != angles["experiment"].pop("out")
+    # the recipe's two runs, and a second seed of each as the study trains it
+    runs = small["experiment"].pop("runs")
+    assert {k: runs.pop(k) for k in angles["experiment"]["runs"]} == angles["experiment"].pop("runs")
+    assert runs and all(run == study_runs[key] and run["seeds"] == [1] for key, run in runs.items())
+    assert small == angles
+
+
+def test_one_point_on_two_grids_by_budget_index():
+    """`scale_study.py grids`: A ÷ D and A ÷ CFAR at one (frames, steps) point, a lead called beyond the spread only
+    with two seeds on each side and a difference above the two stds summed, the stitching-only share from the
+    recovery counts; another point's rows and budgets keyed differently (each grid scales them) do not mix in."""
+    mod = _study_module()
+
+    def row(family, frames, steps, seeds, rpcd, std):
+        return {"label": family, "family": family, "frames": frames, "steps": steps, "seeds": seeds,
+                "budgets": {str(b): {"rpcd": r, "rpcd_std": s, "rpca": 0.9, "rpca_std": 0.0}
+                            for b, r, s in zip((1250, 2500), rpcd, std)}}
+
+    report = {"curves": {"w": [row("A", 400, 960, 2, (0.30, 0.50), (0.01, 0.01)),
+                               row("D", 400, 960, 2, (0.20, 0.49), (0.01, 0.01)),
+                               row("A", 1420, 4000, 2, (0.9, 0.9), (0.0, 0.0))]},
+              "comparison": {"w": {"comparison": {"CA-CFAR": {"1250": {"rpcd": 0.1, "rpca": 0.5},
+                                                              "2500": {"rpcd": 0.25, "rpca": 0.4}},
+                                                  "DenserRadar (A)": {"1250": {"rpcd": 0.9, "rpca": 1.0},
+                                                                      "2500": {"rpcd": 0.9, "rpca": 1.0}}}}},
+              "recovery": {"w": {"methods": {"A": {"1250": [{"single_cells": 10, "only_cells": 5},
+                                                            {"single_cells": 30, "only_cells": 10}]}}}}}
+    g = mod.grid_point(report, "w", 400, 960)
+    assert g["budgets"] == [1250, 2500]
+    assert g["a_over_d"] == [0.30 / 0.20, 0.50 / 0.49]
+    assert g["a_beyond_spread"] == [True, False] and g["d_beyond_spread"] == [False, False]  # 0.10 > 0.02; 0.01 < 0.02
+    assert list(g["a_over_cfar"]) == ["CA-CFAR"]  # the learned comparison rows are not baselines
+    assert g["a_over_cfar"]["CA-CFAR"] == pytest.approx([3.0, 2.0])
+    assert g["only_share"] == 10 / 40  # the last (whole-range, all-parts) row
+    one_seed = {**report, "curves": {"w": [dict(r, seeds=1) for r in report["curves"]["w"]]}}
+    assert mod.grid_point(one_seed, "w", 400, 960)["a_beyond_spread"] == [False, False]
+    with pytest.raises(SystemExit, match="no A and D rows at 120 frames"):
+        mod.grid_point(report, "w", 120, 960)
