@@ -113,7 +113,7 @@ def method_scores(summary: dict, label: str) -> list[dict]:
 
 
 def curve_table(points: dict, results: dict, world: str, table: str = "ablation") -> list[dict]:
-    """One row per (method family, frames, steps): RPCD/RPCA mean and std over seeds at every budget."""
+    """One row per (method family, frames, steps): RPCD/RPCA mean and sample std (n - 1) over seeds at every budget."""
     summary = results.get(world, {}).get(table)
     if summary is None:
         return []
@@ -134,8 +134,10 @@ def curve_table(points: dict, results: dict, world: str, table: str = "ablation"
             rpca = np.array([s[str(b)]["rpca"] for s in per_seed], dtype=float)
             # a model with fewer candidates than the budget (above detect's min_score) scores fewer points
             points = np.array([s[str(b)].get("mean_points", b) for s in per_seed], dtype=float)
-            row["budgets"][str(b)] = {"rpcd": float(rpcd.mean()), "rpcd_std": float(rpcd.std()),
-                                      "rpca": float(rpca.mean()), "rpca_std": float(rpca.std()),
+            # the sample std (n - 1), as the experiment's own seed tables (report/tables.py) give it
+            ddof = 1 if len(per_seed) > 1 else 0
+            row["budgets"][str(b)] = {"rpcd": float(rpcd.mean()), "rpcd_std": float(rpcd.std(ddof=ddof)),
+                                      "rpca": float(rpca.mean()), "rpca_std": float(rpca.std(ddof=ddof)),
                                       "mean_points": float(points.mean()),
                                       "within_tolerance": all(s[str(b)].get("within_tolerance", True)
                                                               for s in per_seed)}

@@ -149,3 +149,20 @@ def test_one_point_on_two_grids_by_budget_index():
     assert mod.grid_point(one_seed, "w", 400, 960)["a_beyond_spread"] == [False, False]
     with pytest.raises(SystemExit, match="no A and D rows at 120 frames"):
         mod.grid_point(report, "w", 120, 960)
+
+
+def test_a_curve_row_holds_the_seeds_mean_and_sample_std():
+    """Two seeds of one label: the row's mean, and the std with n - 1 that the experiment's seed tables use (the
+    spread `grids` and the docs call a lead beyond); one seed: std 0."""
+    mod = _study_module()
+    points = {"a": {"label": "A", "gt": "dense", "model": "denserradar", "recipe": True, "frames": 400, "steps": 960},
+              "a1": {"label": "A", "gt": "dense", "model": "denserradar", "recipe": True, "frames": 400, "steps": 960},
+              "d": {"label": "D", "gt": "single", "model": "denserradar", "recipe": True, "frames": 400, "steps": 960}}
+    summary = {"budgets": [485], "methods": {
+        "A [seed 0]": {"budgets": {"485": {"rpcd": 0.3, "rpca": 0.9}}},
+        "A [seed 1]": {"budgets": {"485": {"rpcd": 0.5, "rpca": 0.9}}},
+        "D": {"budgets": {"485": {"rpcd": 0.4, "rpca": 0.8}}}}}
+    rows = {r["family"]: r for r in mod.curve_table(points, {"w": {"ablation": summary}}, "w")}
+    assert rows["A"]["seeds"] == 2 and rows["A"]["budgets"]["485"]["rpcd"] == pytest.approx(0.4)
+    assert rows["A"]["budgets"]["485"]["rpcd_std"] == pytest.approx(0.02 ** 0.5)  # sqrt(((-0.1)² + 0.1²) / 1)
+    assert rows["D"]["seeds"] == 1 and rows["D"]["budgets"]["485"]["rpcd_std"] == 0.0
