@@ -6,7 +6,7 @@
 # sequences 1-10; its blocks split is drawn over these 10 sequences (the mini point used the 34-sequence split
 # restricted to them), so the training frames are the same streets, not the same frames. ~15 GB for the world,
 # ~4 GB the test worlds, ~3 GB the training cache; four ~12-min trainings (A and D, seeds 0 and 1) at batch 2
-# (0.71 s a step, 2-core CPU, load ~2). A killed run resumes with the same command.
+# (0.71 s a step, 2-core CPU, load ~2) and A at 2,000 steps (~24 min). A killed run resumes with the same command.
 synth:
   preset: kradar-angles
   sequences: 10                 # 600 frames (the mini study's sequences 1-10: 400 training frames there)
@@ -47,6 +47,8 @@ experiment:
     # a second seed of each (the study's denserradar_s1 / single_frame_gt_s1): A against D needs a spread
     denserradar_s1: {label: "DenserRadar (A)", table: both, coverage_row: true, seeds: [1]}
     single_frame_gt_s1: {label: "D: single-frame GT", gt: single, seeds: [1], train: {data: {gap_frames: 10}}}
+    # A trained 2,000 steps (seed 0): do the fine grid's ratios to CFAR grow with steps as mini's did?
+    a_f10_s2000: {label: "A, 10 seq, 2000 st", table: both, train: {steps: 2000}}
   test_worlds:
     dev_clear:
       label: "development streets (seed 101), clear"

@@ -99,7 +99,8 @@ def test_ablations_are_not_points_of_the_learning_curves(tmp_path):
 
 def test_the_angles_point_that_fits_the_disk_is_the_studys_ten_sequence_point():
     """configs/scale_angles_f10.yaml is configs/scale_angles.yaml with the mini study's 10-sequence, 960-step point
-    (a_f10_s960 / d_f10_s960): the same first 10 streets, the same steps, runs and test worlds, and a second seed."""
+    (a_f10_s960 / d_f10_s960): the same first 10 streets, the same steps, runs and test worlds, a second seed, and A
+    at 2,000 steps."""
     from denserradar.pipeline.config import ExperimentConfig, check_worlds
 
     angles, small, study = _load("scale_angles.yaml"), _load("scale_angles_f10.yaml"), _load("scale_study.yaml")
@@ -111,9 +112,11 @@ def test_the_angles_point_that_fits_the_disk_is_the_studys_ten_sequence_point():
     assert small["train"].pop("steps") == point["steps"] == study_runs["d_f10_s960"]["train"]["steps"]
     angles["synth"].pop("sequences"), angles["train"].pop("steps")
     assert small["experiment"].pop("out") != angles["experiment"].pop("out")
-    # the recipe's two runs, and a second seed of each as the study trains it
+    # the recipe's two runs, a second seed of each as the study trains it, and A trained longer
     runs = small["experiment"].pop("runs")
     assert {k: runs.pop(k) for k in angles["experiment"]["runs"]} == angles["experiment"].pop("runs")
+    longer = runs.pop("a_f10_s2000")
+    assert longer["train"] == {"steps": 2000} and set(longer) == {"label", "table", "train"}  # only the steps differ
     assert runs and all(run == study_runs[key] and run["seeds"] == [1] for key, run in runs.items())
     assert small == angles
 
