@@ -407,7 +407,7 @@ def cmd_report(args) -> None:
 
 
 def grid_point(report: dict, world: str, frames: int, steps: int) -> dict:
-    """One study point of a ``report --json`` file on one world: A and D (mean ± std over seeds), the CFAR rows,
+    """One study point of a ``report --json`` file on one world: A and D (mean ± sample std over seeds), the CFAR rows,
     A ÷ D and A ÷ each CFAR row's RPCD, and the stitching-only share of the dense GT, by budget *index* (each
     grid scales the budgets to its cells, so budget k of one grid is budget k of the other).
 
@@ -431,7 +431,7 @@ def grid_point(report: dict, world: str, frames: int, steps: int) -> dict:
     out["a_beyond_spread"] = [bool(two and x - y > s) for x, y, s in zip(a["rpcd"], d["rpcd"], spread)]
     out["d_beyond_spread"] = [bool(two and y - x > s) for x, y, s in zip(a["rpcd"], d["rpcd"], spread)]
     comp = (report["comparison"].get(world) or {}).get("comparison", {})
-    out["cfar"] = {k: {m: [v[str(b)][m] if str(b) in v else v[b][m] for b in budgets] for m in ("rpcd", "rpca")}
+    out["cfar"] = {k: {m: [v[b][m] for b in budgets] for m in ("rpcd", "rpca")}  # budgets: the JSON's str keys
                    for k, v in comp.items() if "CFAR" in k}
     out["a_over_cfar"] = {k: [x / y for x, y in zip(a["rpcd"], v["rpcd"])] for k, v in out["cfar"].items()}
     rec = (report.get("recovery") or {}).get(world) or {}
@@ -451,8 +451,8 @@ def cmd_grids(args) -> None:
                                                                                    for r in reports.values())))
     table = {}
     for world in worlds:
-        print(f"\n{world}: {args.frames} training frames x {args.steps} steps; RPCD / RPCA (A, D: mean ± std over "
-              "seeds); budgets scaled to each grid, compared by index")
+        print(f"\n{world}: {args.frames} training frames x {args.steps} steps; RPCD / RPCA (A, D: mean ± sample std "
+              "over seeds); budgets scaled to each grid, compared by index")
         print("| study | row | seeds | budget 1 | budget 2 | budget 3 | budget 4 |")
         print("|---|---|---|---|---|---|---|")
         for name, rep in reports.items():
@@ -463,7 +463,8 @@ def cmd_grids(args) -> None:
                 r = g[f]
                 cells = [f"{x:.3f}±{sx:.3f} / {y:.3f}" for x, sx, y in zip(r["rpcd"], r["rpcd_std"], r["rpca"])]
                 print(f"| {name} | {f} | {r['seeds']} | " + " | ".join(cells) + " |")
-            flags = [("✓" if fa else ("✗ D" if fd else "")) for fa, fd in zip(g["a_beyond_spread"], g["d_beyond_spread"])]
+            # whose lead exceeds the two seeds' sample stds summed (evaluate's ✓)
+            flags = [("A ✓" if fa else ("D ✓" if fd else "")) for fa, fd in zip(g["a_beyond_spread"], g["d_beyond_spread"])]
             print(f"| {name} | A ÷ D | | " + " | ".join(f"{x:.3f} {fl}".strip() for x, fl in zip(g["a_over_d"], flags))
                   + " |")
             for k, v in g["a_over_cfar"].items():
