@@ -29,6 +29,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from denserradar.io.atomic import write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 STUDY_CONFIG = ROOT / "configs" / "scale_study.yaml"
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -402,22 +404,23 @@ def cmd_report(args) -> None:
                                  f"{r['only_covered'] / max(1, r['only_cells']):.3f}")
                 print(f"  {label}: " + "; ".join(cells))
     if args.json:
-        Path(args.json).write_text(json.dumps(report, separators=(",", ":")) + "\n")  # ~0.4 MB: one line
+        write_text(args.json, json.dumps(report, separators=(",", ":")) + "\n")  # ~0.4 MB: one line
         print(f"\nwrote {args.json}")
 
 
-def grid_point(report: dict, world: str, frames: int, steps: int) -> dict:
+def grid_point(report: dict, world: str, frames: int, steps: int, *, source: str | None = None) -> dict:
     """One study point of a ``report --json`` file on one world: A and D (mean ± sample std over seeds), the CFAR rows,
     A ÷ D and A ÷ each CFAR row's RPCD, and the stitching-only share of the dense GT, by budget *index* (each
     grid scales the budgets to its cells, so budget k of one grid is budget k of the other).
 
     Returns ``{budgets, A, D: {seeds, rpcd, rpcd_std, rpca, rpca_std: [per budget]}, cfar: {row: {rpcd, rpca}},
     a_over_d: [..], a_beyond_spread: [..], d_beyond_spread: [..], a_over_cfar: {row: [..]}, only_share}``.
-    A lead is "beyond the spread" when the mean difference exceeds the two stds summed (evaluate's ✓)."""
+    A lead is "beyond the spread" when the mean difference exceeds the two stds summed (evaluate's ✓). ``source``:
+    the file the report came from, for the error when the point is missing."""
     rows = [r for r in report["curves"].get(world, []) if r["frames"] == frames and r["steps"] == steps]
     fam = {r["family"]: r for r in rows if r["family"] in ("A", "D")}
     if set(fam) != {"A", "D"}:
-        raise SystemExit(f"{report.get('out', '?')}: {world} has no A and D rows at {frames} frames x {steps} steps "
+        raise SystemExit(f"{source or report.get('out', '?')}: {world} has no A and D rows at {frames} frames x {steps} steps "
                          f"(points: {sorted({(r['family'], r['frames'], r['steps']) for r in report['curves'].get(world, [])})})")
     budgets = list(fam["A"]["budgets"])
     out = {"budgets": [int(b) for b in budgets]}
@@ -435,18 +438,31 @@ def grid_point(report: dict, world: str, frames: int, steps: int) -> dict:
                    for k, v in comp.items() if "CFAR" in k}
     out["a_over_cfar"] = {k: [x / y for x, y in zip(a["rpcd"], v["rpcd"])] for k, v in out["cfar"].items()}
     rec = (report.get("recovery") or {}).get(world) or {}
-    share = None
-    for per_budget in (rec.get("methods") or {}).values():  # any method's full-range row holds the GT's counts
-        whole = next(iter(per_budget.values()))[-1]
-        share = whole["only_cells"] / max(1, whole["only_cells"] + whole["single_cells"])
-        break
-    out["only_share"] = share
+    per_budget = next(iter((rec.get("methods") or {}).values()), None)  # any method's rows hold the GT's counts
+    whole = next(iter(per_budget.values()))[-1] if per_budget else None  # the full-range, all-parts row
+    out["only_share"] = (whole["only_cells"] / max(1, whole["only_cells"] + whole["single_cells"])
+                         if whole else None)
     return out
+
+
+def load_report(path: str | Path) -> dict:
+    """A ``report --json`` file; a missing, unreadable or foreign file is one line naming it."""
+    try:
+        report = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise SystemExit(f"{path}: cannot read a study report ({exc})") from exc
+    if not isinstance(report, dict) or not isinstance(report.get("curves"), dict):
+        raise SystemExit(f"{path}: not a study report (no 'curves'; write one with `{Path(__file__).name} report "
+                         "--out OUT --json FILE`)")
+    return report
 
 
 def cmd_grids(args) -> None:
     """A and D and the CFAR rows at one (frames, steps) point of two studies on different grids."""
-    reports = {Path(p).stem: json.loads(Path(p).read_text()) for p in args.reports}
+    stems = [Path(p).stem for p in args.reports]
+    # each study's row name: its file's stem, or its path where two files share one
+    sources = {(stem if stems.count(stem) == 1 else str(p)): p for stem, p in zip(stems, args.reports)}
+    reports = {name: load_report(p) for name, p in sources.items()}
     worlds = args.worlds.split(",") if args.worlds else sorted(set.intersection(*(set(r["curves"])
                                                                                    for r in reports.values())))
     table = {}
@@ -456,7 +472,7 @@ def cmd_grids(args) -> None:
         print("| study | row | seeds | budget 1 | budget 2 | budget 3 | budget 4 |")
         print("|---|---|---|---|---|---|---|")
         for name, rep in reports.items():
-            g = grid_point(rep, world, args.frames, args.steps)
+            g = grid_point(rep, world, args.frames, args.steps, source=sources[name])
             table.setdefault(world, {})[name] = g
             print(f"| {name} | budget (points per frame) | | " + " | ".join(f"∼{b}" for b in g["budgets"]) + " |")
             for f in ("A", "D"):
@@ -472,7 +488,7 @@ def cmd_grids(args) -> None:
             if g["only_share"] is not None:
                 print(f"| {name} | stitching-only share of the dense GT | | {g['only_share']:.1%} | | | |")
     if args.json:
-        Path(args.json).write_text(json.dumps(table, indent=1) + "\n")
+        write_text(args.json, json.dumps(table, indent=1) + "\n")
         print(f"\nwrote {args.json}")
 
 

@@ -169,3 +169,28 @@ def test_a_curve_row_holds_the_seeds_mean_and_sample_std():
     assert rows["A"]["seeds"] == 2 and rows["A"]["budgets"]["485"]["rpcd"] == pytest.approx(0.4)
     assert rows["A"]["budgets"]["485"]["rpcd_std"] == pytest.approx(0.02 ** 0.5)  # sqrt(((-0.1)² + 0.1²) / 1)
     assert rows["D"]["seeds"] == 1 and rows["D"]["budgets"]["485"]["rpcd_std"] == 0.0
+
+
+def test_grids_names_a_bad_report_file_and_writes_nothing(tmp_path):
+    """`scale_study.py grids` on a missing file, a file that is not JSON, or JSON that is not a study report: one
+    line naming the file, and no --json output left behind."""
+    import argparse
+
+    mod = _study_module()
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    other = tmp_path / "other.json"
+    other.write_text('{"methods": {}}')
+    out = tmp_path / "grids.json"
+    for path, words in ((tmp_path / "missing.json", "cannot read"), (bad, "cannot read"), (other, "not a study report")):
+        args = argparse.Namespace(reports=[str(path)], frames=400, steps=960, worlds=None, json=str(out))
+        with pytest.raises(SystemExit, match=f"{path}: {words}"):
+            mod.cmd_grids(args)
+        assert not out.exists()
+    # a report without the point asked for names its file too
+    report = tmp_path / "study.json"
+    report.write_text('{"curves": {"w": []}, "comparison": {}}')
+    args = argparse.Namespace(reports=[str(report)], frames=400, steps=960, worlds=None, json=str(out))
+    with pytest.raises(SystemExit, match=f"{report}: w has no A and D rows at 400 frames"):
+        mod.cmd_grids(args)
+    assert not out.exists()
