@@ -28,8 +28,8 @@ train:
   data:
     elevation_rows: [7, 30]     # the 23 rows (±11°) inside the simulated OS2-64's ±11.25° (configs/paper_angles.yaml)
   detect:
-    min_score: 1.0e-4           # candidates down to p > 1e-4: at 4000 steps D put fewer than 4,850 voxels per
-                                # frame above the default 0.01 (3,575-4,513 per world), so its ∼4850 row held fewer points
+    min_score: 1.0e-4           # candidates down to p > 1e-4 (configs/scale.yaml's: on mini at 4000 steps D put fewer
+                                # than 4,850 voxels per frame above the default 0.01, so its ∼4850 row held fewer points)
 experiment:
   out: runs/scale_angles_f10
   figure_frames: 2
@@ -41,8 +41,8 @@ experiment:
   score_training_world: false   # scored on unseen worlds only
   runs:
     denserradar: {label: "DenserRadar (A)", table: both, coverage_row: true}  # + one point per native cell first
-    # D keeps A's gap of 10 frames around the held-out blocks (its own GT window is 0): without it D trained on
-    # 1,640 frames to A's 1,420 (benchmarks/scale.md, "Two things the first run got wrong"); RPD-Net likewise
+    # D keeps A's gap of 10 frames around the held-out blocks (its own GT window is 0): without it D trains on more
+    # frames than A (1,640 to 1,420 on the 34-sequence world; benchmarks/scale.md, "Two things the first run got wrong")
     single_frame_gt: {label: "D: single-frame GT", gt: single, train: {data: {gap_frames: 10}}}
     # a second seed of each (the study's denserradar_s1 / single_frame_gt_s1): A against D needs a spread
     denserradar_s1: {label: "DenserRadar (A)", table: both, coverage_row: true, seeds: [1]}
